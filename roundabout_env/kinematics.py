@@ -1,0 +1,89 @@
+"""Kinematics from positions on the dataset's 0.1 s grid.
+
+One implementation for recorded tracks, demonstrations, samples and the
+environment: a Savitzky-Golay fit (window 11, order 3) written as linear
+operators ``S_k`` of shape (N, N), so that ``S_1 @ xy`` is the velocity.
+The same matrices serve numpy here and torch in :mod:`irl.features`, which
+keeps the features differentiable with respect to positions.
+
+Why smoothing: positions are stored to 1 mm, and third differences of raw
+10 Hz positions amplify that rounding about 4500-fold (jerk RMS 1.4 m/s^3 of
+pure noise); after the fit the jerk RMS of the same data is 0.6 m/s^3.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from scipy.signal import savgol_filter
+
+DT = 0.1  # s, the INTERACTION recording rate
+SG_WINDOW = 11
+SG_ORDER = 3
+_EPS_SPEED = 1e-3  # m/s, below which heading and a_lon/a_lat directions are undefined
+
+
+@lru_cache(maxsize=512)
+def savgol_operators(n: int, window: int = SG_WINDOW, order: int = SG_ORDER,
+                     dt: float = DT) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(S0, S1, S2): (n, n) matrices giving smoothed position, velocity, acceleration.
+
+    Built by filtering the identity, so they equal ``scipy.signal.savgol_filter``
+    with ``mode='interp'`` (polynomial fit of the first and last window at the ends).
+    Short series shrink the window to the largest odd length that fits.
+    """
+    if n < 2:
+        raise ValueError(f"need at least 2 samples for kinematics, got {n}")
+    w = min(window, n if n % 2 else n - 1)
+    p = min(order, w - 1)
+    if w < 3:  # two samples: finite differences
+        s0 = np.eye(n)
+        s1 = np.array([[-1.0, 1.0], [-1.0, 1.0]]) / dt
+        return s0, s1, np.zeros((n, n))
+    eye = np.eye(n)
+    mats = tuple(np.ascontiguousarray(savgol_filter(eye, w, p, deriv=d, delta=dt, axis=0, mode="interp"))
+                 for d in (0, 1, 2))
+    for m in mats:
+        m.setflags(write=False)
+    return mats  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class Kinematics:
+    """Smoothed kinematics of one trajectory, all arrays of length N (SI units)."""
+
+    xy: np.ndarray        # (N, 2) smoothed positions
+    vel: np.ndarray       # (N, 2)
+    acc: np.ndarray       # (N, 2)
+    speed: np.ndarray     # (N,)
+    heading: np.ndarray   # (N,) rad, held where the vehicle stands still
+    a_lon: np.ndarray     # (N,) (v . a) / |v|
+    a_lat: np.ndarray     # (N,) (v x a) / |v|
+    j_lon: np.ndarray     # (N-1,) backward difference of a_lon / dt
+
+
+def kinematics(xy: np.ndarray, dt: float = DT) -> Kinematics:
+    """Savitzky-Golay kinematics of an (N, 2) position series."""
+    xy = np.asarray(xy, dtype=float)
+    s0, s1, s2 = savgol_operators(len(xy), dt=dt)
+    pos, vel, acc = s0 @ xy, s1 @ xy, s2 @ xy
+    speed = np.hypot(vel[:, 0], vel[:, 1])
+    safe = np.maximum(speed, _EPS_SPEED)
+    a_lon = (vel * acc).sum(1) / safe
+    a_lat = (vel[:, 0] * acc[:, 1] - vel[:, 1] * acc[:, 0]) / safe
+    heading = _held_heading(vel, speed)
+    return Kinematics(pos, vel, acc, speed, heading, a_lon, a_lat, np.diff(a_lon) / dt)
+
+
+def _held_heading(vel: np.ndarray, speed: np.ndarray, min_speed: float = 0.2) -> np.ndarray:
+    """atan2(vy, vx) where moving; held at the last moving value at standstill."""
+    heading = np.arctan2(vel[:, 1], vel[:, 0])
+    moving = speed > min_speed
+    if not moving.any():
+        return heading
+    idx = np.where(moving, np.arange(len(speed)), 0)
+    np.maximum.accumulate(idx, out=idx)
+    first = int(np.argmax(moving))
+    idx[:first] = first
+    return heading[idx]
