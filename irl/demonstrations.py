@@ -88,3 +88,247 @@ class Demonstration:
         k = self.kin
         return {"xy": k.xy[0].copy(), "heading": float(k.heading[0]), "speed": float(k.speed[0]),
                 "a_lon": float(k.a_lon[0])}
+
+
+# --------------------------------------------------------------------------- rules
+@dataclass(frozen=True)
+class NIDRules:
+    """Non-interactive drives: free flow across the roundabout between opposite arms.
+
+    ``routes``: the (entry, exit) pairs to keep; the default is the paper's SR set
+    (west <-> east, "travelling across the roundabout horizontally"). On a map
+    without them, the routes between arms about 180 degrees apart are used.
+    """
+
+    routes: tuple[tuple[str, str], ...] = (("W", "E"), ("E", "W"))
+    min_speed: float = 4.5          # m/s: never drops below (never yields or queues)
+    opposite_tolerance_deg: float = 30.0
+    # a track covers an arm when it starts (ends) within this distance of where the recorded area
+    # begins (ends) on the arm's outermost lanelet: the median first (last) position of all tracks there
+    edge_margin: float = 10.0       # m
+
+
+@dataclass(frozen=True)
+class IDRules:
+    """Interactive pairs: an ego merging into the ring and a vehicle already in it."""
+
+    merge_radius: float = 4.0       # m: the ego passes this close to the merge point
+    max_distance: float = 20.0      # m: the interaction window has 0 < d <= this for both
+    min_window: float = 2.0         # s
+    max_arrival_gap: float = 2.0    # s: between the two arrivals at the merge point
+
+
+@dataclass(frozen=True)
+class SplitSizes:
+    """Paper sizes; smaller sets are split in the same proportion, the remainder is a reserve."""
+
+    train: int
+    test: int
+    seed: int = 0
+
+
+NID_SPLIT = SplitSizes(80, 33)
+ID_SPLIT = SplitSizes(150, 83)
+AGENT_RADIUS = 60.0  # m: recorded agents that never come this close to the ego are left out
+
+
+@dataclass(frozen=True, eq=False)
+class DemonstrationSet:
+    kind: str
+    scenario: str
+    demos: list[Demonstration]
+    sizes: SplitSizes
+
+    def split(self, name: str) -> list[Demonstration]:
+        if name == "all":
+            return list(self.demos)
+        if name not in ("train", "test", "reserve"):
+            raise ValueError(f"unknown split {name!r}: expected train, test, reserve or all")
+        return [d for d in self.demos if d.split == name]
+
+    def __len__(self) -> int:
+        return len(self.demos)
+
+
+def nid_routes(roadmap, rules: NIDRules) -> list[tuple[str, str]]:
+    routes = [r for r in rules.routes if r in roadmap.routes]
+    return routes or roadmap.opposite_routes(rules.opposite_tolerance_deg)
+
+
+def extract_nid(scenario, rules: NIDRules = NIDRules()) -> list[Demonstration]:
+    """NID demonstrations of a loaded :class:`~roundabout_env.scenario.Scenario`."""
+    m = scenario.map
+    routes = set(nid_routes(m, rules))
+    refs = {r: m.reference_path(m.routes[r]) for r in routes}
+    edges = recorded_edges(scenario)
+    out = []
+    for rec in scenario.files:
+        for track, match in zip(rec.tracks, rec.matches):
+            if (match.route in routes and match.starts_outer and match.ends_outer
+                    and _covers(m, track, match, edges, rules.edge_margin)
+                    and track.kin.speed.min() >= rules.min_speed):
+                out.append(_demo("NID", scenario, rec, track, track.frames, match.route,
+                                 m.routes[match.route], refs[match.route]))
+    return out
+
+
+def extract_id(scenario, rules: IDRules = IDRules()) -> list[Demonstration]:
+    """ID pairs of a loaded scenario (rules in :class:`IDRules`)."""
+    m = scenario.map
+    ring = set(m.ring)
+    out = []
+    for rec in scenario.files:
+        for merge in m.merges:
+            p = np.array(merge.xy)
+            egos = [(t, mt) for t, mt in zip(rec.tracks, rec.matches)
+                    if _steps(mt.sequence, merge.entry_lanelet, merge.ring_lanelet)
+                    and np.hypot(*(t.kin.xy - p).T).min() <= rules.merge_radius]
+            others = [(t, mt) for t, mt in zip(rec.tracks, rec.matches)
+                      if _steps(mt.sequence, merge.ring_predecessor, merge.ring_lanelet)]
+            for ego, em in egos:
+                d_e, arr_e = _distance_left(ego, p)
+                for oth, om in others:
+                    if oth.track_id == ego.track_id:
+                        continue
+                    lo, hi = max(ego.first_frame, oth.first_frame), min(ego.last_frame, oth.last_frame) + 1
+                    if hi - lo < 2:
+                        continue
+                    d_o, arr_o = _distance_left(oth, p)
+                    if abs(arr_e - arr_o) * DT > rules.max_arrival_gap:
+                        continue
+                    frames = np.arange(lo, hi)
+                    de, do = d_e[frames - ego.first_frame], d_o[frames - oth.first_frame]
+                    inside = (de > 0) & (de <= rules.max_distance) & (do > 0) & (do <= rules.max_distance)
+                    win = frames[inside]
+                    if len(win) < 2 or (len(win) - 1) * DT < rules.min_window - 1e-9:
+                        continue
+                    win = np.arange(win[0], win[-1] + 1)
+                    if not np.isin(om.lanelet[win - oth.first_frame], list(ring)).all():
+                        continue
+                    lanelets = m.routes.get(em.route) if em.route else None
+                    lanelets = lanelets or em.sequence
+                    inter = Interaction(
+                        other_id=oth.track_id, other_xy=oth.xy[win - oth.first_frame],
+                        other_length=oth.length, other_width=oth.width, conflict_xy=p,
+                        ego_s0=float(d_e[win[0] - ego.first_frame]),
+                        other_s=d_o[win - oth.first_frame], ego_first=bool(arr_e < arr_o))
+                    out.append(_demo("ID", scenario, rec, ego, win, em.route or (em.entry, em.exit),
+                                     tuple(lanelets), m.reference_path(lanelets), inter,
+                                     meta={"merge": merge.arm}))
+    return out
+
+
+def load_demonstrations(root, scenario: str, kind: str = "NID", sizes: SplitSizes | None = None,
+                        rules: NIDRules | IDRules | None = None, files: list[int] | None = None,
+                        progress: bool = True) -> DemonstrationSet:
+    """Load a scenario, extract its NID or ID demonstrations and assign the seeded split."""
+    from roundabout_env.scenario import Scenario, load_scenario
+    sc = root if isinstance(root, Scenario) else load_scenario(root, scenario, files=files, progress=progress)
+    if kind == "NID":
+        demos = extract_nid(sc, rules or NIDRules())
+    elif kind == "ID":
+        demos = extract_id(sc, rules or IDRules())
+    else:
+        raise ValueError(f"unknown demonstration kind {kind!r}: expected 'NID' or 'ID'")
+    sizes = sizes or (NID_SPLIT if kind == "NID" else ID_SPLIT)
+    return DemonstrationSet(kind, sc.name, assign_splits(demos, sizes), sizes)
+
+
+def assign_splits(demos: list[Demonstration], sizes: SplitSizes) -> list[Demonstration]:
+    """A seeded permutation of the set sorted by (file, track id): train, test, then reserve."""
+    demos = sorted(demos, key=lambda d: (d.file_index, d.track_id, d.meta.get("other", -1)))
+    n = len(demos)
+    n_train, n_test = sizes.train, sizes.test
+    if n < n_train + n_test:
+        n_train = int(round(n * sizes.train / (sizes.train + sizes.test)))
+        n_test = n - n_train
+    perm = np.random.default_rng(sizes.seed).permutation(n)
+    label = np.empty(n, dtype=object)
+    label[perm[:n_train]] = "train"
+    label[perm[n_train:n_train + n_test]] = "test"
+    label[perm[n_train + n_test:]] = "reserve"
+    for d, lab in zip(demos, label):
+        object.__setattr__(d, "split", str(lab))
+    return demos
+
+
+# --------------------------------------------------------------------------- helpers
+def recorded_edges(scenario) -> dict[int, float]:
+    """Where the recorded area begins on each entry's outer lanelet and ends on each exit's outer lanelet.
+
+    Arc length along the lanelet's centreline: the median first (last) position of the tracks that
+    start (end) there. Learnt from the data, so that it holds on any map and recording.
+    """
+    from roundabout_env.geometry import project_to_polyline
+    m = scenario.map
+    firsts = {m.entries[a][0]: [] for a in m.entries}
+    lasts = {m.exits[a][-1]: [] for a in m.exits}
+    for rec in scenario.files:
+        for t, mt in zip(rec.tracks, rec.matches):
+            if mt.sequence[0] in firsts:
+                firsts[mt.sequence[0]].append(t.kin.xy[0])
+            if mt.sequence[-1] in lasts:
+                lasts[mt.sequence[-1]].append(t.kin.xy[-1])
+    edges = {}
+    for table in (firsts, lasts):
+        for lid, pts in table.items():
+            if pts:
+                edges[lid] = float(np.median(project_to_polyline(np.array(pts), m.lanelets[lid].centerline)[1]))
+    return edges
+
+
+def _covers(m, track, match, edges: dict[int, float], margin: float) -> bool:
+    from roundabout_env.geometry import project_to_polyline
+    first, last = match.sequence[0], match.sequence[-1]
+    s0 = project_to_polyline(track.kin.xy[:1], m.lanelets[first].centerline)[1][0]
+    s1 = project_to_polyline(track.kin.xy[-1:], m.lanelets[last].centerline)[1][0]
+    return s0 <= edges.get(first, np.inf) + margin and s1 >= edges.get(last, -np.inf) - margin
+
+
+def _steps(sequence: tuple[int, ...], a: int, b: int) -> bool:
+    return any(x == a and y == b for x, y in zip(sequence, sequence[1:]))
+
+
+def _distance_left(track, point: np.ndarray) -> tuple[np.ndarray, int]:
+    """Arc length left to a point along the track's own path, and the frame index of arrival."""
+    xy = track.kin.xy
+    s = np.r_[0.0, np.cumsum(np.hypot(*np.diff(xy, axis=0).T))]
+    k = int(np.hypot(*(xy - point).T).argmin())
+    return s[k] - s, k
+
+
+def _demo(kind, scenario, rec, track, frames, route, lanelets, reference, interaction=None, meta=None):
+    sl = slice(int(frames[0]) - track.first_frame, int(frames[-1]) - track.first_frame + 1)
+    xy = track.xy[sl]
+    key = f"{scenario.name}/{rec.file.index:03d}/{track.track_id}"
+    meta = dict(meta or {})
+    if interaction is not None:
+        key += f"-{interaction.other_id}"
+        meta["other"] = interaction.other_id
+    return Demonstration(
+        key=key, kind=kind, scenario=scenario.name, file_index=rec.file.index, track_id=track.track_id,
+        frames=np.asarray(frames), xy=xy, length=track.length, width=track.width,
+        route=tuple(route), lanelets=tuple(lanelets), reference=reference, v_des=scenario.map.speed_limit,
+        agents=_agents(rec, track.track_id, np.asarray(frames), xy), interaction=interaction, meta=meta)
+
+
+def _agents(rec, ego_id: int, frames: np.ndarray, ego_xy: np.ndarray) -> Agents:
+    lo, hi = int(frames[0]), int(frames[-1])
+    rows = []
+    for t in rec.tracks:
+        if t.track_id == ego_id or t.last_frame < lo or t.first_frame > hi:
+            continue
+        xy, valid = t.at_frames(frames)
+        dist = np.hypot(*(xy[valid] - ego_xy[valid]).T)
+        if dist.min() > AGENT_RADIUS:
+            continue
+        idx = np.clip(frames - t.first_frame, 0, len(t) - 1)
+        rows.append((t.track_id, xy, np.where(valid, t.kin.heading[idx], np.nan),
+                     np.where(valid, t.kin.speed[idx], np.nan), t.length, t.width, valid))
+    n = len(frames)
+    if not rows:
+        return Agents(np.zeros(0, int), np.zeros((0, n, 2)), np.zeros((0, n)), np.zeros((0, n)),
+                      np.zeros(0), np.zeros(0), np.zeros((0, n), bool))
+    ids, xy, hd, sp, ln, wd, va = zip(*rows)
+    return Agents(np.array(ids), np.stack(xy), np.stack(hd), np.stack(sp), np.array(ln), np.array(wd),
+                  np.stack(va))

@@ -33,10 +33,7 @@ def savgol_operators(n: int, window: int = SG_WINDOW, order: int = SG_ORDER,
     with ``mode='interp'`` (polynomial fit of the first and last window at the ends).
     Short series shrink the window to the largest odd length that fits.
     """
-    if n < 2:
-        raise ValueError(f"need at least 2 samples for kinematics, got {n}")
-    w = min(window, n if n % 2 else n - 1)
-    p = min(order, w - 1)
+    w, p = _window(n, window, order)
     if w < 3:  # two samples: finite differences
         s0 = np.eye(n)
         s1 = np.array([[-1.0, 1.0], [-1.0, 1.0]]) / dt
@@ -47,6 +44,40 @@ def savgol_operators(n: int, window: int = SG_WINDOW, order: int = SG_ORDER,
     for m in mats:
         m.setflags(write=False)
     return mats  # type: ignore[return-value]
+
+
+def _window(n: int, window: int = SG_WINDOW, order: int = SG_ORDER) -> tuple[int, int]:
+    if n < 2:
+        raise ValueError(f"need at least 2 samples for kinematics, got {n}")
+    w = min(window, n if n % 2 else n - 1)
+    return w, min(order, w - 1)
+
+
+def smooth(xy: np.ndarray, dt: float = DT) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Smoothed positions, velocities and accelerations of an (N, ...) series.
+
+    The same filter as :func:`savgol_operators`, applied in O(N): interior rows
+    are one sliding dot product, the ends are the first/last rows of the
+    operators of one window (long parked tracks run to thousands of frames,
+    where (N, N) operators would be slow).
+    """
+    xy = np.asarray(xy, dtype=float)
+    n = len(xy)
+    w, p = _window(n)
+    if n <= 2 * w:
+        return tuple(m @ xy.reshape(n, -1) for m in savgol_operators(n, dt=dt))  # type: ignore[return-value]
+    h = w // 2
+    edge = savgol_operators(w, dt=dt)
+    windows = np.lib.stride_tricks.sliding_window_view(xy, w, axis=0)  # (n-w+1, ..., w)
+    out = []
+    for d in range(3):
+        # the middle row of the one-window operator is the interior kernel
+        y = np.empty_like(xy)
+        y[h:n - h] = windows @ edge[d][h]
+        y[:h] = edge[d][:h] @ xy[:w]
+        y[n - h:] = edge[d][w - h:] @ xy[n - w:]
+        out.append(y)
+    return tuple(out)  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)
@@ -66,8 +97,7 @@ class Kinematics:
 def kinematics(xy: np.ndarray, dt: float = DT) -> Kinematics:
     """Savitzky-Golay kinematics of an (N, 2) position series."""
     xy = np.asarray(xy, dtype=float)
-    s0, s1, s2 = savgol_operators(len(xy), dt=dt)
-    pos, vel, acc = s0 @ xy, s1 @ xy, s2 @ xy
+    pos, vel, acc = smooth(xy, dt)
     speed = np.hypot(vel[:, 0], vel[:, 1])
     safe = np.maximum(speed, _EPS_SPEED)
     a_lon = (vel * acc).sum(1) / safe

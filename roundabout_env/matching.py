@@ -1,0 +1,182 @@
+"""Map matching: each track's lanelet per frame by an HMM / Viterbi over lanelets.
+
+Candidates are the lanelets within ``radius`` of a position (an STRtree query over
+all positions of a file at once). The emission cost favours a small lateral offset
+from the lanelet's centreline and agreement of the driving direction with the
+lanelet's heading; the transition cost favours staying, then stepping to a
+successor (or over one short successor), and charges a large penalty for any other
+jump, which is how tracks that leave the graph (cutting across an island, say) are
+found. The Viterbi recursion runs for all tracks of a file at once, with the
+successor minimum as a gather over a padded predecessor table.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .geometry import project_to_polyline
+from .roadmap import RoadMap
+from .tracks import Track
+
+
+@dataclass(frozen=True)
+class MatchConfig:
+    radius: float = 1.0            # m: lanelets whose area lies within this distance are candidates
+    sigma_lateral: float = 1.5     # m
+    sigma_heading: float = 0.2     # rad
+    min_speed_heading: float = 1.0  # m/s: below this the heading says nothing
+    cost_successor: float = 2.0
+    cost_skip: float = 6.0         # stepping over one lanelet (short lanelets at 10 Hz)
+    cost_jump: float = 40.0        # any step the routing graph does not contain
+    parked_speed: float = 0.5      # m/s: a track that never exceeds this is parked
+
+
+VERSION = 1  # bump when the matcher changes, so that caches are rebuilt
+_FAR = 1e4   # emission cost of a lanelet that is not a candidate
+
+
+@dataclass(frozen=True, eq=False)
+class Match:
+    """The map-matched route of one track."""
+
+    track_id: int
+    lanelet: np.ndarray          # (T,) lanelet id per frame
+    sequence: tuple[int, ...]    # lanelets in driving order (consecutive repeats removed)
+    follows_graph: bool          # every step is a successor step
+    entry: str | None            # entry arm the track starts on (None: started in the ring or elsewhere)
+    exit: str | None             # exit arm it ends on
+    starts_outer: bool           # first lanelet is the outermost lanelet of its entry arm
+    ends_outer: bool             # last lanelet is the outermost lanelet of its exit arm
+    parked: bool
+
+    @property
+    def route(self) -> tuple[str, str] | None:
+        return (self.entry, self.exit) if self.entry and self.exit and self.follows_graph else None
+
+
+class MapMatcher:
+    def __init__(self, roadmap: RoadMap, config: MatchConfig = MatchConfig()):
+        import shapely
+        self.map = roadmap
+        self.config = config
+        self.ids = np.array(list(roadmap.lanelets), dtype=np.int64)
+        self.index = {int(lid): k for k, lid in enumerate(self.ids)}
+        lanes = [roadmap.lanelets[int(i)] for i in self.ids]
+        self._polys = shapely.buffer(shapely.polygons([shapely.linearrings(l.polygon) for l in lanes]),
+                                     config.radius)
+        self._tree = shapely.STRtree(self._polys)
+        n = len(self.ids)
+        # predecessor tables (padded with a self index; the pad is masked by cost)
+        preds = [[self.index[p] for p in l.predecessors if p in self.index] for l in lanes]
+        skips = [sorted({self.index[q] for p in l.predecessors for q in roadmap.lanelets[p].predecessors
+                         if q in self.index}) for l in lanes]
+        self._pred = _pad(preds, n)
+        self._skip = _pad(skips, n)
+
+    def emissions(self, xy: np.ndarray, vel: np.ndarray) -> np.ndarray:
+        """(P, L) emission costs for positions and velocities of P frames."""
+        c = self.config
+        cost = np.full((len(xy), len(self.ids)), _FAR)
+        pt_idx, ll_idx = self._tree.query(_points(xy), predicate="intersects")
+        speed = np.hypot(vel[:, 0], vel[:, 1])
+        heading = np.arctan2(vel[:, 1], vel[:, 0])
+        for k in np.unique(ll_idx):
+            pts = pt_idx[ll_idx == k]
+            line = self.map.lanelets[int(self.ids[k])].centerline
+            dist, _, seg, _ = project_to_polyline(xy[pts], line)
+            seg_dir = line[seg + 1] - line[seg]
+            dh = np.angle(np.exp(1j * (heading[pts] - np.arctan2(seg_dir[:, 1], seg_dir[:, 0]))))
+            moving = speed[pts] > c.min_speed_heading
+            cost[pts, k] = 0.5 * (dist / c.sigma_lateral) ** 2 + moving * 0.5 * (dh / c.sigma_heading) ** 2
+        return cost
+
+    def match(self, tracks: list[Track], chunk: int = 32) -> list[Match]:
+        """Match all tracks (of one file) at once, in chunks of similar length."""
+        if not tracks:
+            return []
+        lengths = np.array([len(t) for t in tracks])
+        xy = np.concatenate([t.kin.xy for t in tracks])
+        vel = np.concatenate([t.kin.vel for t in tracks])
+        em = self.emissions(xy, vel)
+        em[(em >= _FAR).all(1)] = 0.0  # frames with no candidate at all carry no information
+        starts = np.r_[0, np.cumsum(lengths)[:-1]]
+        order = np.argsort(lengths, kind="stable")
+        out: list[Match | None] = [None] * len(tracks)
+        for lo in range(0, len(order), chunk):
+            group = order[lo:lo + chunk]
+            paths = self._viterbi([em[starts[b]:starts[b] + lengths[b]] for b in group])
+            for b, path in zip(group, paths):
+                out[b] = self._result(tracks[b], self.ids[path])
+        return out  # type: ignore[return-value]
+
+    def _viterbi(self, emissions: list[np.ndarray]) -> list[np.ndarray]:
+        c = self.config
+        lengths = np.array([len(e) for e in emissions])
+        B, T, L = len(emissions), int(lengths.max()), len(self.ids)
+        E = np.zeros((T, B, L))
+        for b, e in enumerate(emissions):
+            E[:len(e), b] = e
+        ar = np.broadcast_to(np.arange(L), (B, L))
+        rows = np.arange(L)
+        cost = E[0].copy()
+        back = np.empty((T, B, L), dtype=np.int16)
+        back[0] = ar
+        for t in range(1, T):
+            best, src = cost, ar
+            for table, step_cost in ((self._pred, c.cost_successor), (self._skip, c.cost_skip)):
+                cand = cost[:, table]                                   # (B, L, P)
+                k = cand.argmin(2)
+                val = np.take_along_axis(cand, k[..., None], 2)[..., 0] + step_cost
+                better = val < best
+                best, src = np.where(better, val, best), np.where(better, table[rows, k], src)
+            jump = cost.min(1, keepdims=True) + c.cost_jump
+            better = jump < best
+            best = np.where(better, jump, best)
+            src = np.where(better, cost.argmin(1)[:, None], src)
+            active = (t < lengths)[:, None]
+            back[t] = np.where(active, src, ar)
+            cost = np.where(active, best + E[t], cost)
+        state = cost.argmin(1)
+        path = np.empty((T, B), dtype=np.int64)
+        for t in range(T - 1, -1, -1):
+            path[t] = state
+            state = back[t, np.arange(B), state]
+        return [path[:n, b] for b, n in enumerate(lengths)]
+
+    def _result(self, track: Track, lanelet: np.ndarray) -> Match:
+        m = self.map
+        seq = tuple(int(v) for k, v in enumerate(lanelet) if k == 0 or v != lanelet[k - 1])
+        follows, filled = True, [seq[0]]
+        for a, b in zip(seq, seq[1:]):
+            succ = m.lanelets[a].successors
+            if b in succ:
+                filled.append(b)
+                continue
+            mid = [x for x in succ if b in m.lanelets[x].successors]
+            if mid:  # stepped over a short lanelet between two frames
+                filled += [mid[0], b]
+            else:
+                follows = False
+                filled.append(b)
+        seq = tuple(filled)
+        entry, _ = m.arm_of(seq[0])
+        _, exit_ = m.arm_of(seq[-1])
+        return Match(
+            track_id=track.track_id, lanelet=lanelet, sequence=seq, follows_graph=follows,
+            entry=entry, exit=exit_,
+            starts_outer=entry is not None and m.entries[entry][0] == seq[0],
+            ends_outer=exit_ is not None and m.exits[exit_][-1] == seq[-1],
+            parked=bool(track.kin.speed.max() < self.config.parked_speed),
+        )
+
+
+def _pad(rows: list[list[int]], n: int) -> np.ndarray:
+    width = max(1, max(len(r) for r in rows))
+    # pad with the row's own index: "from itself" at successor cost never beats staying
+    return np.array([r + [i] * (width - len(r)) for i, r in enumerate(rows)], dtype=np.int64)
+
+
+def _points(xy: np.ndarray):
+    import shapely
+    return shapely.points(xy)

@@ -1,0 +1,331 @@
+"""Lanelet2 roundabout maps: lanelets, routing graph, ring, arms, routes, merge points, speed limit.
+
+Everything is derived from the routing graph, not from coordinates, so that it
+holds on any roundabout map: the ring is the longest simple cycle of the
+successor graph; entry (exit) arms are the chains of single predecessors
+(successors) of ring lanelets, labelled by their compass bearing from the ring
+centre; a merge is where an entry's last lanelet flows into a ring lanelet.
+"""
+from __future__ import annotations
+
+import heapq
+import math
+import re
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from .errors import DataError
+from .reference import ReferencePath, arc_length, resample_polyline
+
+COMPASS = ("E", "NE", "N", "NW", "W", "SW", "S", "SE")  # anticlockwise from east, 45 degrees apart
+_SPEED_UNITS = {"mph": 0.44704, "kmh": 1 / 3.6, "km/h": 1 / 3.6, "mps": 1.0, "m/s": 1.0}
+
+
+@dataclass(frozen=True, eq=False)
+class Lane:
+    """One lanelet: centreline and bounds as (n, 2) polylines, graph neighbours by id."""
+
+    id: int
+    centerline: np.ndarray
+    left: np.ndarray
+    right: np.ndarray
+    successors: tuple[int, ...]
+    predecessors: tuple[int, ...]
+
+    @cached_property
+    def length(self) -> float:
+        return float(arc_length(self.centerline)[-1])
+
+    @cached_property
+    def width(self) -> float:
+        """Mean distance between the bounds, measured at the centreline points."""
+        from .geometry import distance_to_polyline
+        return float(np.mean(distance_to_polyline(self.centerline, self.left)
+                             + distance_to_polyline(self.centerline, self.right)))
+
+    @cached_property
+    def polygon(self) -> np.ndarray:
+        return np.r_[self.left, self.right[::-1]]
+
+
+@dataclass(frozen=True)
+class Merge:
+    """An entry flowing into the ring: the conflict between entering and circulating vehicles."""
+
+    arm: str              # entry arm label
+    entry_lanelet: int    # the entry's last lanelet (the one that yields)
+    ring_lanelet: int     # the ring lanelet it flows into (the merge lanelet)
+    ring_predecessor: int  # the ring lanelet circulating traffic comes from
+    xy: tuple[float, float]  # merge point: where the entry's centreline joins the ring's
+
+
+@dataclass(frozen=True)
+class RightOfWay:
+    id: int
+    yield_lanelets: tuple[int, ...]
+    right_of_way_lanelets: tuple[int, ...]
+
+
+class RoadMap:
+    """A loaded Lanelet2 roundabout map (local metric frame, UTM projection with origin 0, 0)."""
+
+    def __init__(self, lanelets: dict[int, Lane], speed_limit: float,
+                 right_of_way: tuple[RightOfWay, ...] = (), path: str = ""):
+        self.lanelets = lanelets
+        self.speed_limit = speed_limit
+        self.right_of_way = right_of_way
+        self.path = path
+        if not lanelets:
+            raise DataError(path, "map has no lanelets")
+
+    def __repr__(self) -> str:
+        return (f"RoadMap({Path(self.path).name!r}, {len(self.lanelets)} lanelets, ring {len(self.ring)}, "
+                f"entries {sorted(self.entries)}, exits {sorted(self.exits)})")
+
+    # ------------------------------------------------------------------ loading
+    @classmethod
+    def load(cls, path: str | Path) -> "RoadMap":
+        import lanelet2
+        import lanelet2.routing as routing
+        import lanelet2.traffic_rules as traffic_rules
+        from lanelet2.io import Origin
+        from lanelet2.projection import UtmProjector
+
+        path = Path(path)
+        if not path.is_file():
+            raise DataError(path, "map file not found")
+        try:
+            lmap, errors = lanelet2.io.loadRobust(str(path), UtmProjector(Origin(0, 0)))
+        except RuntimeError as e:
+            raise DataError(path, f"Lanelet2 could not load the map ({e})") from None
+        if len(lmap.laneletLayer) == 0:
+            raise DataError(path, "Lanelet2 found no lanelets" + (f" ({errors[0]})" if errors else ""))
+        rules = traffic_rules.create(traffic_rules.Locations.Germany, traffic_rules.Participants.Vehicle)
+        graph = routing.RoutingGraph(lmap, rules)
+
+        def xy(ls) -> np.ndarray:
+            return np.array([[p.x, p.y] for p in ls], dtype=float)
+
+        lanes = {}
+        for ll in lmap.laneletLayer:
+            lanes[ll.id] = Lane(ll.id, xy(ll.centerline), xy(ll.leftBound), xy(ll.rightBound),
+                                tuple(sorted(f.id for f in graph.following(ll))),
+                                tuple(sorted(p.id for p in graph.previous(ll))))
+        speed, rows = None, []
+        for reg in lmap.regulatoryElementLayer:
+            attrs = dict(reg.attributes)
+            if attrs.get("subtype") == "speed_limit" and "sign_type" in attrs:
+                speed = _parse_speed(attrs["sign_type"], path)
+            if hasattr(reg, "yieldLanelets"):
+                rows.append(RightOfWay(reg.id, tuple(l.id for l in reg.yieldLanelets()),
+                                       tuple(l.id for l in reg.rightOfWayLanelets())))
+        if speed is None:
+            raise DataError(path, "map has no speed_limit regulatory element with a sign_type")
+        return cls(dict(sorted(lanes.items())), speed, tuple(rows), str(path))
+
+    # ------------------------------------------------------------- structure
+    @cached_property
+    def ring(self) -> tuple[int, ...]:
+        """The longest simple cycle of the successor graph (by length), in driving order."""
+        ids = list(self.lanelets)
+        order = {lid: i for i, lid in enumerate(ids)}
+        best, best_len = (), 0.0
+        for start in ids:
+            # each cycle is found once, from its smallest member
+            stack = [(start, (start,), self.lanelets[start].length)]
+            while stack:
+                node, path, length = stack.pop()
+                for nxt in self.lanelets[node].successors:
+                    if nxt == start and length > best_len:
+                        best, best_len = path, length
+                    elif nxt not in path and order[nxt] > order[start]:
+                        stack.append((nxt, path + (nxt,), length + self.lanelets[nxt].length))
+        if not best:
+            raise DataError(self.path, "no ring found: the successor graph has no cycle (not a roundabout map?)")
+        return best
+
+    @cached_property
+    def ring_length(self) -> float:
+        return float(sum(self.lanelets[i].length for i in self.ring))
+
+    @cached_property
+    def center(self) -> np.ndarray:
+        """Centroid of the area enclosed by the ring centreline."""
+        pts = np.concatenate([self.lanelets[i].centerline for i in self.ring])
+        x, y = pts[:, 0], pts[:, 1]
+        cross = x * np.roll(y, -1) - np.roll(x, -1) * y
+        area = cross.sum() / 2
+        return np.array([((x + np.roll(x, -1)) * cross).sum(), ((y + np.roll(y, -1)) * cross).sum()]) / (6 * area)
+
+    @cached_property
+    def ring_radius(self) -> float:
+        pts = np.concatenate([self.lanelets[i].centerline for i in self.ring])
+        return float(np.hypot(*(pts - self.center).T).mean())
+
+    @cached_property
+    def anticlockwise(self) -> bool:
+        pts = np.concatenate([self.lanelets[i].centerline for i in self.ring])
+        x, y = pts[:, 0], pts[:, 1]
+        return bool((x * np.roll(y, -1) - np.roll(x, -1) * y).sum() > 0)
+
+    def _chains(self, towards_ring: bool) -> list[tuple[int, ...]]:
+        ring = set(self.ring)
+        chains = []
+        for r in self.ring:
+            lane = self.lanelets[r]
+            for first in (lane.predecessors if towards_ring else lane.successors):
+                if first in ring:
+                    continue
+                chain = [first]
+                while True:
+                    cur = self.lanelets[chain[-1]]
+                    nxt = cur.predecessors if towards_ring else cur.successors
+                    if len(nxt) != 1 or nxt[0] in ring or nxt[0] in chain:
+                        break
+                    chain.append(nxt[0])
+                chains.append(tuple(reversed(chain)) if towards_ring else tuple(chain))
+        return chains
+
+    def _label(self, chains: list[tuple[int, ...]], outer_end: int) -> dict[str, tuple[int, ...]]:
+        labelled: dict[str, tuple[int, ...]] = {}
+        for chain in sorted(chains, key=lambda c: c[0 if outer_end == 0 else -1]):
+            outer = self.lanelets[chain[0] if outer_end == 0 else chain[-1]].centerline[0 if outer_end == 0 else -1]
+            label = bearing_label(outer - self.center)
+            name, k = label, 2
+            while name in labelled:
+                name, k = f"{label}{k}", k + 1
+            labelled[name] = chain
+        return labelled
+
+    @cached_property
+    def entries(self) -> dict[str, tuple[int, ...]]:
+        """Entry arms: label -> lanelet chain ordered towards the ring."""
+        return self._label(self._chains(True), 0)
+
+    @cached_property
+    def exits(self) -> dict[str, tuple[int, ...]]:
+        """Exit arms: label -> lanelet chain ordered away from the ring."""
+        return self._label(self._chains(False), -1)
+
+    def arm_of(self, lanelet: int) -> tuple[str | None, str | None]:
+        """(entry label, exit label) of the arms containing a lanelet (None where it is in neither)."""
+        ent = next((k for k, c in self.entries.items() if lanelet in c), None)
+        ext = next((k for k, c in self.exits.items() if lanelet in c), None)
+        return ent, ext
+
+    @cached_property
+    def merges(self) -> tuple[Merge, ...]:
+        ring = self.ring
+        out = []
+        for arm, chain in self.entries.items():
+            last = chain[-1]
+            for r in self.lanelets[last].successors:
+                if r not in ring:
+                    continue
+                pred = ring[ring.index(r) - 1]
+                out.append(Merge(arm, last, r, pred, tuple(float(v) for v in self.lanelets[r].centerline[0])))
+        return tuple(out)
+
+    def merge_into(self, ring_lanelet: int) -> list[Merge]:
+        return [m for m in self.merges if m.ring_lanelet == ring_lanelet]
+
+    # ---------------------------------------------------------------- routes
+    def shortest_path(self, start: int, goal: int) -> tuple[int, ...] | None:
+        """Lanelet sequence from start to goal along successors, shortest by length (Dijkstra)."""
+        dist, prev = {start: 0.0}, {}
+        heap = [(0.0, start)]
+        while heap:
+            d, node = heapq.heappop(heap)
+            if node == goal:
+                path = [goal]
+                while path[-1] != start:
+                    path.append(prev[path[-1]])
+                return tuple(reversed(path))
+            if d > dist.get(node, math.inf):
+                continue
+            for nxt in self.lanelets[node].successors:
+                nd = d + self.lanelets[node].length
+                if nd < dist.get(nxt, math.inf):
+                    dist[nxt], prev[nxt] = nd, node
+                    heapq.heappush(heap, (nd, nxt))
+        return None
+
+    def route(self, entry: str, exit: str) -> tuple[int, ...]:
+        """The lanelets from the outer end of an entry arm to the outer end of an exit arm."""
+        if entry not in self.entries:
+            raise KeyError(f"unknown entry arm {entry!r}; map has {sorted(self.entries)}")
+        if exit not in self.exits:
+            raise KeyError(f"unknown exit arm {exit!r}; map has {sorted(self.exits)}")
+        path = self.shortest_path(self.entries[entry][0], self.exits[exit][-1])
+        if path is None:
+            raise KeyError(f"no route from entry {entry} to exit {exit}")
+        return path
+
+    @cached_property
+    def routes(self) -> dict[tuple[str, str], tuple[int, ...]]:
+        """Every drivable (entry, exit) pair and its lanelets."""
+        out = {}
+        for e in self.entries:
+            for x in self.exits:
+                path = self.shortest_path(self.entries[e][0], self.exits[x][-1])
+                if path is not None:
+                    out[(e, x)] = path
+        return out
+
+    def opposite_routes(self, tolerance_deg: float = 30.0) -> list[tuple[str, str]]:
+        """Routes between arms whose bearings from the centre are about 180 degrees apart."""
+        out = []
+        for (e, x) in self.routes:
+            a = self.lanelets[self.entries[e][0]].centerline[0] - self.center
+            b = self.lanelets[self.exits[x][-1]].centerline[-1] - self.center
+            ang = abs(math.degrees(math.atan2(a[0] * b[1] - a[1] * b[0], a @ b)))
+            if ang >= 180 - tolerance_deg:
+                out.append((e, x))
+        return out
+
+    def reference_path(self, lanelets: tuple[int, ...] | list[int], step: float = 1.0) -> ReferencePath:
+        """The centreline of a lanelet sequence, resampled every ``step`` m, with lateral room per station."""
+        from .geometry import distance_to_polyline
+        parts, left, right = [], [], []
+        for k, lid in enumerate(lanelets):
+            lane = self.lanelets[lid]
+            c = lane.centerline if k == 0 else lane.centerline[1:]
+            parts.append(c)
+        xy = resample_polyline(np.concatenate(parts), step)
+        # room to the bounds of the lanelet each station lies on (the nearest of the sequence)
+        s_ref, owner = _owner_lanelets(xy, [self.lanelets[i] for i in lanelets])
+        for k, lid in enumerate(lanelets):
+            sel = owner == k
+            if sel.any():
+                lane = self.lanelets[lid]
+                left.append((np.flatnonzero(sel), distance_to_polyline(xy[sel], lane.left)))
+                right.append((np.flatnonzero(sel), distance_to_polyline(xy[sel], lane.right)))
+        lw, rw = np.empty(len(xy)), np.empty(len(xy))
+        for idx, d in left:
+            lw[idx] = d
+        for idx, d in right:
+            rw[idx] = d
+        return ReferencePath(xy, lw, rw, tuple(lanelets))
+
+
+def _owner_lanelets(xy: np.ndarray, lanes: list[Lane]) -> tuple[np.ndarray, np.ndarray]:
+    """For each point, the index of the lane in the sequence whose centreline is nearest (in order)."""
+    from .geometry import distance_to_polyline
+    d = np.stack([distance_to_polyline(xy, lane.centerline) for lane in lanes], 1)
+    return d.min(1), d.argmin(1)
+
+
+def bearing_label(vec: np.ndarray) -> str:
+    """Compass label (E, NE, N, ...) of a direction in the map frame (x east, y north)."""
+    ang = math.degrees(math.atan2(vec[1], vec[0])) % 360
+    return COMPASS[int(((ang + 22.5) % 360) // 45)]
+
+
+def _parse_speed(sign: str, path) -> float:
+    m = re.fullmatch(r"\s*([0-9.]+)\s*([a-z/]+)\s*", sign.lower())
+    if not m or m.group(2) not in _SPEED_UNITS:
+        raise DataError(path, f"speed limit sign_type {sign!r} not understood (expected e.g. '25mph' or '50kmh')")
+    return float(m.group(1)) * _SPEED_UNITS[m.group(2)]

@@ -1,0 +1,99 @@
+"""A scenario: its road map and, per track file, the recorded tracks and their map matches.
+
+Map matching is the cost of loading (seconds per scenario), so its result is
+cached per file, keyed by the CSV, the map and the matcher's configuration.
+"""
+from __future__ import annotations
+
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from .cache import cache_dir, file_stamp, key_of
+from .dataset import InteractionDataset, TrackFile, read_tracks
+from .matching import VERSION, Match, MapMatcher, MatchConfig
+from .roadmap import RoadMap
+from .tracks import Track
+
+
+@dataclass(frozen=True, eq=False)
+class RecordedFile:
+    """One track file: its tracks and their matches, in the same order."""
+
+    file: TrackFile
+    tracks: list[Track]
+    matches: list[Match]
+
+    def track(self, track_id: int) -> Track:
+        return self._by_id[track_id][0]
+
+    def match(self, track_id: int) -> Match:
+        return self._by_id[track_id][1]
+
+    @property
+    def _by_id(self) -> dict[int, tuple[Track, Match]]:
+        d = self.__dict__.get("_idx")
+        if d is None:
+            d = {t.track_id: (t, m) for t, m in zip(self.tracks, self.matches)}
+            object.__setattr__(self, "_idx", d)
+        return d
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    name: str
+    map: RoadMap
+    files: list[RecordedFile]
+
+    @property
+    def n_tracks(self) -> int:
+        return sum(len(f.tracks) for f in self.files)
+
+
+def load_scenario(dataset: InteractionDataset | str | os.PathLike | None, name: str,
+                  files: list[int] | None = None, config: MatchConfig = MatchConfig(),
+                  progress: bool = True, workers: int | None = None, cache: bool = True) -> Scenario:
+    """Load a scenario's map and track files (all, or the given indices), map-matched."""
+    ds = dataset if isinstance(dataset, InteractionDataset) else InteractionDataset(dataset)
+    roadmap = ds.load_map(name)
+    tfs = ds.track_files(name)
+    if files is not None:
+        tfs = [ds.track_file(name, i) for i in files]
+    jobs = [(tf, str(ds.map_path(name)), config, cache) for tf in tfs]
+    workers = min(workers or os.cpu_count() or 1, len(jobs))
+    bar = dict(desc=f"loading {name}", unit="file", disable=not progress, total=len(jobs), leave=False)
+    if workers > 1 and len(jobs) > 2:
+        with ProcessPoolExecutor(workers) as pool:
+            loaded = list(tqdm(pool.map(_load_file, jobs), **bar))
+    else:
+        loaded = [_load_file(j) for j in tqdm(jobs, **bar)]
+    return Scenario(name, roadmap, loaded)
+
+
+_MATCHERS: dict = {}
+
+
+def _load_file(job) -> RecordedFile:
+    tf, map_path, config, use_cache = job
+    tracks = read_tracks(tf.path)
+    key = key_of({"csv": file_stamp(tf.path), "map": file_stamp(map_path), "version": VERSION,
+                  "config": asdict(config)})
+    path = cache_dir("matches") / f"{tf.scenario}_{tf.index:03d}_{key}.npz"
+    mk = (map_path, config)
+    if mk not in _MATCHERS:
+        _MATCHERS[mk] = MapMatcher(RoadMap.load(map_path), config)
+    matcher = _MATCHERS[mk]
+    if use_cache and path.exists():
+        lanelets = np.load(path)["lanelet"]
+        cuts = np.cumsum([len(t) for t in tracks])[:-1]
+        matches = [matcher._result(t, ll) for t, ll in zip(tracks, np.split(lanelets, cuts))]
+    else:
+        matches = matcher.match(tracks)
+        if use_cache:
+            tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
+            np.savez_compressed(tmp, lanelet=np.concatenate([m.lanelet for m in matches]))
+            os.replace(tmp, path)
+    return RecordedFile(tf, tracks, matches)
