@@ -290,11 +290,11 @@ def _steps(sequence: tuple[int, ...], a: int, b: int) -> bool:
 
 
 def _distance_left(track, point: np.ndarray) -> tuple[np.ndarray, int]:
-    """Arc length left to a point along the track's own path, and the frame index of arrival."""
+    """Arc length left to a point along the track's own path (per frame), and the frame of arrival."""
     xy = track.kin.xy
     s = np.r_[0.0, np.cumsum(np.hypot(*np.diff(xy, axis=0).T))]
     k = int(np.hypot(*(xy - point).T).argmin())
-    return s[k] - s, k
+    return s[k] - s, track.first_frame + k
 
 
 def _demo(kind, scenario, rec, track, frames, route, lanelets, reference, interaction=None, meta=None):
