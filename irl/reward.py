@@ -1,0 +1,183 @@
+"""Linear rewards over cost features, saved and loaded as JSON.
+
+Convention used everywhere in the project: every feature is a cost (a mean square over the horizon) and
+the reward is
+
+    R(xi) = -theta^T (f(xi) / scale),   theta >= 0,
+
+where ``scale`` are the per-feature normalizers (the maximum of each feature on the training set). The
+paper writes R = theta^T f with negative weights; its Table "learned weights" prints |theta| relative to
+a_lon, which is what :meth:`LinearReward.normalized_weights` returns.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+import numpy as np
+
+from roundabout_env.errors import DataError
+
+FORMAT_VERSION = 1
+
+# The six feature names of the paper (NID uses the first four, ID all six).
+PAPER_FEATURES: tuple[str, ...] = ("a_lon", "j_lon", "a_lat", "v_des", "fut_dist", "fut_int_dist")
+
+_REQUIRED_KEYS = ("format_version", "features", "theta", "scales", "metadata")
+
+
+def make_metadata(method: str, **fields: Any) -> dict[str, Any]:
+    """Metadata for a reward: the method, a UTC creation time and whatever the caller adds
+    (data root, scenario, split, config ...)."""
+    meta: dict[str, Any] = {"method": method, "created": datetime.now(timezone.utc).isoformat(timespec="seconds")}
+    meta.update(fields)
+    return meta
+
+
+def _json_default(obj: Any) -> Any:
+    # Metadata often carries numpy scalars/arrays or paths from configs.
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, Path):
+        return str(obj)
+    if isinstance(obj, (set, frozenset)):
+        return sorted(obj)
+    raise TypeError(f"metadata value {obj!r} of type {type(obj).__name__} is not JSON-serialisable")
+
+
+@dataclass(frozen=True)
+class LinearReward:
+    """R(xi) = -theta^T (f(xi) / scales), theta >= 0 (features are costs).
+
+    ``names``, ``theta`` and ``scales`` are stored as tuples (immutable, comparable); pass any sequence.
+    """
+
+    names: tuple[str, ...]
+    theta: tuple[float, ...]
+    scales: tuple[float, ...]
+    metadata: Mapping[str, Any] = field(default_factory=dict, hash=False)
+
+    def __post_init__(self) -> None:
+        names = tuple(str(n) for n in self.names)
+        theta = tuple(float(t) for t in np.asarray(self.theta, dtype=float).reshape(-1))
+        scales = tuple(float(s) for s in np.asarray(self.scales, dtype=float).reshape(-1))
+        if len(set(names)) != len(names):
+            raise ValueError(f"duplicate feature names in {names}")
+        if not (len(names) == len(theta) == len(scales)):
+            raise ValueError(f"{len(names)} names, {len(theta)} weights and {len(scales)} scales: lengths must agree")
+        bad = [n for n, t in zip(names, theta) if not (math.isfinite(t) and t >= 0.0)]
+        if bad:
+            raise ValueError(f"weights must be finite and >= 0 (features are costs); bad for {bad}: {theta}")
+        bad = [n for n, s in zip(names, scales) if not (math.isfinite(s) and s > 0.0)]
+        if bad:
+            raise ValueError(f"scales must be finite and > 0; bad for {bad}: {scales}")
+        object.__setattr__(self, "names", names)
+        object.__setattr__(self, "theta", theta)
+        object.__setattr__(self, "scales", scales)
+        object.__setattr__(self, "metadata", dict(self.metadata))
+
+    @property
+    def n_features(self) -> int:
+        return len(self.names)
+
+    @property
+    def theta_array(self) -> np.ndarray:
+        return np.asarray(self.theta, dtype=np.float64)
+
+    @property
+    def scales_array(self) -> np.ndarray:
+        return np.asarray(self.scales, dtype=np.float64)
+
+    def __call__(self, features):
+        """Rewards of raw (un-normalised) feature arrays (..., F) -> (...). numpy in, numpy out; torch in,
+        torch out (differentiable, same dtype and device)."""
+        if features.shape[-1] != self.n_features:
+            raise ValueError(
+                f"features have {features.shape[-1]} columns, the reward has {self.n_features}: {self.names}"
+            )
+        w = self.theta_array / self.scales_array  # fold the normalizers into the weights
+        try:
+            import torch
+        except ImportError:  # torch is a dependency, but numpy use must not need it
+            torch = None
+        if torch is not None and isinstance(features, torch.Tensor):
+            return -(features @ torch.as_tensor(w, dtype=features.dtype, device=features.device))
+        return -(np.asarray(features, dtype=np.float64) @ w)
+
+    def normalized_weights(self) -> dict[str, float]:
+        """Weights relative to a_lon (= 1), as the paper prints them; relative to the largest weight when
+        a_lon is absent or zero. All zeros stay zeros."""
+        theta = self.theta_array
+        if "a_lon" in self.names and theta[self.names.index("a_lon")] > 0:
+            ref = theta[self.names.index("a_lon")]
+        else:
+            ref = theta.max() if theta.size else 0.0
+        if ref <= 0:
+            return {n: 0.0 for n in self.names}
+        return {n: float(t / ref) for n, t in zip(self.names, theta)}
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "format_version": FORMAT_VERSION,
+            "features": list(self.names),
+            "theta": list(self.theta),
+            "scales": list(self.scales),
+            "normalized_weights": self.normalized_weights(),  # informative only; ignored on load
+            "metadata": dict(self.metadata),
+        }
+
+    def save(self, path: str | Path) -> Path:
+        """Write the reward as pretty JSON with sorted keys (stable diffs). Returns the path."""
+        path = Path(path)
+        text = json.dumps(self.to_dict(), indent=2, sort_keys=True, default=_json_default, allow_nan=False)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text + "\n", encoding="utf-8")
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path, known_features: Iterable[str] | None = PAPER_FEATURES) -> "LinearReward":
+        """Read a reward saved by :meth:`save`. Raises DataError (naming the file) on a missing or malformed
+        file, another format version, a missing key, or feature names outside ``known_features``
+        (pass None to accept any name)."""
+        path = Path(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise DataError(path, "reward file not found") from None
+        except OSError as exc:
+            raise DataError(path, f"cannot read reward file: {exc}") from None
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise DataError(path, f"not valid JSON: {exc}") from None
+        if not isinstance(data, dict):
+            raise DataError(path, f"expected a JSON object, found {type(data).__name__}")
+        if "format_version" not in data:
+            raise DataError(path, "missing key 'format_version' (not a LinearReward file?)")
+        if data["format_version"] != FORMAT_VERSION:
+            raise DataError(
+                path, f"reward file format version {data['format_version']!r}, this code reads version {FORMAT_VERSION}"
+            )
+        missing = [k for k in _REQUIRED_KEYS if k not in data]
+        if missing:
+            raise DataError(path, f"missing key(s) {missing}")
+        names = data["features"]
+        if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+            raise DataError(path, f"'features' must be a list of names, found {names!r}")
+        if known_features is not None:
+            known = set(known_features)
+            unknown = [n for n in names if n not in known]
+            if unknown:
+                raise DataError(path, f"unknown feature name(s) {unknown}; known: {sorted(known)}")
+        if not isinstance(data["metadata"], dict):
+            raise DataError(path, "'metadata' must be a JSON object")
+        try:
+            return cls(names=names, theta=data["theta"], scales=data["scales"], metadata=data["metadata"])
+        except (ValueError, TypeError) as exc:
+            raise DataError(path, str(exc)) from None
