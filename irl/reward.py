@@ -97,18 +97,22 @@ class LinearReward:
     def __call__(self, features):
         """Rewards of raw (un-normalised) feature arrays (..., F) -> (...). numpy in, numpy out; torch in,
         torch out (differentiable, same dtype and device)."""
-        if features.shape[-1] != self.n_features:
-            raise ValueError(
-                f"features have {features.shape[-1]} columns, the reward has {self.n_features}: {self.names}"
-            )
-        w = self.theta_array / self.scales_array  # fold the normalizers into the weights
         try:
             import torch
         except ImportError:  # torch is a dependency, but numpy use must not need it
             torch = None
-        if torch is not None and isinstance(features, torch.Tensor):
+        is_torch = torch is not None and isinstance(features, torch.Tensor)
+        if not is_torch:
+            features = np.asarray(features, dtype=np.float64)
+        if features.ndim == 0 or features.shape[-1] != self.n_features:
+            raise ValueError(
+                f"features of shape {tuple(features.shape)}: the last axis must hold the reward's "
+                f"{self.n_features} features {self.names}"
+            )
+        w = self.theta_array / self.scales_array  # fold the normalizers into the weights
+        if is_torch:
             return -(features @ torch.as_tensor(w, dtype=features.dtype, device=features.device))
-        return -(np.asarray(features, dtype=np.float64) @ w)
+        return -(features @ w)
 
     def normalized_weights(self) -> dict[str, float]:
         """Weights relative to a_lon (= 1), as the paper prints them; relative to the largest weight when

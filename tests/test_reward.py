@@ -41,8 +41,9 @@ def test_call_torch_is_differentiable_and_matches_numpy():
 
 
 def test_call_rejects_wrong_width():
-    with pytest.raises(ValueError, match="columns"):
+    with pytest.raises(ValueError, match="last axis"):
         _reward()(np.zeros((2, 5)))
+    assert _reward()([1.0, 2.0, 3.0, 4.0]) < 0  # plain sequences work too
 
 
 def test_normalized_weights_a_lon_is_one_else_max():
