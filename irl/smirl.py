@@ -94,6 +94,7 @@ class _Problem:
     g_part: np.ndarray        # (M, K', F), zeros where invalid
     valid: np.ndarray         # (M, K') bool
     bias: np.ndarray          # (M, K') 0 where valid, -inf where not (added to the logits)
+    g_fm: np.ndarray          # (F, M*K') g_part feature-major
     g_bar: np.ndarray         # (F,)
     beta: float
     l1: float
@@ -102,15 +103,15 @@ class _Problem:
         """Objective L, its gradient, the feature gap and the per-demonstration log-likelihoods (M,)."""
         b = self.beta
         r_demo = -b * (self.g_demo @ theta)                                 # (M,)
-        m, k, nf = self.g_part.shape
-        g_flat = self.g_part.reshape(m * k, nf)  # 2-D matmuls: several times faster than batched 3-D ones
-        logits = (-b * (g_flat @ theta)).reshape(m, k) + self.bias          # (M, K')
+        m, k, _ = self.g_part.shape
+        # Feature-major (F, M*K') contractions: a few contiguous rows, 2-5x faster than (M, K', F) @ theta.
+        logits = (-b * np.einsum("fn,f->n", self.g_fm, theta)).reshape(m, k) + self.bias  # (M, K')
         top = logits.max(axis=1, keepdims=True)
         w = np.exp(logits - top)                                            # 0 where invalid
         z = w.sum(axis=1, keepdims=True)
         loglik = r_demo - (top[:, 0] + np.log(z[:, 0]))
         p = w / z
-        f_tilde = (p.reshape(-1) @ g_flat) / m
+        f_tilde = np.einsum("n,fn->f", p.reshape(-1), self.g_fm) / m
         diff = f_tilde - self.g_bar
         obj = float(loglik.mean() - self.l1 * theta.sum())
         grad = b * diff - self.l1
@@ -170,6 +171,7 @@ def _prepare(
         g_part = g_samp
     problem = _Problem(g_demo=g_demo, g_part=np.ascontiguousarray(g_part), valid=valid,
                        bias=np.where(valid, 0.0, -np.inf),
+                       g_fm=np.ascontiguousarray(g_part.reshape(-1, nf).T),
                        g_bar=g_demo.mean(axis=0), beta=float(config.beta), l1=float(config.l1))
     return problem, scales
 
