@@ -1,0 +1,147 @@
+"""``smirl data summary`` and ``smirl data plot``."""
+from __future__ import annotations
+
+import time
+from collections import Counter
+
+import numpy as np
+
+from roundabout_env.dataset import InteractionDataset
+from roundabout_env.errors import DataError
+
+
+def dataset_and_scenarios(args) -> tuple[InteractionDataset, list[str]]:
+    """The dataset root from --data-root / $INTERACTION_ROOT / the embedded synthetic roundabout."""
+    import os
+    root = args.data_root or os.environ.get("INTERACTION_ROOT")
+    if root is None:
+        from roundabout_env.synthetic import default_root
+        root = default_root()
+    ds = InteractionDataset(root)
+    if args.scenario:
+        ds.map_path(args.scenario)  # raises for an unknown scenario
+        return ds, [args.scenario]
+    return ds, [s for s in ds.scenarios if not s.startswith(".")]
+
+
+def summary(args) -> dict:
+    from irl.demonstrations import load_demonstrations
+    from irl.features import ID_FEATURES, NID_FEATURES, FeatureContext, feature_array
+    from roundabout_env.scenario import load_scenario
+
+    ds, names = dataset_and_scenarios(args)
+    out = {"data_root": str(ds.root), "scenarios": {}}
+    for name in names:
+        t0 = time.perf_counter()
+        sc = load_scenario(ds, name, progress=not args.quiet)
+        t_load = time.perf_counter() - t0
+        m = sc.map
+        entry = {
+            "files": len(sc.files), "tracks": sc.n_tracks,
+            "tracks_per_file": {f"{f.file.index:03d}": len(f.tracks) for f in sc.files},
+            "agent_types": dict(Counter(t.agent_type for f in sc.files for t in f.tracks)),
+            "pedestrian_files_skipped": len(ds.pedestrian_files(name)),
+            "map": {"lanelets": len(m.lanelets), "ring_lanelets": len(m.ring), "ring_length_m": m.ring_length,
+                    "ring_center": m.center.tolist(), "ring_radius_m": m.ring_radius,
+                    "entries": sorted(m.entries), "exits": sorted(m.exits), "speed_limit_mps": m.speed_limit,
+                    "merges": [g.arm for g in m.merges]},
+            "off_graph_tracks": sum(not mt.follows_graph for f in sc.files for mt in f.matches),
+            "parked_tracks": sum(mt.parked for f in sc.files for mt in f.matches),
+            "load_seconds": t_load,
+        }
+        speeds = np.concatenate([t.kin.speed for f in sc.files for t in f.tracks])
+        moving = speeds[speeds > 0.5]
+        entry["speed_percentiles_moving"] = dict(zip(("p50", "p85", "p95", "p99"),
+                                                     np.percentile(moving, [50, 85, 95, 99]).round(2).tolist()))
+        for kind, feats in (("NID", NID_FEATURES), ("ID", ID_FEATURES)):
+            t1 = time.perf_counter()
+            dset = load_demonstrations(sc, name, kind, progress=False)
+            demos = dset.demos
+            info = {"count": len(demos),
+                    "per_file": {f"{f.file.index:03d}": sum(d.file_index == f.file.index for d in demos)
+                                 for f in sc.files},
+                    "splits": dict(Counter(d.split for d in demos)),
+                    "routes": {f"{a}->{b}": n for (a, b), n in Counter(d.route for d in demos).items()}}
+            if demos:
+                frames = np.array([d.n for d in demos])
+                info["frames"] = {"min": int(frames.min()), "median": float(np.median(frames)), "max": int(frames.max())}
+                F = np.stack([feature_array(d.xy, FeatureContext.of(d), feats) for d in demos])
+                info["features_raw"] = {n: {"mean": float(F[:, k].mean()), "std": float(F[:, k].std())}
+                                        for k, n in enumerate(feats)}
+                if kind == "ID":
+                    info["ego_first"] = int(sum(d.interaction.ego_first for d in demos))
+                    info["ego_yields"] = len(demos) - info["ego_first"]
+                    info["by_merge"] = dict(Counter(d.meta["merge"] for d in demos))
+                    info["window_s"] = {"min": float(min(d.duration for d in demos)),
+                                        "median": float(np.median([d.duration for d in demos])),
+                                        "max": float(max(d.duration for d in demos))}
+            info["seconds"] = time.perf_counter() - t1
+            entry[kind] = info
+        entry["seconds"] = time.perf_counter() - t0
+        out["scenarios"][name] = entry
+        _print_summary(name, entry)
+    return out
+
+
+def _print_summary(name: str, e: dict) -> None:
+    m = e["map"]
+    print(f"{name}: {e['files']} files, {e['tracks']} tracks ({', '.join(f'{k} {v}' for k, v in e['agent_types'].items())})")
+    print(f"  map: {m['lanelets']} lanelets, ring {m['ring_lanelets']} lanelets {m['ring_length_m']:.1f} m "
+          f"(radius {m['ring_radius_m']:.1f} m), entries {' '.join(m['entries'])}, exits {' '.join(m['exits'])}, "
+          f"speed limit {m['speed_limit_mps']:.2f} m/s")
+    print(f"  map matching: {e['off_graph_tracks']} tracks leave the routing graph, {e['parked_tracks']} parked; "
+          f"moving speeds p50/p85/p95/p99 " + "/".join(str(v) for v in e["speed_percentiles_moving"].values()) + " m/s")
+    for kind in ("NID", "ID"):
+        i = e[kind]
+        line = f"  {kind}: {i['count']}"
+        if i["count"]:
+            line += f" (per file {', '.join(str(v) for v in i['per_file'].values())}); splits " + \
+                    ", ".join(f"{k} {v}" for k, v in sorted(i["splits"].items()))
+            if kind == "ID":
+                line += f"; ego yields {i['ego_yields']}, goes first {i['ego_first']}; by merge " + \
+                        ", ".join(f"{k} {v}" for k, v in i["by_merge"].items())
+            print(line)
+            print("     features (raw, mean +- std): " + ", ".join(
+                f"{n} {v['mean']:.3g} +- {v['std']:.2g}" for n, v in i["features_raw"].items()))
+        else:
+            print(line)
+    print(f"  time: {e['seconds']:.1f} s (loading and map matching {e['load_seconds']:.1f} s)")
+
+
+def plot(args) -> dict:
+    from irl.demonstrations import load_demonstrations
+    from roundabout_env.plotting import draw_map, figure
+    from roundabout_env.scenario import load_scenario
+
+    ds, names = dataset_and_scenarios(args)
+    if len(names) != 1:
+        raise DataError(ds.root, f"choose one scenario with --scenario ({', '.join(names)})")
+    sc = load_scenario(ds, names[0], progress=not args.quiet)
+    kinds = ("NID", "ID") if args.kind == "both" else (args.kind,)
+    fig, axes = figure(1, len(kinds), figsize=(7 * len(kinds), 7), squeeze=False)
+    counts = {}
+    colors = {"train": "tab:blue", "test": "tab:red", "reserve": "0.7"}
+    for ax, kind in zip(axes[0], kinds):
+        draw_map(ax, sc.map)
+        demos = load_demonstrations(sc, sc.name, kind, progress=False).demos
+        counts[kind] = len(demos)
+        if kind == "NID":
+            for split in ("reserve", "train", "test"):
+                sel = [d for d in demos if d.split == split]
+                for k, d in enumerate(sel):
+                    ax.plot(*d.xy.T, color=colors[split], lw=0.8, alpha=0.6, label=f"{split} ({len(sel)})" if k == 0 else None)
+        else:
+            shown = [d for d in demos if d.split != "reserve"][:60]
+            for k, d in enumerate(shown):
+                ax.plot(*d.xy.T, color="tab:blue", lw=1.0, alpha=0.7, label="ego (merging)" if k == 0 else None)
+                ax.plot(*d.interaction.other_xy.T, color="tab:red", lw=1.0, alpha=0.7, label="other (in the ring)" if k == 0 else None)
+            pts = np.array([g.xy for g in sc.map.merges])
+            if len(pts):
+                ax.scatter(*pts.T, s=60, marker="o", facecolor="none", edgecolor="tab:orange", lw=2, zorder=5, label="merge points")
+        ax.set_title(f"{sc.name}: {kind} ({len(demos)})")
+        ax.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    args.output.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(args.output, dpi=110)
+    print(f"wrote {args.output}")
+    return {"output": str(args.output), "scenario": sc.name, "counts": counts}

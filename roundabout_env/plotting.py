@@ -1,0 +1,38 @@
+"""Drawing maps and trajectories with matplotlib (headless: the Agg backend)."""
+from __future__ import annotations
+
+import numpy as np
+
+
+def figure(*args, **kwargs):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt.subplots(*args, **kwargs)
+
+
+def draw_map(ax, roadmap, labels: bool = True, color: str = "0.55"):
+    """Lanelet bounds, the ring shaded, arm labels at their outer ends."""
+    ring = set(roadmap.ring)
+    for lane in roadmap.lanelets.values():
+        ax.fill(*lane.polygon.T, color="#e9eef2" if lane.id not in ring else "#dde6ee", lw=0, zorder=0)
+        for b in (lane.left, lane.right):
+            ax.plot(*b.T, color=color, lw=0.6, zorder=1)
+    if labels:
+        for arms, end, tag in ((roadmap.entries, 0, "in"), (roadmap.exits, -1, "out")):
+            for name, chain in arms.items():
+                lane = roadmap.lanelets[chain[end]]
+                p = lane.centerline[end]
+                ax.annotate(f"{name} {tag}", p, fontsize=7, color="0.3", ha="center", va="center")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    return ax
+
+
+def zoom_to(ax, xy: np.ndarray, margin: float = 10.0):
+    xy = np.asarray(xy).reshape(-1, 2)
+    xy = xy[np.isfinite(xy).all(1)]
+    lo, hi = xy.min(0) - margin, xy.max(0) + margin
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
