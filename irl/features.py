@@ -1,0 +1,344 @@
+"""The reward features of the paper (section III-B), one batched implementation.
+
+Every consumer (demonstrations, sampler proposals, SMIRL, CIOC, Opt-IRL, GCL and
+the Gymnasium environment) evaluates features here, on a ``(K, N, 2)`` batch of
+position series on the 0.1 s grid. The computation is float64 torch and keeps the
+autograd graph, so CIOC and Opt-IRL can take gradients and Hessians with respect
+to positions through it.
+
+Kinematics are the project's Savitzky-Golay operators
+(:func:`roundabout_env.kinematics.savgol_operators`) applied as matrices, i.e.
+exactly :func:`roundabout_env.kinematics.kinematics`, with the division by the
+speed guarded smoothly instead of by ``max``.
+
+All features are costs (mean squares or mean proximities over the horizon):
+
+===============  ==========================================================
+``a_lon``        mean a_lon^2, a_lon = (v . a) / |v|
+``j_lon``        mean j_lon^2 over the N-1 backward differences of a_lon / dt
+``a_lat``        mean a_lat^2, a_lat = (v x a) / |v|
+``v_des``        mean (|v| - v_des)^2, v_des the map's speed limit
+``fut_dist``     mean_t exp(-min_{tau in [0, tau_p]} |dp(t) + dv(t) tau| / dist_scale)
+``fut_int_dist`` mean_t exp(-min_{tau in [0, tau_p]} |ds(t) - dspeed(t) tau| / int_dist_scale)
+===============  ==========================================================
+
+For the interaction features both vehicles keep their velocity (fut_dist) or their
+speed along their own paths (fut_int_dist) from t on; the minima have closed forms.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import TYPE_CHECKING, Callable, Iterable, Mapping, Sequence
+
+import numpy as np
+import torch
+
+from roundabout_env.kinematics import DT, savgol_operators
+
+if TYPE_CHECKING:
+    from irl.demonstrations import Demonstration
+
+NID_FEATURES: tuple[str, ...] = ("a_lon", "j_lon", "a_lat", "v_des")
+ID_FEATURES: tuple[str, ...] = NID_FEATURES + ("fut_dist", "fut_int_dist")
+
+_DTYPE = torch.float64
+# Guards that keep square roots differentiable (twice) where a length vanishes.
+_EPS_DIST = 1e-3     # m; a collision course has d = 0 exactly, where |.| has no gradient
+_EPS_LENGTH = 1e-3   # m, the dataset's position resolution; standing still gives 0-length steps
+
+
+@dataclass(frozen=True)
+class FeatureConfig:
+    """Parameters of the features; the defaults are the paper's."""
+
+    tau_predict: float = 1.0     # s, prediction horizon of the interaction features
+    dist_scale: float = 1.0      # m, fut_dist = exp(-d / dist_scale) (paper: exp(-d))
+    int_dist_scale: float = 1.0  # m, fut_int_dist = exp(-|ds| / int_dist_scale)
+    # m/s; |v| is evaluated as sqrt(|v|^2 + eps^2) so that a_lon, a_lat and the speed stay smooth
+    # at standstill (the numpy kinematics divide by max(|v|, 1e-3), the same scale)
+    speed_eps: float = 1e-3
+
+    def __post_init__(self) -> None:
+        for name in ("tau_predict", "dist_scale", "int_dist_scale", "speed_eps"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"FeatureConfig.{name} must be a positive finite number, got {value!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class FeatureContext:
+    """What the features need besides the ego positions; shared by all K trajectories of a batch."""
+
+    v_des: float                         # m/s, the map's speed limit
+    other_xy: np.ndarray | None = None   # (N, 2) the interacting vehicle's recorded positions
+    other_s: np.ndarray | None = None    # (N,) its arc length left to the conflict point
+    ego_s0: float | None = None          # m, the ego's arc length to the conflict point at frame 0
+
+    def __post_init__(self) -> None:
+        if not np.isfinite(self.v_des):
+            raise ValueError(f"FeatureContext.v_des must be finite, got {self.v_des!r}")
+        object.__setattr__(self, "v_des", float(self.v_des))
+        if self.other_xy is not None:
+            xy = np.asarray(self.other_xy, dtype=float)
+            if xy.ndim != 2 or xy.shape[1] != 2 or len(xy) < 2:
+                raise ValueError(f"FeatureContext.other_xy must have shape (N, 2), got {xy.shape}")
+            if not np.isfinite(xy).all():
+                raise ValueError("FeatureContext.other_xy contains non-finite positions")
+            object.__setattr__(self, "other_xy", xy)
+        if self.other_s is not None:
+            s = np.asarray(self.other_s, dtype=float)
+            if s.ndim != 1:
+                raise ValueError(f"FeatureContext.other_s must have shape (N,), got {s.shape}")
+            if not np.isfinite(s).all():
+                raise ValueError("FeatureContext.other_s contains non-finite values")
+            object.__setattr__(self, "other_s", s)
+        if self.other_xy is not None and self.other_s is not None and len(self.other_xy) != len(self.other_s):
+            raise ValueError(f"FeatureContext.other_xy has {len(self.other_xy)} frames but other_s has "
+                             f"{len(self.other_s)}")
+        if self.ego_s0 is not None:
+            if not np.isfinite(self.ego_s0):
+                raise ValueError(f"FeatureContext.ego_s0 must be finite, got {self.ego_s0!r}")
+            object.__setattr__(self, "ego_s0", float(self.ego_s0))
+
+    @classmethod
+    def of(cls, demo: "Demonstration") -> "FeatureContext":
+        """The context of a demonstration: its speed limit and, for an ID pair, the other vehicle."""
+        inter = demo.interaction
+        if inter is None:
+            return cls(v_des=demo.v_des)
+        return cls(v_des=demo.v_des, other_xy=inter.other_xy, other_s=inter.other_s, ego_s0=inter.ego_s0)
+
+
+@dataclass(frozen=True, eq=False)
+class BatchKinematics:
+    """Savitzky-Golay kinematics of a (K, N, 2) batch as torch tensors (graph kept)."""
+
+    xy: torch.Tensor      # (K, N, 2) the positions given (not smoothed)
+    vel: torch.Tensor     # (K, N, 2)
+    acc: torch.Tensor     # (K, N, 2)
+    speed: torch.Tensor   # (K, N) sqrt(|v|^2 + eps^2)
+    a_lon: torch.Tensor   # (K, N)
+    a_lat: torch.Tensor   # (K, N)
+    j_lon: torch.Tensor   # (K, N-1)
+
+
+@lru_cache(maxsize=512)
+def _torch_operators(n: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """(S1, S2) of savgol_operators(n) as float64 tensors, cached like the numpy ones."""
+    _, s1, s2 = savgol_operators(n)
+    return torch.as_tensor(np.array(s1), dtype=_DTYPE), torch.as_tensor(np.array(s2), dtype=_DTYPE)
+
+
+def _as_batch(xy: np.ndarray | torch.Tensor) -> tuple[torch.Tensor, bool]:
+    """(K, N, 2) float64 tensor and whether the input was a single (N, 2) series."""
+    # numpy input is copied: torch cannot wrap read-only arrays, and the caller's array stays untouched
+    t = xy.to(_DTYPE) if isinstance(xy, torch.Tensor) else torch.as_tensor(np.array(xy, dtype=float))
+    if t.ndim == 2:
+        t, single = t.unsqueeze(0), True
+    else:
+        single = False
+    if t.ndim != 3 or t.shape[-1] != 2:
+        raise ValueError(f"positions must have shape (K, N, 2) or (N, 2), got {tuple(t.shape)}")
+    if t.shape[1] < 2:
+        raise ValueError(f"need at least 2 positions per trajectory, got N = {t.shape[1]}")
+    return t, single
+
+
+def batch_kinematics(xy: np.ndarray | torch.Tensor, config: FeatureConfig = FeatureConfig()) -> BatchKinematics:
+    """Kinematics of a (K, N, 2) (or (N, 2), then K = 1) batch; differentiable in ``xy``."""
+    xy, _ = _as_batch(xy)
+    s1, s2 = _torch_operators(xy.shape[1])
+    vel, acc = s1 @ xy, s2 @ xy
+    speed = _smooth_norm(vel, config.speed_eps)
+    a_lon = (vel * acc).sum(-1) / speed
+    a_lat = (vel[..., 0] * acc[..., 1] - vel[..., 1] * acc[..., 0]) / speed
+    j_lon = torch.diff(a_lon, dim=-1) / DT
+    return BatchKinematics(xy, vel, acc, speed, a_lon, a_lat, j_lon)
+
+
+def _smooth_norm(v: torch.Tensor, eps: float) -> torch.Tensor:
+    """sqrt(|v|^2 + eps^2) over the last axis: |v| away from 0, smooth at 0."""
+    return torch.sqrt((v * v).sum(-1) + eps * eps)
+
+
+# --- per-step terms: each returns (K, N), the feature is their mean over N -----------------------
+
+def _term_a_lon(kin: BatchKinematics, ctx: FeatureContext, cfg: FeatureConfig) -> torch.Tensor:
+    return kin.a_lon ** 2
+
+
+def _term_a_lat(kin: BatchKinematics, ctx: FeatureContext, cfg: FeatureConfig) -> torch.Tensor:
+    return kin.a_lat ** 2
+
+
+def _term_j_lon(kin: BatchKinematics, ctx: FeatureContext, cfg: FeatureConfig) -> torch.Tensor:
+    # N-1 jerks spread over N steps: none at step 0 (no previous a_lon), the others scaled by
+    # N/(N-1) so that the mean over N steps is the mean over the N-1 differences.
+    n = kin.a_lon.shape[-1]
+    j2 = kin.j_lon ** 2 * (n / (n - 1))
+    return torch.cat([torch.zeros_like(j2[..., :1]), j2], dim=-1)
+
+
+def _term_v_des(kin: BatchKinematics, ctx: FeatureContext, cfg: FeatureConfig) -> torch.Tensor:
+    return (kin.speed - ctx.v_des) ** 2
+
+
+def _other_kinematics(ctx: FeatureContext, n: int, cfg: FeatureConfig) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(positions (N, 2), velocity (N, 2), speed (N,)) of the other vehicle, constants of the graph."""
+    if len(ctx.other_xy) != n:
+        raise ValueError(f"FeatureContext.other_xy has {len(ctx.other_xy)} frames but the trajectories have N = {n}")
+    p = torch.as_tensor(ctx.other_xy, dtype=_DTYPE)
+    s1, _ = _torch_operators(n)
+    v = s1 @ p
+    return p, v, _smooth_norm(v, cfg.speed_eps)
+
+
+def _term_fut_dist(kin: BatchKinematics, ctx: FeatureContext, cfg: FeatureConfig) -> torch.Tensor:
+    p_o, v_o, _ = _other_kinematics(ctx, kin.xy.shape[1], cfg)
+    dp = kin.xy - p_o                     # (K, N, 2)
+    dv = kin.vel - v_o
+    # |dp + dv tau| is minimal at tau* = -dp.dv / |dv|^2, clamped to the horizon; dv = 0 gives tau* = 0.
+    dv2 = (dv * dv).sum(-1)
+    tau = torch.clamp(-(dp * dv).sum(-1) / (dv2 + 1e-12), 0.0, cfg.tau_predict)
+    d = _smooth_norm(dp + dv * tau.unsqueeze(-1), _EPS_DIST)
+    return torch.exp(-d / cfg.dist_scale)
+
+
+def _ego_remaining(kin: BatchKinematics, ego_s0: float) -> torch.Tensor:
+    """(K, N) ego arc length left to the conflict point: ego_s0 minus the distance driven since frame 0."""
+    step = torch.diff(kin.xy, dim=1)
+    seg = _smooth_norm(step, _EPS_LENGTH) - _EPS_LENGTH   # 0 for a standing vehicle, smooth there
+    driven = torch.cat([torch.zeros_like(seg[:, :1]), torch.cumsum(seg, dim=1)], dim=1)
+    return ego_s0 - driven
+
+
+def _term_fut_int_dist(kin: BatchKinematics, ctx: FeatureContext, cfg: FeatureConfig) -> torch.Tensor:
+    n = kin.xy.shape[1]
+    _, _, speed_o = _other_kinematics(ctx, n, cfg)
+    if len(ctx.other_s) != n:
+        raise ValueError(f"FeatureContext.other_s has {len(ctx.other_s)} frames but the trajectories have N = {n}")
+    s_o = torch.as_tensor(ctx.other_s, dtype=_DTYPE)
+    # g(tau) = (s_e - s_o) - (speed_e - speed_o) tau is linear: min |g| over [0, tau_p] is 0 if g changes
+    # sign on the horizon, else the smaller end value.
+    g0 = _ego_remaining(kin, ctx.ego_s0) - s_o
+    g1 = g0 - (kin.speed - speed_o) * cfg.tau_predict
+    gap = torch.where(g0 * g1 <= 0, torch.zeros_like(g0), torch.minimum(g0.abs(), g1.abs()))
+    return torch.exp(-gap / cfg.int_dist_scale)
+
+
+_TERMS: dict[str, Callable[[BatchKinematics, FeatureContext, FeatureConfig], torch.Tensor]] = {
+    "a_lon": _term_a_lon, "j_lon": _term_j_lon, "a_lat": _term_a_lat, "v_des": _term_v_des,
+    "fut_dist": _term_fut_dist, "fut_int_dist": _term_fut_int_dist,
+}
+_NEEDS: dict[str, tuple[str, ...]] = {"fut_dist": ("other_xy",), "fut_int_dist": ("other_xy", "other_s", "ego_s0")}
+
+
+def _check(names: Sequence[str], context: FeatureContext) -> tuple[str, ...]:
+    if isinstance(names, str):
+        names = (names,)
+    names = tuple(names)
+    if not names:
+        raise ValueError("no feature names given")
+    for name in names:
+        if name not in _TERMS:
+            raise ValueError(f"unknown feature {name!r}; known features: {', '.join(_TERMS)}")
+        for needed in _NEEDS.get(name, ()):
+            if getattr(context, needed) is None:
+                raise ValueError(f"feature {name!r} needs FeatureContext.{needed}, which is None "
+                                 "(an interaction feature on a demonstration without interaction?)")
+    return names
+
+
+def per_step_terms(xy: np.ndarray | torch.Tensor, context: FeatureContext, names: Sequence[str],
+                   config: FeatureConfig = FeatureConfig()) -> torch.Tensor:
+    """Per-step terms, (K, N, F) (or (N, F) for one (N, 2) series), whose mean over N is the features.
+
+    The j_lon column is 0 at step 0 and j_lon^2 * N/(N-1) after it (see ``_term_j_lon``).
+    """
+    names = _check(names, context)
+    batch, single = _as_batch(xy)
+    kin = batch_kinematics(batch, config)
+    terms = torch.stack([_TERMS[name](kin, context, config) for name in names], dim=-1)
+    return terms[0] if single else terms
+
+
+def compute_features(xy: np.ndarray | torch.Tensor, context: FeatureContext, names: Sequence[str],
+                     config: FeatureConfig = FeatureConfig()) -> torch.Tensor:
+    """Features (K, F) of a (K, N, 2) batch, or (F,) of one (N, 2) series; differentiable in ``xy``."""
+    return per_step_terms(xy, context, names, config).mean(dim=-2)
+
+
+def feature_array(xy: np.ndarray | torch.Tensor, context: FeatureContext, names: Sequence[str],
+                  config: FeatureConfig = FeatureConfig()) -> np.ndarray:
+    """:func:`compute_features` as a numpy array, without building a graph."""
+    with torch.no_grad():
+        return compute_features(xy, context, names, config).numpy().copy()
+
+
+# --- normalisation -------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Normalizer:
+    """Feature names and the scales they are divided by: the maximum on the training set (paper)."""
+
+    names: tuple[str, ...]
+    scales: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "names", tuple(str(n) for n in self.names))
+        object.__setattr__(self, "scales", tuple(float(s) for s in self.scales))
+        if len(self.names) != len(self.scales):
+            raise ValueError(f"Normalizer has {len(self.names)} names but {len(self.scales)} scales")
+        if len(set(self.names)) != len(self.names):
+            raise ValueError(f"Normalizer has repeated feature names: {self.names}")
+        bad = [n for n, s in zip(self.names, self.scales) if not (np.isfinite(s) and s > 0)]
+        if bad:
+            raise ValueError(f"Normalizer scales must be positive and finite; bad for {bad}")
+
+    @classmethod
+    def fit(cls, names: Sequence[str], features: np.ndarray | torch.Tensor | Iterable[np.ndarray],
+            min_scale: float = 1e-12) -> "Normalizer":
+        """Scales = max over all trajectories of ``features`` ((M, F), (M, K, F), or a list of (K_i, F)).
+
+        A feature whose maximum is below ``min_scale`` (never active on the training set, e.g. an
+        interaction term that is always ~0) keeps scale 1 rather than dividing by ~0.
+        """
+        names = tuple(names)
+        if isinstance(features, torch.Tensor):
+            features = features.detach().numpy()
+        if isinstance(features, np.ndarray):
+            rows = features.reshape(-1, features.shape[-1]) if features.ndim else features.reshape(0, 0)
+        else:
+            parts = [np.asarray(f.detach().numpy() if isinstance(f, torch.Tensor) else f, dtype=float)
+                     for f in features]
+            rows = np.concatenate([p.reshape(-1, p.shape[-1]) for p in parts]) if parts else np.zeros((0, len(names)))
+        if rows.shape[-1] != len(names):
+            raise ValueError(f"features have {rows.shape[-1]} columns but {len(names)} names were given")
+        if len(rows) == 0:
+            raise ValueError("cannot fit a Normalizer on an empty feature set")
+        if not np.isfinite(rows).all():
+            raise ValueError("cannot fit a Normalizer on non-finite features")
+        top = np.abs(rows).max(axis=0)
+        return cls(names, tuple(np.where(top > min_scale, top, 1.0)))
+
+    def apply(self, features: np.ndarray | torch.Tensor) -> np.ndarray | torch.Tensor:
+        """Divide the last axis (F = len(names)) by the scales; torch in, torch out (graph kept)."""
+        if features.shape[-1] != len(self.names):
+            raise ValueError(f"features have {features.shape[-1]} columns, the Normalizer has {len(self.names)}")
+        if isinstance(features, torch.Tensor):
+            return features / torch.as_tensor(self.scales, dtype=features.dtype)
+        return np.asarray(features, dtype=float) / np.asarray(self.scales)
+
+    def to_dict(self) -> dict:
+        return {"names": list(self.names), "scales": list(self.scales)}
+
+    @classmethod
+    def from_dict(cls, data: Mapping) -> "Normalizer":
+        missing = [k for k in ("names", "scales") if k not in data]
+        if missing:
+            raise ValueError(f"normalizer entry lacks {missing}; got keys {sorted(data)}")
+        return cls(tuple(data["names"]), tuple(data["scales"]))
+
+
+FeatureSpec = Normalizer  # the name DESIGN.md uses for "feature names + normalizers"
