@@ -55,8 +55,8 @@ class FeatureConfig:
     tau_predict: float = 1.0     # s, prediction horizon of the interaction features
     dist_scale: float = 1.0      # m, fut_dist = exp(-d / dist_scale) (paper: exp(-d))
     int_dist_scale: float = 1.0  # m, fut_int_dist = exp(-|ds| / int_dist_scale)
-    # m/s; |v| is evaluated as sqrt(|v|^2 + eps^2) so that a_lon, a_lat and the speed stay smooth
-    # at standstill (the numpy kinematics divide by max(|v|, 1e-3), the same scale)
+    # m/s; a_lon and a_lat divide by sqrt(|v|^2 + eps^2) and the speed is |v|^2 / sqrt(|v|^2 + eps^2),
+    # smooth at standstill (the numpy kinematics divide by max(|v|, 1e-3), the same scale)
     speed_eps: float = 1e-3
 
     def __post_init__(self) -> None:
@@ -117,7 +117,7 @@ class BatchKinematics:
     xy: torch.Tensor      # (K, N, 2) the positions given (not smoothed)
     vel: torch.Tensor     # (K, N, 2)
     acc: torch.Tensor     # (K, N, 2)
-    speed: torch.Tensor   # (K, N) sqrt(|v|^2 + eps^2)
+    speed: torch.Tensor   # (K, N) |v|^2 / sqrt(|v|^2 + eps^2): |v| while moving, smooth at standstill
     a_lon: torch.Tensor   # (K, N)
     a_lat: torch.Tensor   # (K, N)
     j_lon: torch.Tensor   # (K, N-1)
@@ -150,9 +150,11 @@ def batch_kinematics(xy: np.ndarray | torch.Tensor, config: FeatureConfig = Feat
     xy, _ = _as_batch(xy)
     s1, s2 = _torch_operators(xy.shape[1])
     vel, acc = s1 @ xy, s2 @ xy
-    speed = _smooth_norm(vel, config.speed_eps)
-    a_lon = (vel * acc).sum(-1) / speed
-    a_lat = (vel[..., 0] * acc[..., 1] - vel[..., 1] * acc[..., 0]) / speed
+    sq = (vel * vel).sum(-1)
+    root = torch.sqrt(sq + config.speed_eps ** 2)  # the guarded |v| that a_lon and a_lat divide by
+    speed = sq / root
+    a_lon = (vel * acc).sum(-1) / root
+    a_lat = (vel[..., 0] * acc[..., 1] - vel[..., 1] * acc[..., 0]) / root
     j_lon = torch.diff(a_lon, dim=-1) / DT
     return BatchKinematics(xy, vel, acc, speed, a_lon, a_lat, j_lon)
 
@@ -160,6 +162,13 @@ def batch_kinematics(xy: np.ndarray | torch.Tensor, config: FeatureConfig = Feat
 def _smooth_norm(v: torch.Tensor, eps: float) -> torch.Tensor:
     """sqrt(|v|^2 + eps^2) over the last axis: |v| away from 0, smooth at 0."""
     return torch.sqrt((v * v).sum(-1) + eps * eps)
+
+
+def _smooth_length(v: torch.Tensor, eps: float) -> torch.Tensor:
+    """|v|^2 / sqrt(|v|^2 + eps^2) over the last axis: smooth, exactly 0 at v = 0 and within
+    eps^2 / (2|v|) of |v| elsewhere (no offset, unlike sqrt(|v|^2 + eps^2))."""
+    sq = (v * v).sum(-1)
+    return sq / torch.sqrt(sq + eps * eps)
 
 
 # --- per-step terms: each returns (K, N), the feature is their mean over N -----------------------
@@ -191,7 +200,7 @@ def _other_kinematics(ctx: FeatureContext, n: int, cfg: FeatureConfig) -> tuple[
     p = torch.as_tensor(ctx.other_xy, dtype=_DTYPE)
     s1, _ = _torch_operators(n)
     v = s1 @ p
-    return p, v, _smooth_norm(v, cfg.speed_eps)
+    return p, v, _smooth_length(v, cfg.speed_eps)
 
 
 def _term_fut_dist(kin: BatchKinematics, ctx: FeatureContext, cfg: FeatureConfig) -> torch.Tensor:
@@ -208,7 +217,7 @@ def _term_fut_dist(kin: BatchKinematics, ctx: FeatureContext, cfg: FeatureConfig
 def _ego_remaining(kin: BatchKinematics, ego_s0: float) -> torch.Tensor:
     """(K, N) ego arc length left to the conflict point: ego_s0 minus the distance driven since frame 0."""
     step = torch.diff(kin.xy, dim=1)
-    seg = _smooth_norm(step, _EPS_LENGTH) - _EPS_LENGTH   # 0 for a standing vehicle, smooth there
+    seg = _smooth_length(step, _EPS_LENGTH)  # a standing vehicle adds exactly nothing
     driven = torch.cat([torch.zeros_like(seg[:, :1]), torch.cumsum(seg, dim=1)], dim=1)
     return ego_s0 - driven
 
