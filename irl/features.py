@@ -124,10 +124,10 @@ class BatchKinematics:
 
 
 @lru_cache(maxsize=512)
-def _torch_operators(n: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """(S1, S2) of savgol_operators(n) as float64 tensors, cached like the numpy ones."""
+def _torch_operators(n: int) -> torch.Tensor:
+    """[S1; S2] of savgol_operators(n) stacked as one (2n, n) float64 tensor, cached like the numpy ones."""
     _, s1, s2 = savgol_operators(n)
-    return torch.as_tensor(np.array(s1), dtype=_DTYPE), torch.as_tensor(np.array(s2), dtype=_DTYPE)
+    return torch.as_tensor(np.concatenate([s1, s2]), dtype=_DTYPE)
 
 
 def _as_batch(xy: np.ndarray | torch.Tensor) -> tuple[torch.Tensor, bool]:
@@ -148,8 +148,10 @@ def _as_batch(xy: np.ndarray | torch.Tensor) -> tuple[torch.Tensor, bool]:
 def batch_kinematics(xy: np.ndarray | torch.Tensor, config: FeatureConfig = FeatureConfig()) -> BatchKinematics:
     """Kinematics of a (K, N, 2) (or (N, 2), then K = 1) batch; differentiable in ``xy``."""
     xy, _ = _as_batch(xy)
-    s1, s2 = _torch_operators(xy.shape[1])
-    vel, acc = s1 @ xy, s2 @ xy
+    k, n, _ = xy.shape
+    # one (2n, n) @ (n, 2K) product is ~4x faster than K batched (n, n) @ (n, 2) ones
+    both = (_torch_operators(n) @ xy.transpose(0, 1).reshape(n, 2 * k)).reshape(2, n, k, 2).transpose(1, 2)
+    vel, acc = both[0], both[1]
     sq = (vel * vel).sum(-1)
     root = torch.sqrt(sq + config.speed_eps ** 2)  # the guarded |v| that a_lon and a_lat divide by
     speed = sq / root
@@ -198,8 +200,7 @@ def _other_kinematics(ctx: FeatureContext, n: int, cfg: FeatureConfig) -> tuple[
     if len(ctx.other_xy) != n:
         raise ValueError(f"FeatureContext.other_xy has {len(ctx.other_xy)} frames but the trajectories have N = {n}")
     p = torch.as_tensor(ctx.other_xy, dtype=_DTYPE)
-    s1, _ = _torch_operators(n)
-    v = s1 @ p
+    v = _torch_operators(n)[:n] @ p
     return p, v, _smooth_length(v, cfg.speed_eps)
 
 
