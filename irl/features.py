@@ -315,16 +315,12 @@ class Normalizer:
         interaction term that is always ~0) keeps scale 1 rather than dividing by ~0.
         """
         names = tuple(names)
-        if isinstance(features, torch.Tensor):
-            features = features.detach().numpy()
-        if isinstance(features, np.ndarray):
-            rows = features.reshape(-1, features.shape[-1]) if features.ndim else features.reshape(0, 0)
-        else:
-            parts = [np.asarray(f.detach().numpy() if isinstance(f, torch.Tensor) else f, dtype=float)
-                     for f in features]
-            rows = np.concatenate([p.reshape(-1, p.shape[-1]) for p in parts]) if parts else np.zeros((0, len(names)))
-        if rows.shape[-1] != len(names):
-            raise ValueError(f"features have {rows.shape[-1]} columns but {len(names)} names were given")
+        parts = [features] if isinstance(features, (np.ndarray, torch.Tensor)) else list(features)
+        parts = [np.asarray(p.detach().numpy() if isinstance(p, torch.Tensor) else p, dtype=float) for p in parts]
+        for p in parts:
+            if p.ndim < 1 or p.shape[-1] != len(names):
+                raise ValueError(f"features of shape {p.shape} do not have {len(names)} columns, one per name")
+        rows = np.concatenate([p.reshape(-1, len(names)) for p in parts]) if parts else np.zeros((0, len(names)))
         if len(rows) == 0:
             raise ValueError("cannot fit a Normalizer on an empty feature set")
         if not np.isfinite(rows).all():

@@ -100,6 +100,21 @@ def test_agrees_with_numpy_kinematics():
         np.testing.assert_allclose(f, expected, rtol=1e-5)
 
 
+def test_stop_and_wait_agrees_where_moving():
+    # decelerate at 2 m/s^2 from 6 m/s to a stop at t = 3 s, then wait (mm noise, as recorded)
+    rng = np.random.default_rng(8)
+    t = _times(60)
+    s = np.where(t < 3.0, 6.0 * t - t ** 2, 9.0)
+    xy = np.stack([s, 0.5 * s], axis=1) + rng.normal(0.0, 5e-4, (60, 2))
+    ref, kin = kinematics(xy), batch_kinematics(xy)
+    moving = ref.speed > 0.05  # below a few mm/s the guards differ (max(|v|, eps) vs sqrt(|v|^2 + eps^2))
+    assert 10 < moving.sum() < 50
+    np.testing.assert_allclose(kin.a_lon[0].numpy()[moving], ref.a_lon[moving], rtol=1e-3, atol=1e-6)
+    np.testing.assert_allclose(kin.speed[0].numpy(), ref.speed, rtol=1e-3, atol=1e-3)
+    # at standstill the direction of v is noise; the two guards still agree to a few mm/s^2
+    np.testing.assert_allclose(kin.a_lon[0].numpy(), ref.a_lon, rtol=0, atol=0.02)
+
+
 # --- interaction features -------------------------------------------------------------------------
 
 def test_fut_dist_head_on_close_and_far():
@@ -333,8 +348,10 @@ def test_normalizer_fit_apply_roundtrip():
     assert isinstance(out, torch.Tensor) and out.requires_grad
     back = Normalizer.from_dict(json.loads(json.dumps(norm.to_dict())))
     assert back == norm and FeatureSpec is Normalizer
-    with pytest.raises(ValueError, match="3 columns"):
+    with pytest.raises(ValueError, match="do not have 2 columns"):
         Normalizer.fit(("a", "b"), m)
+    with pytest.raises(ValueError, match="empty"):
+        Normalizer.fit(names, np.zeros((0, 3)))
     with pytest.raises(ValueError, match="columns"):
         norm.apply(np.zeros((2, 4)))
     with pytest.raises(ValueError, match="scales"):
