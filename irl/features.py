@@ -9,7 +9,9 @@ to positions through it.
 Kinematics are the project's Savitzky-Golay operators
 (:func:`roundabout_env.kinematics.savgol_operators`) applied as matrices, i.e.
 exactly :func:`roundabout_env.kinematics.kinematics`, with the division by the
-speed guarded smoothly instead of by ``max``.
+speed guarded smoothly instead of by ``max``. Lengths that can vanish (speed, distance,
+arc-length steps) are evaluated as |x|^2 / sqrt(|x|^2 + eps^2), which is smooth, exact at 0 and
+within eps^2 / (2|x|) of |x| elsewhere, so that Hessians exist at standstill and on collision.
 
 All features are costs (mean squares or mean proximities over the horizon):
 
@@ -161,11 +163,6 @@ def batch_kinematics(xy: np.ndarray | torch.Tensor, config: FeatureConfig = Feat
     return BatchKinematics(xy, vel, acc, speed, a_lon, a_lat, j_lon)
 
 
-def _smooth_norm(v: torch.Tensor, eps: float) -> torch.Tensor:
-    """sqrt(|v|^2 + eps^2) over the last axis: |v| away from 0, smooth at 0."""
-    return torch.sqrt((v * v).sum(-1) + eps * eps)
-
-
 def _smooth_length(v: torch.Tensor, eps: float) -> torch.Tensor:
     """|v|^2 / sqrt(|v|^2 + eps^2) over the last axis: smooth, exactly 0 at v = 0 and within
     eps^2 / (2|v|) of |v| elsewhere (no offset, unlike sqrt(|v|^2 + eps^2))."""
@@ -211,7 +208,7 @@ def _term_fut_dist(kin: BatchKinematics, ctx: FeatureContext, cfg: FeatureConfig
     # |dp + dv tau| is minimal at tau* = -dp.dv / |dv|^2, clamped to the horizon; dv = 0 gives tau* = 0.
     dv2 = (dv * dv).sum(-1)
     tau = torch.clamp(-(dp * dv).sum(-1) / (dv2 + 1e-12), 0.0, cfg.tau_predict)
-    d = _smooth_norm(dp + dv * tau.unsqueeze(-1), _EPS_DIST)
+    d = _smooth_length(dp + dv * tau.unsqueeze(-1), _EPS_DIST)
     return torch.exp(-d / cfg.dist_scale)
 
 

@@ -124,7 +124,7 @@ def test_fut_dist_head_on_close_and_far():
     # 20 m apart closing at 20 m/s: they meet within tau_p = 1 s from every t of the horizon
     near = FeatureContext(v_des=10.0, other_xy=np.stack([20.0 - 10.0 * t, 0.0 * t], axis=1))
     steps = per_step_terms(ego, near, ["fut_dist"])[:, 0].numpy()
-    assert steps.min() > 0.99
+    np.testing.assert_allclose(steps, 1.0, rtol=0, atol=1e-9)  # d = 0: the smooth length is exact there
     assert feature_array(ego, near, ["fut_dist"])[0] > 0.99
     far = FeatureContext(v_des=10.0, other_xy=np.stack([500.0 - 10.0 * t, 0.0 * t], axis=1))
     assert feature_array(ego, far, ["fut_dist"])[0] < 1e-100
@@ -132,7 +132,7 @@ def test_fut_dist_head_on_close_and_far():
     side = FeatureContext(v_des=10.0, other_xy=ego + np.array([0.0, 3.0]))
     for scale in (1.0, 25.0):
         f = feature_array(ego, side, ["fut_dist"], FeatureConfig(dist_scale=scale))[0]
-        assert f == pytest.approx(np.exp(-np.sqrt(9.0 + 1e-6) / scale), rel=1e-12)
+        assert f == pytest.approx(np.exp(-9.0 / np.sqrt(9.0 + 1e-6) / scale), rel=1e-12)
 
 
 def test_fut_dist_closed_form_matches_brute_force():
