@@ -1,0 +1,81 @@
+"""A synthetic INTERACTION-format roundabout: a Lanelet2 map and simulated traffic, generated on demand.
+
+The real dataset cannot be redistributed, so this is the embedded default data of every command
+and the data of most tests. ``make_synthetic_dataset(root)`` writes::
+
+    root/maps/SMIRL_Synthetic_Roundabout.osm
+    root/recorded_trackfiles/SMIRL_Synthetic_Roundabout/vehicle_tracks_000.csv
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+from .config import ARMS, SyntheticConfig
+from .geometry import RoundaboutGeometry
+from .map import build_map, projector, write_map
+from .routes import RouteSet
+from .traffic import Simulation, simulate, track_table, write_tracks_csv
+
+SYNTHETIC_SCENARIO = "SMIRL_Synthetic_Roundabout"
+GENERATOR_VERSION = 1          # bump when the map or traffic change, so cached datasets are rebuilt
+DEFAULT_SEED = 0
+ENV_CACHE = "SMIRL_CACHE"
+
+__all__ = ["SYNTHETIC_SCENARIO", "GENERATOR_VERSION", "SyntheticConfig", "RoundaboutGeometry", "RouteSet",
+           "Simulation", "make_synthetic_dataset", "simulate_traffic", "default_root", "cache_dir", "ARMS"]
+
+
+def simulate_traffic(seed: int = 0, duration: float = 300.0, config: SyntheticConfig | None = None) -> Simulation:
+    """The simulated traffic (with its ground truth: routes, drivers, arc lengths) without writing files."""
+    config = config or SyntheticConfig()
+    if duration <= 0:
+        raise ValueError(f"duration must be positive, got {duration!r}")
+    routes = RouteSet(RoundaboutGeometry(config), config.smoothing, config.merge_lookahead)
+    return simulate(routes, config, duration, seed)
+
+
+def make_synthetic_dataset(root: str | os.PathLike, seed: int = 0, duration: float = 300.0,
+                           config: SyntheticConfig | None = None) -> Path:
+    """Write the synthetic scenario's map and one track file under ``root``; returns ``root``.
+
+    Deterministic: the same seed, duration and config give byte-identical files.
+    """
+    config = config or SyntheticConfig()
+    root = Path(root)
+    sim = simulate_traffic(seed, duration, config)
+    write_map(root / "maps" / f"{SYNTHETIC_SCENARIO}.osm", sim.routes.geometry)
+    write_tracks_csv(root / "recorded_trackfiles" / SYNTHETIC_SCENARIO / "vehicle_tracks_000.csv", track_table(sim))
+    return root
+
+
+def cache_dir() -> Path:
+    """``$SMIRL_CACHE`` if set, else ``~/.cache/smirl-roundabout``."""
+    env = os.environ.get(ENV_CACHE)
+    return Path(env).expanduser() if env else Path.home() / ".cache" / "smirl-roundabout"
+
+
+def default_root(seed: int = DEFAULT_SEED) -> Path:
+    """The embedded default dataset root, generated on first use and reused afterwards.
+
+    Its folder name carries the generator version and the seed. It is built in a temporary
+    folder beside it and renamed into place, so concurrent first uses do not see half a dataset.
+    """
+    final = cache_dir() / f"synthetic-v{GENERATOR_VERSION}-seed{seed}"
+    if (final / "recorded_trackfiles" / SYNTHETIC_SCENARIO / "vehicle_tracks_000.csv").is_file():
+        return final
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}-", dir=final.parent))
+    try:
+        make_synthetic_dataset(tmp, seed=seed)
+        try:
+            os.rename(tmp, final)
+        except OSError:
+            if not final.is_dir():     # another process won the race only if it left a dataset
+                raise
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return final
