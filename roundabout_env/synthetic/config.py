@@ -21,22 +21,28 @@ class SyntheticConfig:
     arm_offset: float = 3.0            # arm axis -> lane centreline (leaves a 2 m splitter island)
     entry_radius: float = 15.0         # fillet joining an arm lane tangentially to the ring
     arm_length: float = 55.0           # length of each entry / exit chain along its centreline
+    yield_overlap: float = 0.0         # the yield line is where the entry lane overlaps the ring lane by this much
     point_spacing: float = 1.5         # boundary point spacing on curves
     # --- traffic ---
     dt: float = 0.1
-    arrival_rates: tuple[float, float, float, float] = (0.13, 0.07, 0.13, 0.07)  # veh/s at E, N, W, S
-    straight_share: float = 0.5        # probability of the opposite exit; the other two share the rest
+    arrival_rates: tuple[float, float, float, float] = (0.14, 0.1, 0.14, 0.1)  # veh/s at E, N, W, S
+    # per arm (E, N, W, S): weights of the (first = right, straight, left) exits. W<->E is mostly straight
+    # (the NID drives); N and S mostly turn right so that they rarely cut across the W<->E stream
+    turn_shares: tuple[tuple[float, float, float], ...] = ((0.2, 0.7, 0.1), (0.55, 0.3, 0.15),
+                                                           (0.2, 0.7, 0.1), (0.55, 0.3, 0.15))
     desired_speed: tuple[float, float] = (8.0, 11.0)
     max_accel: tuple[float, float] = (1.2, 2.0)
     comfort_decel: tuple[float, float] = (1.5, 2.5)
     max_decel: float = 6.0             # hard limit of any braking
-    time_headway: tuple[float, float] = (1.0, 1.6)
-    min_gap: tuple[float, float] = (1.5, 2.5)
+    time_headway: tuple[float, float] = (0.5, 1.2)
+    min_gap: tuple[float, float] = (1.0, 2.0)
     lateral_accel: tuple[float, float] = (2.0, 3.0)
     critical_gap: tuple[float, float] = (2.0, 4.0)   # seconds: ring vehicle's time to the merge point
     length: tuple[float, float] = (4.0, 5.0)
     width: tuple[float, float] = (1.7, 2.0)
     smoothing: float = 2.5             # metres: Gaussian smoothing of the route centreline (curvature continuity)
+    anticipation: float = 1.0          # s: at a merge, followers count on the room a faster leader will leave
+    yield_decel: float = 1.5           # a ring vehicle may have to brake this many comfortable decelerations
     merge_lookahead: float = 60.0      # metres before a merge point at which vehicles see each other
 
     def __post_init__(self):
@@ -48,8 +54,12 @@ class SyntheticConfig:
             "arm_length": self.arm_length > 20.0,
             "point_spacing": self.point_spacing > 0,
             "dt": self.dt > 0,
+            "yield_overlap": 0 <= self.yield_overlap < self.lane_width / 2,
+            "yield_decel": self.yield_decel > 0,
+            "anticipation": self.anticipation >= 0,
             "arrival_rates": len(self.arrival_rates) == 4 and min(self.arrival_rates) >= 0,
-            "straight_share": 0.0 <= self.straight_share <= 1.0,
+            "turn_shares": len(self.turn_shares) == 4 and all(len(w) == 3 and min(w) >= 0 and sum(w) > 0
+                                                               for w in self.turn_shares),
             "smoothing": self.smoothing >= 0,
         }
         for name in ("desired_speed", "max_accel", "comfort_decel", "time_headway", "min_gap",

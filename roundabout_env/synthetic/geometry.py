@@ -108,7 +108,7 @@ class RoundaboutGeometry:
         alpha = float(np.arctan2(fc[1], fc[0]))        # ring angle of the tangent point from the arm axis
         theta_t = float(np.arctan2(-fc[1], -fc[0]))    # fillet angle of the tangent point
         # yield line: where the entry's left bound crosses the ring's outer bound (the lanes start to overlap)
-        f = lambda th: np.hypot(*(fc + (re + hw) * np.array([np.cos(th), np.sin(th)]))) - (R + hw)
+        f = lambda th: np.hypot(*(fc + (re + hw) * np.array([np.cos(th), np.sin(th)]))) - (R + hw - cfg.yield_overlap)
         theta_y = float(brentq(f, theta_t + 1e-9, -np.pi / 2))
         return dict(xc=xc, fc=fc, alpha=alpha, theta_t=theta_t, theta_y=theta_y)
 

@@ -41,7 +41,7 @@ def sample_drivers(routes: RouteSet, config: SyntheticConfig, duration: float, r
         t = np.cumsum(rng.exponential(1.0 / rate, n))
         t = t[t < duration]
         exits = [ARMS[(k + d) % 4] for d in (1, 2, 3)]        # right, straight, left; never a U-turn
-        p = np.array([(1 - config.straight_share) / 2, config.straight_share, (1 - config.straight_share) / 2])
+        p = np.asarray(config.turn_shares[k], float) / np.sum(config.turn_shares[k])
         choice = rng.choice(3, size=len(t), p=p)
         arrival.append(t)
         route.append([routes.index(arm, exits[c]) for c in choice])
@@ -63,6 +63,7 @@ class Simulation:
     routes: RouteSet
     first_frame: np.ndarray        # (V,) frame id of the first sample (-1: never entered)
     s: list[np.ndarray]            # per vehicle, arc length along its route per frame
+    finished: np.ndarray           # (V,) left the map at its exit before the recording ended
     dt: float
 
     def positions(self, v: int) -> np.ndarray:
@@ -121,7 +122,7 @@ def simulate(routes: RouteSet, config: SyntheticConfig, duration: float, seed: i
                 v_in = min(v_in, v[j] + 1.0)
                 if gap < max(d.s0[i] + d.T[i] * v_in, 1.5 * v_in):
                     continue
-            state[i], s[i], v[i], first_frame[i] = 1, s_start, v_in, step + 1
+            state[i], s[i], v[i], first_frame[i] = 1, s_start, v_in, step + 1   # sampled after this step, at t = (step + 1) dt
         act = np.flatnonzero(state == 1)
         if not len(act):
             continue
@@ -136,6 +137,8 @@ def simulate(routes: RouteSet, config: SyntheticConfig, duration: float, seed: i
         ok = ~np.isnan(o) & (proj > sa[:, None]) & ~np.eye(len(act), dtype=bool)
         ok &= ~m | (com[:, None] & com[None, :])     # uncommitted entrants are kept apart by their yield line
         gap = np.where(ok, proj - sa[:, None] - (La[:, None] + La[None, :]) / 2, np.inf)
+        # at a merge, a driver behind a faster vehicle anticipates the room it is about to leave
+        gap = gap + np.where(m, config.anticipation * np.maximum(va[None, :] - va[:, None], 0.0), 0.0)
         lead = np.argmin(gap, axis=1)
         g = gap[np.arange(len(act)), lead]
         vl = np.where(np.isfinite(g), va[lead], va)
@@ -147,18 +150,26 @@ def simulate(routes: RouteSet, config: SyntheticConfig, duration: float, seed: i
             dk = mo - sa[None, :]                                      # ring vehicles' distance to the merge
             di = (merge_s[i] - sa[ent])[:, None]
             conf = ~np.isnan(mo) & com[None, :] & (dk > -La[None, :]) & (dk < config.merge_lookahead)
-            Li = La[ent][:, None]
-            # ahead in merge order: the entrant must be able to follow it
-            ok_ahead = (di - dk - (Li + La[None, :]) / 2) >= d.s0[i][:, None]
-            # behind: far enough in time, and able to follow the entrant without hard braking
-            tk = dk / np.maximum(va[None, :], 0.5)
-            gk = dk - di - (Li + La[None, :]) / 2
-            vi = va[ent][:, None]
+            Li, Lk = La[ent][:, None], La[None, :]
+            vi, vk = va[ent][:, None], va[None, :]
+            # the entrant's time to the merge point if it goes now: accelerate to the speed allowed there
+            a_i = d.a[i][:, None]
+            v_cap = vlim[i, np.minimum((merge_s[i] / DS).astype(int), routes.n_grid - 1)][:, None]
+            t1 = np.maximum(v_cap - vi, 0) / a_i
+            d1 = (vi + np.maximum(v_cap, vi)) / 2 * t1
+            t_i = np.where(d1 >= di, (-vi + np.sqrt(vi ** 2 + 2 * a_i * np.maximum(di, 0))) / a_i,
+                           t1 + (di - d1) / np.maximum(v_cap, 0.5))
+            t_k = np.maximum(dk, 0) / np.maximum(vk, 0.5)
+            # ring vehicle first: ahead in merge order (IDM then keeps the entrant behind it)
+            ok_ahead = di - dk - (Li + Lk) / 2 + config.anticipation * np.maximum(vk - vi, 0) > 0
+            # entrant first: the ring vehicle is more than the critical gap away and can let the entrant in
+            # braking no harder than ``yield_decel`` times its comfortable deceleration
+            gk = dk - di - (Li + Lk) / 2
             ak, bk = d.a[act][None, :], d.b[act][None, :]
-            s_star = d.s0[act][None, :] + (va * d.T[act])[None, :] \
-                + np.maximum(va[None, :] * (va[None, :] - vi) / (2 * np.sqrt(ak * bk)), 0)
-            ok_behind = (tk >= d.t_crit[i][:, None]) & (gk > 0) & (ak * (s_star / np.maximum(gk, 1e-3)) ** 2 <= bk)
-            accept = np.all(~conf | np.where(dk <= di, ok_ahead, ok_behind), axis=1)
+            s_star = d.s0[act][None, :] + vk * d.T[act][None, :] + np.maximum(vk * (vk - vi), 0) / (2 * np.sqrt(ak * bk))
+            ok_behind = (gk > 0) & (t_k >= d.t_crit[i][:, None]) \
+                & (ak * (s_star / np.maximum(gk, 1e-3)) ** 2 <= config.yield_decel * bk)
+            accept = np.all(~conf | ok_ahead | ok_behind, axis=1)
             front = sa[ent] + La[ent] / 2
             to_line = yield_s[i] - front
             stop = ~accept
@@ -176,13 +187,13 @@ def simulate(routes: RouteSet, config: SyntheticConfig, duration: float, seed: i
         v_new = np.maximum(va + acc * dt, 0.0)
         s[act] = sa + 0.5 * (va + v_new) * dt
         v[act] = v_new
-        for k, vid in enumerate(act):
-            hist[vid].append(s[vid])
         committed[act[s[act] + La / 2 >= yield_s[act]]] = True
-        gone = act[s[act] >= s_end[act]]
-        state[gone] = 2
+        gone = s[act] > s_end[act]             # left the map during this step: no sample
+        state[act[gone]] = 2
+        for vid in act[~gone]:
+            hist[vid].append(s[vid])
     # vehicles still on the map at the end keep their partial tracks
-    return Simulation(d, routes, first_frame, [np.minimum(np.asarray(h), s_end[k]) for k, h in enumerate(hist)], dt)
+    return Simulation(d, routes, first_frame, [np.asarray(h) for h in hist], state == 2, dt)
 
 
 def track_table(sim: Simulation) -> np.ndarray:

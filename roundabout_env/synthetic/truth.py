@@ -1,0 +1,75 @@
+"""Ground-truth counts of the demonstrations the project extracts, from the generator's own routes.
+
+They use the same rules as the extraction (NID: W<->E drives that never drop below a speed;
+ID: an entrant and a ring vehicle near a merge point together, arriving close in time), so
+tests can check that a recording holds enough of each without map matching.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import ARMS
+from .traffic import Simulation
+
+
+@dataclass(frozen=True)
+class InteractionPair:
+    merge_arm: str
+    ego: int              # vehicle index (entering at merge_arm)
+    other: int            # vehicle index (in the ring)
+    ego_arrival: float    # s, time at the merge point
+    other_arrival: float
+    window: float         # s both within (0, max_distance] of the merge point
+
+
+def nid_vehicles(sim: Simulation, min_speed: float = 4.5) -> list[int]:
+    """W->E and E->W vehicles driven end to end whose speed never drops below ``min_speed``."""
+    out = []
+    for v, r in enumerate(sim.drivers.route):
+        route = sim.routes.routes[r]
+        if {route.entry, route.exit} != {"W", "E"} or sim.first_frame[v] < 0:
+            continue
+        if not sim.finished[v] or len(sim.s[v]) < 2:     # still on the map when the recording ends
+            continue
+        speed = np.diff(sim.s[v]) / sim.dt
+        if speed.min() >= min_speed:
+            out.append(v)
+    return out
+
+
+def _arrival(t: np.ndarray, dist: np.ndarray) -> float:
+    k = np.flatnonzero(dist <= 0)
+    return float(t[k[0]]) if len(k) else np.nan
+
+
+def interaction_pairs(sim: Simulation, max_distance: float = 20.0, min_window: float = 2.0,
+                      max_arrival_gap: float = 2.0) -> list[InteractionPair]:
+    """Entrant / ring-vehicle pairs at each merge point that satisfy the ID rules."""
+    R = sim.routes.routes
+    pairs = []
+    for arm in ARMS:
+        merge = f"{arm}_ring_merge"
+        ego, ring = [], []
+        for v, r in enumerate(sim.drivers.route):
+            names = R[r].lanelets
+            if merge not in names or sim.first_frame[v] < 0:
+                continue
+            k = names.index(merge)
+            t = (sim.first_frame[v] + np.arange(len(sim.s[v]))) * sim.dt
+            dist = R[r].starts[k] - sim.s[v]
+            (ego if names[k - 1] == f"{arm}_entry_3" else ring).append((v, t, dist))
+        for e, te, de in ego:
+            for o, to, do in ring:
+                lo, hi = max(te[0], to[0]), min(te[-1], to[-1])
+                if hi - lo < min_window:
+                    continue
+                fe = np.round((np.arange(lo, hi + 1e-9, sim.dt) - te[0]) / sim.dt).astype(int)
+                fo = np.round((np.arange(lo, hi + 1e-9, sim.dt) - to[0]) / sim.dt).astype(int)
+                both = (de[fe] > 0) & (de[fe] <= max_distance) & (do[fo] > 0) & (do[fo] <= max_distance)
+                window = both.sum() * sim.dt
+                ae, ao = _arrival(te, de), _arrival(to, do)
+                if window >= min_window - 1e-9 and abs(ae - ao) <= max_arrival_gap:
+                    pairs.append(InteractionPair(arm, e, o, ae, ao, window))
+    return pairs
