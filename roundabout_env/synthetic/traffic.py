@@ -11,6 +11,7 @@ import numpy as np
 from .config import ARMS, SyntheticConfig
 from .routes import DS, RouteSet
 
+MOVING_SPEED = 0.1   # m/s: below it the heading is held (mm rounding makes it noise)
 CSV_HEADER = "track_id,frame_id,timestamp_ms,agent_type,x,y,vx,vy,psi_rad,length,width"
 
 
@@ -216,7 +217,7 @@ def track_table(sim: Simulation) -> np.ndarray:
         route = sim.routes.routes[sim.drivers.route[vid]]
         psi0 = np.interp(sim.s[vid][0], np.arange(len(route.heading)) * DS, np.unwrap(route.heading))
         psi = np.arctan2(vel[:, 1], vel[:, 0])
-        moving = speed > 0.05
+        moving = speed > MOVING_SPEED
         # hold the last moving heading (the path's heading before the first move)
         last = np.maximum.accumulate(np.where(moving, np.arange(len(psi)), -1))
         psi = np.where(last >= 0, psi[np.maximum(last, 0)], np.arctan2(np.sin(psi0), np.cos(psi0)))
