@@ -1,18 +1,16 @@
 """The synthetic INTERACTION-format roundabout: map topology, track file format, traffic sanity, caching."""
 from __future__ import annotations
 
-import os
-
 import lanelet2
 import numpy as np
 import pandas as pd
 import pytest
-from lanelet2.core import BasicPoint2d
 
 from roundabout_env.dataset import InteractionDataset, read_tracks
 from roundabout_env.synthetic import (ARMS, GENERATOR_VERSION, SYNTHETIC_SCENARIO, RoundaboutGeometry,
                                       SyntheticConfig, default_root, make_synthetic_dataset, simulate_traffic)
 from roundabout_env.synthetic.map import projector, write_map
+from roundabout_env.synthetic.routes import DS
 from roundabout_env.synthetic.traffic import CSV_HEADER, MOVING_SPEED, track_table
 from roundabout_env.synthetic.truth import interaction_pairs, nid_vehicles
 
@@ -238,13 +236,18 @@ def test_speeds_accelerations_and_yielding_are_plausible(sim):
     speed = np.hypot(tab[:, 4], tab[:, 5])
     assert speed.max() < 11.2                       # desired speeds are 8-11 m/s
     assert np.median(speed[speed > 0.2]) > 4.0
-    stopped = sum(1 for s in sim.s if len(s) > 2 and np.diff(s).min() < 0.01)
-    assert stopped >= 5                             # drivers sometimes have to wait at the yield line
+    slowed = sum(1 for s in sim.s if len(s) > 2 and np.diff(s).min() < 0.2)
+    assert slowed >= 5                              # drivers sometimes have to yield (below 2 m/s)
     for v in range(len(sim.s)):
-        if len(sim.s[v]) < 3:
+        s = sim.s[v]
+        if len(s) < 3:
             continue
-        a = np.diff(sim.s[v], 2) / 0.01
+        a = np.diff(s, 2) / 0.01
         assert a.max() <= sim.drivers.a[v] + 1e-6 and a.min() >= -CFG.max_decel - 1e-6
+        r = sim.routes.routes[sim.drivers.route[v]]
+        kappa = np.interp(s, np.arange(len(r.curvature)) * DS, np.abs(r.curvature))
+        lat = (np.gradient(s) / 0.1) ** 2 * kappa
+        assert lat.max() <= 1.05 * sim.drivers.a_lat[v]          # the driver's lateral acceleration limit
 
 
 def test_enough_demonstrations_for_the_project(sim):

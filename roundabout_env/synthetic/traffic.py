@@ -184,6 +184,9 @@ def simulate(routes: RouteSet, config: SyntheticConfig, duration: float, seed: i
         look = np.minimum(((sa + 0.3 * va) / DS).astype(int), routes.n_grid - 1)
         v0 = vlim[act, look]
         acc = _idm(va, v0, d.a[act], d.b[act], d.T[act], d.s0[act], g, vl)
+        # the curve speed is a hard limit (IDM only tends to its desired speed): never exceed it next step
+        nxt = np.minimum(((sa + va * dt) / DS).astype(int), routes.n_grid - 1)
+        acc = np.minimum(acc, (vlim[act, nxt] - va) / dt)
         acc = np.clip(acc, -config.max_decel, d.a[act])
         v_new = np.maximum(va + acc * dt, 0.0)
         s[act] = sa + 0.5 * (va + v_new) * dt
