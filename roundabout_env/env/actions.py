@@ -1,0 +1,114 @@
+"""Ego action types: highway-env's ContinuousAction, and Discrete(K) choices among proposed trajectories."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Protocol
+
+import numpy as np
+from gymnasium import spaces
+from highway_env.envs.common.action import ActionType, ContinuousAction
+
+
+@dataclass(frozen=True)
+class ProposalRequest:
+    """What a proposer gets every decision period: the ego's state and the scene it plans in."""
+
+    frame: int                 # simulation frame of the episode (index into the demonstration's frames)
+    xy: np.ndarray             # (2,) ego position
+    heading: float
+    speed: float
+    k: int                     # number of proposals wanted
+    horizon: int               # frames each proposal must cover
+    demonstration: object      # the episode's Demonstration (route, reference, v_des, agents, interaction)
+    rng: np.random.Generator
+
+
+class Proposer(Protocol):
+    def __call__(self, request: ProposalRequest) -> np.ndarray:
+        """(K, horizon, 2) positions of the ego at the next ``horizon`` frames, one row per proposal."""
+
+
+def sampler_proposer(request: ProposalRequest) -> np.ndarray:
+    """The SMIRL sampler as a proposer (irl is imported lazily: roundabout_env does not depend on it)."""
+    try:
+        from irl.sampler import propose  # type: ignore[attr-defined]
+    except ImportError as e:
+        raise RuntimeError(
+            "action.type='proposal' needs a proposer: irl.sampler.propose is not available "
+            f"({e}); pass proposer=<callable(ProposalRequest) -> (K, H, 2)> to gymnasium.make") from None
+    return propose(request)
+
+
+class ProposalAction(ActionType):
+    """Discrete(K): every ``decision_period`` policy steps the proposer offers K trajectories from the current
+    state and the ego tracks the chosen one (an index outside the offered ones is an error); between
+    decisions the action is ignored and the ego keeps tracking its last choice."""
+
+    def __init__(self, env, n_proposals: int, decision_period: int, proposal_horizon: int,
+                 proposer: Callable[[ProposalRequest], np.ndarray] | None = None, **kwargs):
+        super().__init__(env)
+        self.k = n_proposals
+        self.decision_period = decision_period
+        self.horizon = proposal_horizon
+        self.proposer = proposer or sampler_proposer
+        self.proposals: np.ndarray | None = None   # (K, H, 2) offered at the last decision
+        self.decisions = 0
+        self._policy_steps = 0
+
+    def space(self) -> spaces.Discrete:
+        return spaces.Discrete(self.k)
+
+    @property
+    def vehicle_class(self):
+        from .vehicles import EgoVehicle
+        return EgoVehicle
+
+    def reset(self) -> None:
+        self.proposals = None
+        self._policy_steps = 0
+
+    def propose(self) -> np.ndarray:
+        env = self.env
+        ego = self.controlled_vehicle
+        horizon = self.horizon * env.frames_per_action
+        req = ProposalRequest(frame=env.frame, xy=ego.position.copy(), heading=float(ego.heading),
+                              speed=float(ego.speed), k=self.k, horizon=horizon,
+                              demonstration=env.demonstration, rng=env.proposal_rng)
+        out = np.asarray(self.proposer(req), float)
+        if out.ndim != 3 or out.shape[0] != self.k or out.shape[2] != 2 or out.shape[1] < 2:
+            raise ValueError(f"proposer returned an array of shape {out.shape}, expected ({self.k}, H >= 2, 2)")
+        self.proposals = out
+        return out
+
+    def act(self, action) -> None:
+        if self._policy_steps % self.decision_period == 0:
+            a = int(np.asarray(action).reshape(-1)[0])
+            if not 0 <= a < self.k:
+                raise ValueError(f"proposal action {a} outside Discrete({self.k})")
+            self.propose()
+            self.controlled_vehicle.track(self.proposals[a])
+            self.decisions += 1
+        self._policy_steps += 1
+
+
+class EgoContinuousAction(ContinuousAction):
+    """highway-env's ContinuousAction [acceleration, steering] in [-1, 1]^2, on the env's ego vehicle."""
+
+    @property
+    def vehicle_class(self):
+        from .vehicles import EgoVehicle
+        return EgoVehicle
+
+    def to_normalized(self, physical: dict) -> np.ndarray:
+        """The [-1, 1] action giving a physical {acceleration, steering} command (inverse of get_action)."""
+        a0, a1 = self.acceleration_range
+        s0, s1 = self.steering_range
+        return np.array([2 * (physical["acceleration"] - a0) / (a1 - a0) - 1,
+                         2 * (physical["steering"] - s0) / (s1 - s0) - 1], dtype=np.float32)
+
+
+def make_action(env, cfg, proposer=None) -> ActionType:
+    if cfg.type == "continuous":
+        return EgoContinuousAction(env, acceleration_range=tuple(cfg.acceleration_range),
+                                   steering_range=tuple(cfg.steering_range))
+    return ProposalAction(env, cfg.n_proposals, cfg.decision_period, cfg.proposal_horizon, proposer)

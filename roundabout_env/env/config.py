@@ -1,0 +1,253 @@
+"""Typed configuration of SMIRLRoundabout-v0, merged recursively from plain dictionaries.
+
+highway-env's ``configure()`` does a shallow ``dict.update``, so overriding one
+key of a nested dict silently drops the nested defaults; here a nested dict
+updates only the keys it names, and an unknown key or a bad value raises a
+:class:`ConfigError` naming it.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+
+class ConfigError(ValueError):
+    """A bad ``config=`` value for SMIRLRoundabout-v0: names the key path and what is wrong."""
+
+
+AGENT_MODES = ("log", "idm", "log_then_idm")
+KINEMATIC_FEATURES = ("presence", "x", "y", "vx", "vy", "heading", "cos_h", "sin_h", "length", "width")
+
+
+@dataclass(frozen=True)
+class AgentsConfig:
+    """How the recorded agents other than the ego move (per agent, in the spirit of Waymax's sim agents)."""
+
+    mode: Literal["log", "idm", "log_then_idm"] = "log"
+    # log_then_idm: replay until the ego comes this close [m], then IDM along the recorded route
+    handover_distance: float = 15.0
+    # per-track overrides {track_id: mode}, e.g. the interacting vehicle of an ID pair
+    modes: dict = field(default_factory=dict)
+    idm_time_headway: float = 1.5      # s
+    idm_min_gap: float = 2.0           # m, bumper to bumper
+    idm_comfort_acc: float = 1.5       # m/s^2
+    idm_comfort_dec: float = 3.0       # m/s^2
+    idm_delta: float = 4.0
+    idm_look_ahead: float = 40.0       # m along the route within which leaders are searched
+    idm_lateral_margin: float = 1.0    # m added to half widths when deciding a vehicle is on the route
+
+    def __post_init__(self):
+        _validate(self)
+
+
+@dataclass(frozen=True)
+class ObservationConfig:
+    """``Kinematics`` is a vectorised version of highway-env's KinematicObservation; other highway-env
+    observation types are built by its own factory with ``options``."""
+
+    type: str = "Kinematics"
+    vehicles_count: int = 8            # rows: the ego and its nearest agents
+    features: tuple = ("presence", "x", "y", "vx", "vy", "cos_h", "sin_h")
+    absolute: bool = False             # False: other agents' x, y, vx, vy relative to the ego
+    normalize: bool = True
+    clip: bool = True
+    perception_distance: float = 50.0  # m
+    see_behind: bool = True
+    # [min, max] ranges mapped to [-1, 1] when normalising; the defaults fit a 50 m perception radius
+    features_range: dict = field(default_factory=lambda: {
+        "x": [-50.0, 50.0], "y": [-50.0, 50.0], "vx": [-20.0, 20.0], "vy": [-20.0, 20.0]})
+    options: dict = field(default_factory=dict)  # extra arguments for other highway-env observation types
+
+    def __post_init__(self):
+        _validate(self)
+
+
+@dataclass(frozen=True)
+class ActionConfig:
+    type: Literal["continuous", "proposal"] = "continuous"
+    acceleration_range: tuple = (-5.0, 5.0)          # m/s^2, [-1, 1] maps onto it
+    steering_range: tuple = (-math.pi / 4, math.pi / 4)  # rad
+    n_proposals: int = 16              # K of the proposal action space
+    decision_period: int = 10          # policy steps between two proposal decisions (1 s)
+    proposal_horizon: int = 30         # steps of each proposal the ego tracks
+
+    def __post_init__(self):
+        _validate(self)
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """The default hand-written reward: sum of weight * term, terms reported in ``info["rewards"]``."""
+
+    progress: float = 1.0     # per metre of the route, divided by the route length (1 for a whole route)
+    collision: float = -1.0
+    offroad: float = -1.0
+    # feature names reported per step in info["features"] (irl.features); () to skip them
+    features: tuple = ("v_des", "a_lon", "a_lat", "j_lon")
+
+    def __post_init__(self):
+        _validate(self)
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    screen_width: int = 600
+    screen_height: int = 600
+    scaling: float = 4.0        # px / m
+    centering_position: tuple = (0.5, 0.5)
+    show_trajectories: bool = False
+
+    def __post_init__(self):
+        _validate(self)
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """SMIRLRoundabout-v0 configuration; the defaults run the embedded synthetic roundabout."""
+
+    data_root: str | None = None              # an INTERACTION root; None: the synthetic roundabout
+    scenario: str = "DR_USA_Roundabout_FT"    # used with data_root
+    episodes: Literal["NID", "ID"] = "NID"
+    split: Literal["train", "test", "reserve", "all"] = "train"
+    order: Literal["sequential", "random"] = "sequential"
+    horizon: int | None = None                # policy steps; None: the demonstration's length
+    simulation_frequency: int = 10            # Hz; the log is replayed one frame per simulation step
+    policy_frequency: int = 10                # Hz
+    terminate_on_collision: bool = True
+    terminate_on_offroad: bool = True
+    offroad_margin: float = 0.5               # m the ego's centre may leave the drivable area
+    goal_tolerance: float = 2.0               # m before the route's end that counts as reaching it
+    agents: AgentsConfig = field(default_factory=AgentsConfig)
+    observation: ObservationConfig = field(default_factory=ObservationConfig)
+    action: ActionConfig = field(default_factory=ActionConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    render: RenderConfig = field(default_factory=RenderConfig)
+
+    def __post_init__(self):
+        _validate(self)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def merge_config(base: Any, overrides: dict | None, path: str = "config") -> Any:
+    """``base`` (a config dataclass) with ``overrides`` applied recursively; validated."""
+    if overrides is None:
+        return base
+    if dataclasses.is_dataclass(overrides):
+        overrides = dataclasses.asdict(overrides)
+    if not isinstance(overrides, dict):
+        raise ConfigError(f"{path}: expected a dict, got {type(overrides).__name__}")
+    fields = {f.name: f for f in dataclasses.fields(base)}
+    hints = typing.get_type_hints(type(base))
+    changes = {}
+    for key, value in overrides.items():
+        if key not in fields:
+            raise ConfigError(f"{path}: unknown key {key!r}; known keys: {', '.join(fields)}")
+        current = getattr(base, key)
+        where = f"{path}.{key}"
+        if dataclasses.is_dataclass(current):
+            changes[key] = merge_config(current, value, where)
+        elif isinstance(current, dict) and isinstance(value, dict):
+            changes[key] = {**current, **value}
+        else:
+            changes[key] = _coerce(value, hints[key], where)
+    try:
+        return dataclasses.replace(base, **changes)
+    except ConfigError as e:
+        raise ConfigError(f"{path}: {e}") from None
+
+
+def _coerce(value: Any, hint: Any, where: str) -> Any:
+    """Check ``value`` against a field's type hint (lists become tuples for tuple fields)."""
+    origin = typing.get_origin(hint)
+    if origin is Literal:
+        if value not in typing.get_args(hint):
+            raise ConfigError(f"{where}: {value!r} is not one of {', '.join(map(repr, typing.get_args(hint)))}")
+        return value
+    if origin in (typing.Union, types.UnionType):
+        args = typing.get_args(hint)
+        if value is None and type(None) in args:
+            return None
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return _coerce(value, a, where)
+            except ConfigError:
+                pass
+        raise ConfigError(f"{where}: {value!r} has the wrong type (expected {hint})")
+    if hint is bool:
+        if not isinstance(value, (bool,)):
+            raise ConfigError(f"{where}: expected true/false, got {value!r}")
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, (int,)) and not (
+                isinstance(value, float) and value.is_integer()):
+            raise ConfigError(f"{where}: expected an integer, got {value!r}")
+        return int(value)
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where}: expected a number, got {value!r}")
+        return float(value)
+    if hint is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: expected a string, got {value!r}")
+        return value
+    if hint is tuple or origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where}: expected a list, got {value!r}")
+        return tuple(value)
+    if hint is dict or origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where}: expected a dict, got {value!r}")
+        return dict(value)
+    return value
+
+
+def _check(cond: bool, message: str) -> None:
+    if not cond:
+        raise ConfigError(message)
+
+
+def _validate(c: Any) -> None:
+    if isinstance(c, EnvConfig):
+        _check(c.simulation_frequency == 10, f"simulation_frequency must be 10 Hz (the recording rate), "
+               f"got {c.simulation_frequency}")
+        _check(c.policy_frequency in (1, 2, 5, 10),
+               f"policy_frequency must divide the 10 Hz simulation (1, 2, 5 or 10), got {c.policy_frequency}")
+        _check(c.horizon is None or c.horizon >= 1, f"horizon must be >= 1 step or None, got {c.horizon}")
+        _check(c.offroad_margin >= 0, f"offroad_margin must be >= 0, got {c.offroad_margin}")
+        _check(c.goal_tolerance >= 0, f"goal_tolerance must be >= 0, got {c.goal_tolerance}")
+    elif isinstance(c, AgentsConfig):
+        _check(c.mode in AGENT_MODES, f"agents.mode {c.mode!r} is not one of {AGENT_MODES}")
+        for k, m in c.modes.items():
+            _check(m in AGENT_MODES, f"agents.modes[{k!r}] = {m!r} is not one of {AGENT_MODES}")
+        _check(c.handover_distance >= 0, f"agents.handover_distance must be >= 0, got {c.handover_distance}")
+        for name in ("idm_time_headway", "idm_comfort_acc", "idm_comfort_dec", "idm_delta", "idm_look_ahead"):
+            _check(getattr(c, name) > 0, f"agents.{name} must be > 0, got {getattr(c, name)}")
+    elif isinstance(c, ObservationConfig):
+        _check(c.vehicles_count >= 1, f"observation.vehicles_count must be >= 1, got {c.vehicles_count}")
+        _check(c.perception_distance > 0, f"observation.perception_distance must be > 0")
+        if c.type == "Kinematics":
+            bad = [f for f in c.features if f not in KINEMATIC_FEATURES]
+            _check(not bad, f"observation.features: unknown {bad}; available: {', '.join(KINEMATIC_FEATURES)}")
+            for k, r in c.features_range.items():
+                _check(len(r) == 2 and r[1] > r[0], f"observation.features_range[{k!r}] must be [min, max], got {r}")
+    elif isinstance(c, ActionConfig):
+        _check(c.type in ("continuous", "proposal"), f"action.type {c.type!r} is not 'continuous' or 'proposal'")
+        for name in ("acceleration_range", "steering_range"):
+            r = getattr(c, name)
+            _check(len(r) == 2 and r[0] < r[1], f"action.{name} must be (min, max) with min < max, got {r}")
+        _check(c.n_proposals >= 1, f"action.n_proposals must be >= 1, got {c.n_proposals}")
+        _check(c.decision_period >= 1, f"action.decision_period must be >= 1, got {c.decision_period}")
+        _check(c.proposal_horizon >= c.decision_period,
+               f"action.proposal_horizon ({c.proposal_horizon}) must cover decision_period ({c.decision_period})")
+    elif isinstance(c, RenderConfig):
+        _check(c.screen_width > 0 and c.screen_height > 0 and c.scaling > 0, "render sizes must be > 0")
+
+

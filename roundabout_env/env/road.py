@@ -1,0 +1,178 @@
+"""highway-env road network built from a RoadMap's routing graph, with vectorised lane lookups.
+
+Every lanelet's centreline becomes one ``PolyLaneFixedWidth`` edge between two
+nodes of the routing graph: a node is a junction where a lanelet ends and its
+successors start, so lanelets with a common successor end in the same node
+(union-find over lanelet ends and starts). highway-env's own lookups are
+Python loops (``get_closest_lane_index`` scans every lane and every curve
+pose), so this module replaces them with numpy over all centreline segments.
+"""
+from __future__ import annotations
+
+import numpy as np
+import shapely
+from highway_env.road.lane import LineType, PolyLaneFixedWidth
+from highway_env.road.road import LaneIndex, RoadNetwork
+
+from ..reference import arc_length
+
+
+class MapLane(PolyLaneFixedWidth):
+    """A lanelet centreline: highway-env's polyline lane with vectorised Frenet projection.
+
+    ``width_at`` follows the lanelet bounds (measured at the centreline points)
+    instead of one fixed width, as highway-env's ``PolyLane`` does, but precomputed.
+    """
+
+    def __init__(self, lanelet_id: int, centerline: np.ndarray, widths: np.ndarray,
+                 speed_limit: float, line_types=None):
+        super().__init__([tuple(p) for p in centerline], width=float(np.mean(widths)),
+                         line_types=line_types or (LineType.NONE, LineType.NONE), speed_limit=speed_limit)
+        self.lanelet_id = lanelet_id
+        self.xy = np.asarray(centerline, float)
+        self.s = arc_length(self.xy)
+        seg = np.diff(self.xy, axis=0)
+        self._seg = seg
+        self._seg_len2 = np.maximum((seg ** 2).sum(1), 1e-12)
+        self._seg_heading = np.arctan2(seg[:, 1], seg[:, 0])
+        self._widths = np.asarray(widths, float)
+
+    def local_coordinates(self, position: np.ndarray) -> tuple[float, float]:
+        p = np.asarray(position, float)
+        a = self.xy[:-1]
+        u = np.clip(((p - a) * self._seg).sum(1) / self._seg_len2, 0.0, 1.0)
+        d2 = ((a + u[:, None] * self._seg - p) ** 2).sum(1)
+        j = int(d2.argmin())
+        t = self._seg[j] / np.sqrt(self._seg_len2[j])
+        r = p - self.xy[j]
+        lon = self.s[j] + float(r @ t)
+        lat = float(t[0] * r[1] - t[1] * r[0])
+        # beyond the ends the polyline is extended straight, as highway-env's spline does
+        if j == 0 and lon < 0 or j == len(self._seg) - 1 and lon > self.length:
+            return lon, lat
+        return min(max(lon, self.s[j]), self.s[j + 1]), lat
+
+    def heading_at(self, longitudinal: float) -> float:
+        j = int(np.clip(np.searchsorted(self.s, longitudinal, side="right") - 1, 0, len(self._seg) - 1))
+        return float(self._seg_heading[j])
+
+    def position(self, longitudinal: float, lateral: float) -> np.ndarray:
+        j = int(np.clip(np.searchsorted(self.s, longitudinal, side="right") - 1, 0, len(self._seg) - 1))
+        h = self._seg_heading[j]
+        c, s = np.cos(h), np.sin(h)
+        base = self.xy[j] + (longitudinal - self.s[j]) * np.array([c, s])
+        return base + lateral * np.array([-s, c])
+
+    def width_at(self, longitudinal: float) -> float:
+        return float(np.interp(longitudinal, self.s, self._widths))
+
+
+def _union_find_nodes(lanelets: dict) -> tuple[dict[int, str], dict[int, str]]:
+    """(start node, end node) names per lanelet id from the successor relation."""
+    parent: dict = {}
+
+    def find(x):
+        parent.setdefault(x, x)
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+
+    def union(a, b):
+        ra, rb = find(a), find(b)
+        if ra != rb:
+            parent[max(ra, rb)] = min(ra, rb)
+
+    for lid, lane in lanelets.items():
+        find(("start", lid))
+        find(("end", lid))
+        for succ in lane.successors:
+            if succ in lanelets:
+                union(("end", lid), ("start", succ))
+    names: dict = {}
+    start, end = {}, {}
+    for lid in sorted(lanelets):
+        for kind, out in (("start", start), ("end", end)):
+            root = find((kind, lid))
+            out[lid] = names.setdefault(root, f"n{len(names)}")
+    return start, end
+
+
+class MapRoadNetwork(RoadNetwork):
+    """A RoadNetwork of MapLanes with a vectorised closest-lane lookup and a drivable-area test."""
+
+    HEADING_WEIGHT = 1.0  # m per rad, as highway-env's distance_with_heading
+
+    def __init__(self, road_map, speed_limit: float | None = None):
+        super().__init__()
+        self.road_map = road_map
+        limit = float(speed_limit if speed_limit is not None else road_map.speed_limit)
+        self.start_node, self.end_node = _union_find_nodes(road_map.lanelets)
+        self.index_of: dict[int, LaneIndex] = {}
+        seg_a, seg_b, seg_lane = [], [], []
+        self.lane_indices: list[LaneIndex] = []
+        polygons = []
+        for lid in sorted(road_map.lanelets):
+            ll = road_map.lanelets[lid]
+            c = np.asarray(ll.centerline, float)
+            widths = _widths(c, np.asarray(ll.left, float), np.asarray(ll.right, float))
+            lane = MapLane(lid, c, widths, limit, (LineType.CONTINUOUS, LineType.CONTINUOUS))
+            _from, _to = self.start_node[lid], self.end_node[lid]
+            self.add_lane(_from, _to, lane)
+            index = (_from, _to, len(self.graph[_from][_to]) - 1)
+            self.index_of[lid] = index
+            k = len(self.lane_indices)
+            self.lane_indices.append(index)
+            seg_a.append(c[:-1])
+            seg_b.append(c[1:])
+            seg_lane.append(np.full(len(c) - 1, k))
+            polygons.append(shapely.Polygon(np.r_[np.asarray(ll.left), np.asarray(ll.right)[::-1]]).buffer(0))
+        self._a = np.concatenate(seg_a)
+        self._ab = np.concatenate(seg_b) - self._a
+        self._len2 = np.maximum((self._ab ** 2).sum(1), 1e-12)
+        self._heading = np.arctan2(self._ab[:, 1], self._ab[:, 0])
+        self._seg_lane = np.concatenate(seg_lane)
+        self.area = shapely.union_all(polygons).buffer(0.01)  # closes slivers between adjacent lanelets
+        shapely.prepare(self.area)
+        self._buffered: dict[float, object] = {}
+
+    def lane_of(self, lanelet_id: int):
+        return self.get_lane(self.index_of[lanelet_id])
+
+    def closest_lanes(self, xy: np.ndarray, heading: np.ndarray | None = None) -> np.ndarray:
+        """Index into ``lane_indices`` of the closest lane for each of (P, 2) points (heading-aware)."""
+        p = np.asarray(xy, float).reshape(-1, 2)
+        out = np.empty(len(p), int)
+        h = None if heading is None else np.asarray(heading, float).reshape(-1)
+        for lo in range(0, len(p), 512):  # keep (P, S) temporaries small
+            q = p[lo:lo + 512, None, :]
+            u = np.clip(((q - self._a) * self._ab).sum(-1) / self._len2, 0.0, 1.0)
+            d = np.sqrt(((self._a + u[..., None] * self._ab - q) ** 2).sum(-1))
+            if h is not None:
+                dh = np.abs((h[lo:lo + 512, None] - self._heading + np.pi) % (2 * np.pi) - np.pi)
+                d = d + self.HEADING_WEIGHT * dh
+            out[lo:lo + 512] = self._seg_lane[d.argmin(1)]
+        return out
+
+    def get_closest_lane_index(self, position: np.ndarray, heading: float | None = None) -> LaneIndex:
+        return self.lane_indices[int(self.closest_lanes(position, None if heading is None else [heading])[0])]
+
+    def on_road(self, xy: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """Whether points (..., 2) lie within ``margin`` of the drivable area (the union of lanelets)."""
+        area = self.area
+        if margin > 0:
+            if margin not in self._buffered:
+                self._buffered[margin] = self.area.buffer(margin)
+                shapely.prepare(self._buffered[margin])
+            area = self._buffered[margin]
+        p = np.asarray(xy, float)
+        return shapely.contains_xy(area, p[..., 0], p[..., 1])
+
+
+def _widths(c: np.ndarray, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """Distance between the bounds at each centreline point."""
+    def dist(p, line):
+        a, ab = line[:-1], np.diff(line, axis=0)
+        u = np.clip(((p[:, None] - a) * ab).sum(-1) / np.maximum((ab ** 2).sum(-1), 1e-12), 0, 1)
+        return np.sqrt(((a + u[..., None] * ab - p[:, None]) ** 2).sum(-1)).min(1)
+    return dist(c, left) + dist(c, right)

@@ -1,0 +1,260 @@
+"""Vehicles of SMIRLRoundabout-v0: the ego, recorded agents (log / IDM / log-then-IDM), collision tests.
+
+Recorded agents are highway-env vehicles whose lane for every logged frame is
+looked up once, in one vectorised call, when the episode starts: replaying a
+frame is an array read, never a lane search. IDM agents drive along their
+recorded route (the logged path, continued along the map's successors), whose
+lanes are cached per station the same way.
+"""
+from __future__ import annotations
+
+import numpy as np
+from highway_env.road.road import Road
+from highway_env.vehicle.behavior import IDMVehicle
+from highway_env.vehicle.kinematics import Vehicle
+
+from ..kinematics import DT
+from ..reference import ReferencePath, arc_length, resample_polyline
+
+
+def wrap(a):
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def rectangles_overlap(c, h, length, width, cs, hs, lengths, widths) -> np.ndarray:
+    """Separating-axis test of one rectangle against M rectangles: (M,) bool. Centres (2,)/(M, 2), headings rad."""
+    cs = np.asarray(cs, float).reshape(-1, 2)
+    if len(cs) == 0:
+        return np.zeros(0, bool)
+    d = cs - np.asarray(c, float)
+    hs = np.asarray(hs, float)
+    # axes: the two of the single rectangle and the two of each other one, as angles (M, 4)
+    ax = np.stack([np.full_like(hs, h), np.full_like(hs, h + np.pi / 2), hs, hs + np.pi / 2], 1)
+    n = np.stack([np.cos(ax), np.sin(ax)], -1)                     # (M, 4, 2)
+    dist = np.abs((d[:, None, :] * n).sum(-1))                     # (M, 4)
+    ra = 0.5 * length * np.abs(np.cos(ax - h)) + 0.5 * width * np.abs(np.sin(ax - h))
+    rb = (0.5 * np.asarray(lengths)[:, None] * np.abs(np.cos(ax - hs[:, None]))
+          + 0.5 * np.asarray(widths)[:, None] * np.abs(np.sin(ax - hs[:, None])))
+    return (dist <= ra + rb).all(1)
+
+
+class EgoVehicle(Vehicle):
+    """highway-env's kinematic bicycle; optionally tracking a trajectory (proposal actions, log following)."""
+
+    def __init__(self, road: Road, position, heading: float, speed: float, length: float, width: float):
+        self.LENGTH, self.WIDTH = float(length), float(width)
+        super().__init__(road, position, heading, speed)
+        self.target: np.ndarray | None = None   # (H, 2) positions at the next frames to track
+        self.target_step = 0
+        self.acceleration_range = (-5.0, 5.0)
+        self.steering_range = (-np.pi / 4, np.pi / 4)
+
+    def track(self, xy: np.ndarray | None) -> None:
+        """Track positions ``xy[k]`` at the k-th next frame (None: stop tracking, keep the last action)."""
+        self.target = None if xy is None else np.asarray(xy, float)
+        self.target_step = 0
+
+    def step(self, dt: float) -> None:
+        super().step(dt)
+        self.speed = max(self.speed, 0.0)   # no reversing in a roundabout
+
+    def act(self, action: dict | None = None) -> None:
+        if action:
+            self.action = action
+        elif self.target is not None:
+            k = min(self.target_step, len(self.target) - 1)
+            nxt = self.target[k]
+            after = self.target[min(k + 1, len(self.target) - 1)]
+            self.action = tracking_action(self.position, self.heading, self.speed, self.LENGTH, nxt, after,
+                                          self.acceleration_range, self.steering_range)
+            self.target_step += 1
+
+
+def tracking_action(xy, heading, speed, length, next_xy, after_xy, acc_range, steer_range, dt: float = DT) -> dict:
+    """Steering and acceleration that bring highway-env's bicycle model from its state onto ``next_xy``
+    at the next frame and to the speed that reaches ``after_xy`` one frame later (one-step inverse model).
+
+    The model moves by ``speed * dt`` along ``heading + beta`` with the speed of the current frame, so the
+    slip angle aims at the next point and the acceleration sets the speed for the frame after it.
+    """
+    delta_xy = np.asarray(next_xy) - xy
+    beta_max = np.arctan(0.5 * np.tan(min(abs(steer_range[0]), abs(steer_range[1]))))
+    if np.hypot(*delta_xy) > 1e-6:
+        beta = float(np.clip(wrap(np.arctan2(delta_xy[1], delta_xy[0]) - heading), -beta_max, beta_max))
+    else:
+        beta = 0.0
+    predicted = xy + speed * dt * np.array([np.cos(heading + beta), np.sin(heading + beta)])
+    # signed along the target's direction of travel: a point already passed asks for braking, not speed
+    gap = np.asarray(after_xy) - predicted
+    tangent = np.asarray(after_xy) - np.asarray(next_xy)
+    norm = np.hypot(*tangent)
+    along = float(gap @ tangent / norm) if norm > 1e-6 else -np.hypot(*gap)
+    v_next = max(along, 0.0) / dt
+    acc = float(np.clip((v_next - speed) / dt, *acc_range))
+    steering = float(np.clip(np.arctan(2 * np.tan(beta)), *steer_range))
+    return {"acceleration": acc, "steering": steering}
+
+
+class IDMParams:
+    """IDM parameters shared by the recorded agents of one episode."""
+
+    def __init__(self, cfg, v0: float):
+        self.T = cfg.idm_time_headway
+        self.s0 = cfg.idm_min_gap
+        self.a = cfg.idm_comfort_acc
+        self.b = cfg.idm_comfort_dec
+        self.delta = cfg.idm_delta
+        self.look_ahead = cfg.idm_look_ahead
+        self.margin = cfg.idm_lateral_margin
+        self.v0 = max(float(v0), 0.1)
+
+
+class RecordedAgent(IDMVehicle):
+    """A recorded agent: replayed from the log (``log``), driven by IDM along its recorded route (``idm``), or
+    replayed until the ego comes within ``handover_distance`` and IDM-driven from then on (``log_then_idm``)."""
+
+    def __init__(self, road: Road, track_id: int, xy: np.ndarray, heading: np.ndarray, speed: np.ndarray,
+                 valid: np.ndarray, length: float, width: float, lanes: np.ndarray, mode: str,
+                 handover_distance: float, params: IDMParams, path: ReferencePath | None,
+                 path_lanes: np.ndarray | None):
+        self.LENGTH, self.WIDTH = float(length), float(width)
+        first = int(np.argmax(valid))
+        # Vehicle.__init__ without a road: no lane search; the lane comes from the cache below
+        Vehicle.__init__(self, None, xy[first], float(heading[first]), float(speed[first]))
+        self.road = road
+        self.track_id = int(track_id)
+        self.log_xy, self.log_heading, self.log_speed, self.valid = xy, heading, speed, valid
+        self.lanes = lanes                      # (N,) index into road.network.lane_indices per frame
+        self.mode = mode
+        self.handover_distance = float(handover_distance)
+        self.params = params
+        self.path, self.path_lanes = path, path_lanes
+        self.first_frame = first
+        self.last_frame = int(len(valid) - 1 - np.argmax(valid[::-1]))
+        self.driving = mode == "idm"            # under IDM control now
+        self.s = 0.0
+        self.finished = False                   # left the simulation (end of its log or of its route)
+        self.enable_lane_change = False
+        self.route = None
+        self.timer = 0.0
+        self.frame = 0                          # the episode starts at frame 0
+        self._set_lane(int(lanes[first]))
+        self.target_lane_index = self.lane_index
+        self.target_speed = params.v0
+        self.color = None
+        if self.driving:
+            self.s = float(path.project(self.position)[0]) if path is not None else 0.0
+        self.idm_acc = 0.0
+
+    def _set_lane(self, k: int) -> None:
+        self.lane_index = self.road.network.lane_indices[k]
+        self.lane = self.road.network.get_lane(self.lane_index)
+
+    def present(self, frame: int) -> bool:
+        if self.finished or frame < self.first_frame:
+            return False
+        return self.driving or bool(self.valid[min(frame, len(self.valid) - 1)])
+
+    # ---------------------------------------------------------------- control
+    def hand_over(self, ego_xy: np.ndarray) -> None:
+        """Switch from replay to IDM when the ego comes close (log_then_idm)."""
+        if self.mode == "log_then_idm" and not self.driving and self.path is not None:
+            if np.hypot(*(self.position - ego_xy)) <= self.handover_distance:
+                self.driving = True
+                self.s = float(self.path.project(self.position)[0])
+
+    def act(self, action=None) -> None:
+        if not self.driving or self.path is None:
+            return
+        p = self.params
+        v = max(self.speed, 0.0)
+        acc = p.a * (1.0 - (v / p.v0) ** p.delta)
+        leader = self._leader()
+        if leader is not None:
+            gap, v_lead = leader
+            s_star = p.s0 + max(0.0, v * p.T + v * (v - v_lead) / (2.0 * np.sqrt(p.a * p.b)))
+            acc -= p.a * (s_star / max(gap, 0.1)) ** 2
+        self.idm_acc = float(np.clip(acc, -3.0 * p.b, p.a))
+        self.action = {"acceleration": self.idm_acc, "steering": 0.0}
+
+    def _leader(self) -> tuple[float, float] | None:
+        """Nearest vehicle ahead on the route within the look-ahead: (bumper gap [m], speed along the route)."""
+        others = [o for o in self.road.vehicles if o is not self]
+        if not others:
+            return None
+        pos = np.array([o.position for o in others])
+        near = np.hypot(*(pos - self.position).T) <= self.params.look_ahead + 5.0
+        if not near.any():
+            return None
+        idx = np.flatnonzero(near)
+        s, d = self.path.project(pos[idx])
+        half = np.array([others[i].WIDTH for i in idx]) / 2 + self.WIDTH / 2 + self.params.margin
+        ahead = (s > self.s) & (s - self.s <= self.params.look_ahead) & (np.abs(d) <= half)
+        if not ahead.any():
+            return None
+        j = int(np.flatnonzero(ahead)[np.argmin(s[ahead])])
+        o = others[idx[j]]
+        _, h_path = self.path.point(s[j])
+        gap = float(s[j] - self.s - (o.LENGTH + self.LENGTH) / 2)
+        return gap, float(o.speed * np.cos(o.heading - h_path))
+
+    # ---------------------------------------------------------------- dynamics
+    def step(self, dt: float) -> None:
+        """Advance to the road's current frame (``road.frame``, set by the env before stepping)."""
+        prev, self.frame = self.frame, self.road.frame
+        if self.driving and self.path is not None:
+            if prev < self.first_frame:   # appears this frame, at its logged state
+                return
+            self.s += max(self.speed, 0.0) * dt
+            self.speed = max(self.speed + self.action["acceleration"] * dt, 0.0)
+            if self.s >= self.path.length:
+                self.finished = True
+                return
+            xy, h = self.path.point(self.s)
+            self.position = xy
+            self.heading = float(h)
+            k = int(np.searchsorted(self.path.s, self.s, side="right") - 1)
+            self._set_lane(int(self.path_lanes[max(k, 0)]))
+            return
+        t = self.frame
+        if t > self.last_frame:
+            self.finished = True
+            return
+        if self.valid[t]:
+            self.position = self.log_xy[t]
+            self.heading = float(self.log_heading[t])
+            self.speed = float(self.log_speed[t])
+            self._set_lane(int(self.lanes[t]))
+
+    @property
+    def velocity(self) -> np.ndarray:
+        return self.speed * np.array([np.cos(self.heading), np.sin(self.heading)])
+
+
+def route_path(road_map, network, xy: np.ndarray, valid: np.ndarray, extend: float = 30.0
+               ) -> tuple[ReferencePath | None, np.ndarray | None]:
+    """An agent's recorded route: its logged path (resampled every metre) continued ``extend`` metres
+    along the map from the lanelet where the log ends. None when the agent hardly moves (parked)."""
+    pts = xy[valid]
+    keep = np.r_[True, np.hypot(*np.diff(pts, axis=0).T) > 1e-3]
+    pts = pts[keep]
+    if len(pts) < 2 or arc_length(pts)[-1] < 1.0:
+        return None, None
+    last = network.lane_indices[int(network.closest_lanes(pts[-1:])[0])]
+    lane = network.get_lane(last)
+    tail = [lane.xy[np.searchsorted(lane.s, lane.local_coordinates(pts[-1])[0], side="right"):]]
+    lid, total = lane.lanelet_id, float(lane.length - lane.local_coordinates(pts[-1])[0])
+    while total < extend:
+        succ = road_map.lanelets[lid].successors
+        succ = [s for s in succ if s in road_map.lanelets]
+        if not succ:
+            break
+        lid = succ[0]
+        c = np.asarray(road_map.lanelets[lid].centerline, float)
+        tail.append(c[1:])
+        total += float(arc_length(c)[-1])
+    full = np.concatenate([pts] + [t for t in tail if len(t)])
+    full = full[np.r_[True, np.hypot(*np.diff(full, axis=0).T) > 1e-3]]
+    ref_xy = resample_polyline(full, 1.0)
+    ref = ReferencePath(ref_xy, np.full(len(ref_xy), 2.0), np.full(len(ref_xy), 2.0))
+    return ref, network.closest_lanes(ref.xy, ref.heading)
