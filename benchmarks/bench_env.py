@@ -1,0 +1,124 @@
+"""Steps per second of SMIRLRoundabout-v0 (no rendering, FT with all its recorded agents replayed) and of
+highway-env's roundabout-v0, both at 10 Hz simulation and policy frequency, and their ratio.
+
+    PYTHONPATH=. python benchmarks/bench_env.py [--data-root ../shared/interaction] [--steps 2000]
+
+Episodes: the FT demonstrations when irl.demonstrations can extract them; otherwise one episode per
+track of vehicle_tracks_000.csv built here (ego = that track, agents = every other track recorded at the
+same time), which is the same replay work.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
+
+import gymnasium
+import highway_env  # noqa: F401
+import numpy as np
+
+from roundabout_env.registration import ENV_ID, register_envs
+
+SCENARIO = "DR_USA_Roundabout_FT"
+
+
+def raw_episodes(root: Path, files: int = 1, min_frames: int = 100, max_episodes: int = 20):
+    """Demonstration-like episodes straight from FT track files: every agent recorded meanwhile is replayed.
+    ``files`` > 1 overlays the first files on one clock (frames counted from each file's start) to reach
+    the density of the 30-agent target (overlapping agents are replayed all the same)."""
+    import dataclasses
+    from irl.demonstrations import Agents, Demonstration
+    from roundabout_env.dataset import InteractionDataset, read_tracks
+    from roundabout_env.reference import ReferencePath, resample_polyline
+
+    ds = InteractionDataset(root)
+    road_map = ds.load_map(SCENARIO)
+    tracks = []
+    for tf in ds.track_files(SCENARIO)[:files]:
+        part = read_tracks(tf.path)
+        f0 = min(t.first_frame for t in part)
+        tracks += [dataclasses.replace(t, track_id=t.track_id + 10000 * tf.index, frames=t.frames - f0)
+                   for t in part]
+    demos = []
+    for ego in tracks:
+        if len(ego) < min_frames or np.hypot(*(ego.xy[-1] - ego.xy[0])) < 30:
+            continue
+        frames = ego.frames
+        others = [t for t in tracks if t is not ego and t.first_frame <= frames[-1] and t.last_frame >= frames[0]]
+        xy = np.full((len(others), len(frames), 2), np.nan)
+        hd = np.full((len(others), len(frames)), np.nan)
+        sp = np.full((len(others), len(frames)), np.nan)
+        valid = np.zeros((len(others), len(frames)), bool)
+        for i, t in enumerate(others):
+            p, ok = t.at_frames(frames)
+            idx = frames[ok] - t.first_frame
+            xy[i], valid[i] = p, ok
+            hd[i, ok], sp[i, ok] = t.kin.heading[idx], t.kin.speed[idx]
+        ref_xy = resample_polyline(ego.kin.xy, 1.0)
+        ref = ReferencePath(ref_xy, np.full(len(ref_xy), 2.0), np.full(len(ref_xy), 2.0))
+        agents = Agents(np.array([t.track_id for t in others]), xy, hd, sp, np.array([t.length for t in others]),
+                        np.array([t.width for t in others]), valid)
+        demos.append(Demonstration(key=f"{SCENARIO}/000/{ego.track_id}", kind="NID", scenario=SCENARIO,
+                                   file_index=0, track_id=ego.track_id, frames=frames, xy=ego.xy, length=ego.length,
+                                   width=ego.width, route=("?", "?"), lanelets=(), reference=ref,
+                                   v_des=road_map.speed_limit, agents=agents, split="train"))
+        if len(demos) >= max_episodes:
+            break
+    return road_map, demos
+
+
+def make_smirl(root: Path, files: int):
+    register_envs()
+    if files > 1:
+        road_map, demos = raw_episodes(root, files)
+        # overlaid files put agents on top of each other: keep driving through contacts instead of resetting
+        return gymnasium.make(ENV_ID, demonstrations=demos, road_map=road_map,
+                              config={"terminate_on_collision": False}), f"raw FT tracks, {files} files overlaid"
+    try:
+        env = gymnasium.make(ENV_ID, config={"data_root": str(root), "scenario": SCENARIO, "episodes": "ID",
+                                             "split": "all"})
+        return env, "ID demonstrations"
+    except (ImportError, AttributeError):
+        road_map, demos = raw_episodes(root)
+        return gymnasium.make(ENV_ID, demonstrations=demos, road_map=road_map), "raw FT tracks (file 000)"
+
+
+def rate(env, steps: int, action_fn) -> tuple[float, float]:
+    """(steps/s, mean number of other vehicles on the road)."""
+    env.reset(seed=0)
+    for _ in range(20):   # warm-up: imports, caches
+        env.step(action_fn(env))
+    env.reset(seed=0)
+    counts = []
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        _, _, term, trunc, _ = env.step(action_fn(env))
+        counts.append(len(env.unwrapped.road.vehicles) - 1)
+        if term or trunc:
+            env.reset()
+    return steps / (time.perf_counter() - t0), float(np.mean(counts))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--data-root", default=str(Path(__file__).resolve().parents[1] / ".." / "shared" / "interaction"))
+    ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--files", type=int, default=1, help="overlay this many FT track files (density)")
+    args = ap.parse_args()
+    root = Path(args.data_root)
+    if not (root / "maps").is_dir():
+        raise SystemExit(f"no INTERACTION data at {root} (pass --data-root)")
+    smirl, source = make_smirl(root, args.files)
+    r_smirl, n_smirl = rate(smirl, args.steps, lambda e: e.unwrapped.log_action())
+    hw = gymnasium.make("roundabout-v0", config={"simulation_frequency": 10, "policy_frequency": 10})
+    r_hw, n_hw = rate(hw, args.steps, lambda e: 1)
+    print(f"SMIRLRoundabout-v0 ({source}, {n_smirl:.1f} agents on average): {r_smirl:8.1f} steps/s")
+    print(f"roundabout-v0 (10/10 Hz, {n_hw:.1f} vehicles):                  {r_hw:8.1f} steps/s")
+    print(f"ratio: {r_smirl / r_hw:.2f}x")
+
+
+if __name__ == "__main__":
+    main()
