@@ -107,8 +107,8 @@ class SMIRLRoundaboutEnv(AbstractEnv):
                 root, scenario = c.data_root, c.scenario
             ds = InteractionDataset(root)
             self.road_map = ds.load_map(scenario)
-            demos = load_demonstrations(ds.root, scenario, kind=c.episodes)
-            self.demonstrations = [d for d in demos if c.split == "all" or d.split == c.split]
+            dset = load_demonstrations(ds, scenario, kind=c.episodes, progress=False)
+            self.demonstrations = dset.split(c.split)
         if not self.demonstrations:
             raise ConfigError(f"no {c.episodes} demonstrations in split {c.split!r}"
                               + (f" of {c.scenario} under {c.data_root}" if c.data_root else ""))
