@@ -1,0 +1,84 @@
+"""Collision checks with disk covers of vehicle rectangles, batched over samples, agents and time.
+
+A rectangle (length L, width W) is covered by n disks centred on its long axis: each disk
+circumscribes an L/n x W slice, so the cover contains the rectangle and a disk-disk test is
+conservative (it never misses a collision).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def disk_cover(length: float, width: float, n: int) -> tuple[np.ndarray, float]:
+    """Offsets (n,) of the disk centres along the heading from the rectangle centre, and their radius."""
+    if n < 1:
+        raise ValueError(f"need at least one disk per vehicle, got n_disks={n}")
+    seg = length / n
+    offsets = (np.arange(n) + 0.5) * seg - length / 2
+    return offsets, float(np.hypot(seg / 2, width / 2))
+
+
+@dataclass(frozen=True, eq=False)
+class Obstacles:
+    """Agents on the demonstration's time grid as disk covers (absent frames marked invalid)."""
+
+    xy: np.ndarray         # (A, N, 2) centres (0 where invalid)
+    heading: np.ndarray    # (A, N)
+    valid: np.ndarray      # (A, N) bool
+    length: np.ndarray     # (A,)
+    width: np.ndarray      # (A,)
+
+    def __len__(self) -> int:
+        return len(self.length)
+
+    def subset(self, keep: np.ndarray) -> "Obstacles":
+        return Obstacles(self.xy[keep], self.heading[keep], self.valid[keep], self.length[keep], self.width[keep])
+
+    @staticmethod
+    def from_arrays(xy, heading, valid, length, width) -> "Obstacles":
+        xy = np.asarray(xy, float)
+        valid = np.asarray(valid, bool) & np.isfinite(xy).all(-1)
+        heading = np.asarray(heading, float)
+        valid &= np.isfinite(heading)
+        return Obstacles(np.where(valid[..., None], xy, 0.0), np.where(valid, heading, 0.0), valid,
+                         np.asarray(length, float), np.asarray(width, float))
+
+
+def collides(ego_xy: np.ndarray, ego_heading: np.ndarray, ego_length: float, ego_width: float,
+             obstacles: Obstacles, n_disks: int = 3, margin: float = 0.0, chunk: int = 4096) -> np.ndarray:
+    """(K,) True where trajectory k overlaps an obstacle at some frame.
+
+    ego_xy (K, N, 2), ego_heading (K, N). Only (agent, frame) pairs that are valid are tested; a
+    centre-distance prefilter skips pairs farther apart than the two covers can reach.
+    """
+    K, N = ego_xy.shape[:2]
+    hit = np.zeros(K, bool)
+    if len(obstacles) == 0 or K == 0:
+        return hit
+    e_off, e_r = disk_cover(ego_length, ego_width, n_disks)
+    a_idx, t_idx = np.nonzero(obstacles.valid)
+    if len(a_idx) == 0:
+        return hit
+    a_xy = obstacles.xy[a_idx, t_idx]                               # (E, 2)
+    a_h = obstacles.heading[a_idx, t_idx]
+    a_len, a_wid = obstacles.length[a_idx], obstacles.width[a_idx]
+    a_seg = a_len / n_disks
+    a_r = np.hypot(a_seg / 2, a_wid / 2)                            # (E,)
+    a_off = (np.arange(n_disks)[None] + 0.5) * a_seg[:, None] - a_len[:, None] / 2   # (E, n)
+    a_disks = a_xy[:, None] + a_off[..., None] * np.stack([np.cos(a_h), np.sin(a_h)], -1)[:, None]  # (E, n, 2)
+    reach = np.hypot(ego_length / 2, ego_width / 2) + np.hypot(a_len / 2, a_wid / 2) + margin  # (E,)
+    for lo in range(0, K, chunk):
+        exy = ego_xy[lo:lo + chunk][:, t_idx]                       # (k, E, 2)
+        d2 = ((exy - a_xy) ** 2).sum(-1)
+        kk, ee = np.nonzero(d2 < reach ** 2)
+        if len(kk) == 0:
+            continue
+        h = ego_heading[lo + kk, t_idx[ee]]
+        e_disks = exy[kk, ee][:, None] + e_off[None, :, None] * np.stack([np.cos(h), np.sin(h)], -1)[:, None]
+        dd = ((e_disks[:, :, None] - a_disks[ee][:, None]) ** 2).sum(-1)   # (pairs, n, n)
+        lim = (e_r + a_r[ee] + margin) ** 2
+        bad = (dd < lim[:, None, None]).any((1, 2))
+        hit[lo + np.unique(kk[bad])] = True
+    return hit

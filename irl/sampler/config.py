@@ -1,0 +1,142 @@
+"""The sampler's parameters: one typed, frozen config whose defaults are the paper's (where it gives them).
+
+The paper fixes only the elastic-band force weights (1/3 each) and F_threshold = 1.0; the rest are
+physically plausible values for passenger cars in a roundabout, chosen so that the sample set
+covers what the recorded drivers do (several speed caps and lateral-acceleration limits model
+driver styles, see ``SpeedConfig``).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field, fields, is_dataclass
+
+
+@dataclass(frozen=True)
+class PathConfig:
+    """Step I: paths by a discrete elastic band over knots along the reference path."""
+
+    knot_spacing: float = 6.0          # m between elastic-band stations (linear interpolation between)
+    lateral_step: float = 0.2          # m between lateral nodes across the lane
+    max_lateral_change: float = 0.6    # m, bound on |d_(i+1) - d_i| between consecutive stations
+    w_contract: float = 1.0 / 3.0      # paper
+    w_repel: float = 1.0 / 3.0         # paper
+    w_attract: float = 1.0 / 3.0       # paper
+    f_threshold: float = 1.0           # paper: nodes with a weighted force above it are not used
+    # Normalisers: each force term is 1 at its scale, so that with weights 1/3 a node passes when
+    # the three normalised terms sum to at most 3 (e.g. at the lane edge, straight, far from obstacles).
+    contract_scale: float = 0.6        # m of |2 d_i - d_(i-1) - d_(i+1)|
+    repel_distance: float = 0.5        # m of clearance at which the repulsion term is 1 (it is distance/clearance)
+    boundary_margin: float = 0.1       # m kept between the vehicle's side and the road bound
+    n_offset_paths: int = 7            # paths steering to constant offsets spread across the lane
+    target_spread: float = 1.2         # m: those offsets span +-this around the centre (clipped to the room)
+    n_random_paths: int = 4            # paths of the randomised search: random target offsets ...
+    random_target_every: int = 5       # ... redrawn every this many stations
+    static_displacement: float = 1.0   # m: agents that move less than this over the horizon are path obstacles
+    # Moving agents' swept volume over this prediction horizon also repels and blocks path nodes.
+    # Off by default: sampling covers the whole horizon at once, so the swept volume of ring traffic
+    # would block the ego's own lane; moving agents are handled exactly by the space-time check.
+    sweep_horizon: float = 0.0         # s
+
+
+@dataclass(frozen=True)
+class SmoothingConfig:
+    """Step II: pure pursuit with a kinematic bicycle along each piecewise-linear path."""
+
+    wheelbase: float = 2.7             # m
+    lookahead_min: float = 2.5         # m
+    lookahead_gain: float = 0.25       # s: look-ahead = min + gain * nominal speed
+    max_steer: float = 0.6             # rad
+    step: float = 0.5                  # m, integration step (= the smoothed path's arc-length grid)
+    nominal_a_lat: float = 2.0         # m/s^2, for the nominal speed that sets the look-ahead
+
+
+@dataclass(frozen=True)
+class SpeedConfig:
+    """Step III: suggested time-optimal profiles and local piecewise-cubic samples around them."""
+
+    # Hard limits every sample satisfies (feasibility).
+    a_acc_max: float = 3.0             # m/s^2
+    a_dec_max: float = 5.0             # m/s^2
+    a_lat_max: float = 4.0             # m/s^2
+    speed_limit_factor: float = 1.1    # hard speed limit = factor * demo.v_des (humans drive a little over)
+    # Families of suggested profiles: one per (cap, lateral limit, acceleration) combination.
+    cap_fractions: tuple[float, ...] = (0.45, 0.6, 0.75, 0.9, 1.0)   # speed caps as fractions of v_des
+    keep_initial_speed: bool = True    # also a cap at the initial speed (drivers who hold their speed)
+    a_lat_styles: tuple[float, ...] = (1.0, 1.6, 2.5)                # m/s^2, lateral-acceleration limits
+    a_acc_styles: tuple[float, ...] = (0.8, 1.6)                     # m/s^2, accelerations of the suggestion
+    a_brake: float = 1.5               # m/s^2, braking used by the suggestion before curves / stop lines
+    # Local samples: C1 Hermite speed segments with knots every knot_interval seconds.
+    knot_interval: float = 2.5         # s
+    n_local: int = 6                   # local samples per suggestion (the first is unperturbed)
+    dv_knot: float = 1.2               # m/s, half range of the knot speed perturbation
+    da_knot: float = 0.4               # m/s^2, half range of the knot acceleration perturbation
+    negative_speed_tol: float = 0.05   # m/s: dips below -tol are rejected, smaller ones clipped to 0
+    # Car following: keep a gap behind agents ahead in the path corridor.
+    follow_gap: float = 2.0            # m bumper to bumper at standstill
+    follow_decel: float = 2.0          # m/s^2 assumed for the safe-following speed
+
+
+@dataclass(frozen=True)
+class InteractionConfig:
+    """Yield / pass decisions for interactive (ID) demonstrations."""
+
+    zone_margin: float = 1.0           # m added to each vehicle's half length around the conflict point
+    yield_gap: float = 0.3             # s after the other vehicle has left the zone
+    pass_gap: float = 0.3              # s before the other vehicle arrives
+    stop_decels: tuple[float, ...] = (0.7, 1.2, 2.0)  # m/s^2, decelerations of the yield suggestions
+
+
+@dataclass(frozen=True)
+class CollisionConfig:
+    """Disk covers of the vehicles' rectangles."""
+
+    n_disks: int = 3                   # disks along each vehicle's length
+    margin: float = 0.0                # m extra clearance
+    corridor: float = 4.0              # m: agents farther than this beyond the road room are skipped
+
+
+@dataclass(frozen=True)
+class SamplerConfig:
+    """All sampler parameters."""
+
+    paths: PathConfig = field(default_factory=PathConfig)
+    smoothing: SmoothingConfig = field(default_factory=SmoothingConfig)
+    speed: SpeedConfig = field(default_factory=SpeedConfig)
+    interaction: InteractionConfig = field(default_factory=InteractionConfig)
+    collision: CollisionConfig = field(default_factory=CollisionConfig)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "SamplerConfig":
+        """Defaults updated recursively by ``d`` (unknown keys raise)."""
+        return _merge(cls(), d)
+
+    def replace(self, **overrides) -> "SamplerConfig":
+        """A copy with nested overrides, e.g. ``cfg.replace(speed={"n_local": 4})``."""
+        return _merge(self, overrides)
+
+    @property
+    def hash(self) -> str:
+        """A short stable digest of every parameter (part of the sample cache key)."""
+        blob = json.dumps(asdict(self), sort_keys=True, default=list).encode()
+        return hashlib.sha1(blob).hexdigest()[:16]
+
+
+def _merge(obj, overrides: dict):
+    names = {f.name: f for f in fields(obj)}
+    kwargs = {}
+    for k, v in overrides.items():
+        if k not in names:
+            raise ValueError(f"unknown sampler config key {k!r} in {type(obj).__name__} "
+                             f"(known: {', '.join(names)})")
+        cur = getattr(obj, k)
+        if is_dataclass(cur) and isinstance(v, dict):
+            kwargs[k] = _merge(cur, v)
+        elif isinstance(cur, tuple) and isinstance(v, list):
+            kwargs[k] = tuple(v)
+        else:
+            kwargs[k] = v
+    return type(obj)(**{**{n: getattr(obj, n) for n in names}, **kwargs})

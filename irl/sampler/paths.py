@@ -1,0 +1,173 @@
+"""Step I: collision-free paths by a discrete elastic band (DEB) over stations along the reference path.
+
+Stations ("knots") every ``knot_spacing`` metres carry lateral nodes ``lateral_step`` apart inside
+the road room. A node's force is the weighted sum of
+
+* contraction ``|2 d_i - d_(i-1) - d_(i+1)| / contract_scale`` (it depends on both neighbours,
+  so the search runs over pairs of consecutive nodes),
+* repulsion ``repel_distance / clearance`` from obstacle disks (infinite when touching),
+* attraction ``|d_i| / room`` towards the lane centre (1 at the road bound),
+
+and only nodes with force <= F_threshold are used. IN/OUT edges are collision-checked against the
+obstacles. A backward dynamic programme marks which (previous, current) node pairs can still reach
+the last station; walks over the marked pairs steered towards target offsets (constant ones and
+randomly redrawn ones) give a diverse set of paths.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from roundabout_env.reference import ReferencePath
+
+from .config import PathConfig
+
+
+@dataclass(frozen=True, eq=False)
+class PathSet:
+    """Piecewise-linear paths in Frenet coordinates of the reference path."""
+
+    s: np.ndarray          # (Kn,) station arc lengths on the reference (s[0] = the start)
+    d: np.ndarray          # (P, Kn) lateral offsets (d[:, 0] = the start's offset)
+    blocked_s: float       # reference arc length of the first fully blocked station (inf if none)
+
+    def offset_at(self, s: np.ndarray) -> np.ndarray:
+        """Offsets (P, ...) of each path at reference arc lengths ``s`` (...) (held beyond the ends)."""
+        s = np.asarray(s, float)
+        f = np.clip((s - self.s[0]) / (self.s[1] - self.s[0]), 0.0, len(self.s) - 1.0)
+        i = np.minimum(f.astype(int), len(self.s) - 2)
+        u = f - i
+        return self.d[:, i] * (1 - u) + self.d[:, i + 1] * u
+
+
+def extend_reference(ref: ReferencePath, length: float, step: float = 1.0) -> ReferencePath:
+    """The reference path continued straight along its last heading up to ``length`` (if it is shorter)."""
+    if ref.length >= length:
+        return ref
+    extra = np.arange(step, length - ref.length + step, step)
+    h = ref.heading[-1]
+    tail = ref.xy[-1] + extra[:, None] * np.array([np.cos(h), np.sin(h)])
+    return ReferencePath(np.r_[ref.xy, tail], np.r_[ref.left_width, np.full(len(extra), ref.left_width[-1])],
+                         np.r_[ref.right_width, np.full(len(extra), ref.right_width[-1])], ref.lanelet_ids)
+
+
+def sample_paths(ref: ReferencePath, s0: float, d0: float, s_end: float, ego_width: float, ego_radius: float,
+                 obstacle_xy: np.ndarray, obstacle_r: np.ndarray, cfg: PathConfig,
+                 rng: np.random.Generator) -> PathSet:
+    """Paths from (s0, d0) to ``s_end`` on ``ref`` avoiding obstacle disks (O, 2) with radii (O,).
+
+    ``ego_radius`` is the radius of the ego's disk cover (see :mod:`.collision`).
+    """
+    if cfg.knot_spacing <= 0 or cfg.lateral_step <= 0:
+        raise ValueError(f"knot_spacing and lateral_step must be positive, got {cfg.knot_spacing}, {cfg.lateral_step}")
+    n_knots = max(2, int(np.ceil((s_end - s0) / cfg.knot_spacing)) + 1)
+    s = s0 + cfg.knot_spacing * np.arange(n_knots)
+    left, right = ref.width_at(s)
+    half = ego_width / 2 + cfg.boundary_margin
+    room_l, room_r = left - half, right - half                       # (Kn,) room of the ego's centre
+    nl = int(np.floor(max(room_l.max(), 0) / cfg.lateral_step + 1e-9))
+    nr = int(np.floor(max(room_r.max(), 0) / cfg.lateral_step + 1e-9))
+    g = cfg.lateral_step * np.arange(-nr, nl + 1)                    # (G,) lateral grid, includes 0
+    G = len(g)
+    inroom = (g[None] <= room_l[:, None] + 1e-9) & (-g[None] <= room_r[:, None] + 1e-9)
+    inroom[:, nr] = True                                             # the centre line is always allowed
+    side_room = np.where(g[None] > 0, room_l[:, None], room_r[:, None])
+    f_attract = np.abs(g)[None] / np.maximum(side_room, cfg.lateral_step)   # (Kn, G)
+    i0 = int(np.clip(np.round(d0 / cfg.lateral_step) + nr, 0, G - 1))
+
+    nodes = ref.frenet_point(np.broadcast_to(s[:, None], (n_knots, G)), np.broadcast_to(g[None], (n_knots, G)))
+    obstacle_xy = np.asarray(obstacle_xy, float).reshape(-1, 2)
+    obstacle_r = np.asarray(obstacle_r, float).reshape(-1)
+    clear = _clearance(nodes, obstacle_xy, obstacle_r + ego_radius)   # (Kn, G)
+    # IN/OUT edges: points along each edge between consecutive stations, (Kn-1, G, G) free flags
+    fr = np.linspace(0.0, 1.0, max(2, int(np.ceil(cfg.knot_spacing / 1.0)) + 1))[1:-1]
+    edge_free = np.ones((n_knots - 1, G, G), bool)
+    if len(obstacle_xy):
+        for u in fr:
+            su = s[:-1] + u * cfg.knot_spacing
+            du = (1 - u) * g[:, None] + u * g[None, :]
+            pts = ref.frenet_point(np.broadcast_to(su[:, None, None], (n_knots - 1, G, G)),
+                                   np.broadcast_to(du[None], (n_knots - 1, G, G)))
+            edge_free &= _clearance(pts, obstacle_xy, obstacle_r + ego_radius) > 0
+    step_ok = np.abs(g[:, None] - g[None, :]) <= cfg.max_lateral_change + 1e-9   # (G, G)
+
+    blocked = ~(clear > 0)[:, :].any(1) if len(obstacle_xy) else np.zeros(n_knots, bool)
+    blocked[0] = False
+    relax = [dict(), dict(unblock=True), dict(unblock=True, free=True)]
+    for level in relax:
+        cl, ef = clear.copy(), edge_free.copy()
+        thr = cfg.f_threshold if not level.get("free") else np.inf
+        if level.get("unblock"):
+            # fully blocked stations: the path goes through; the speed step must stop before them
+            cl[blocked] = np.inf
+            ef[blocked[:-1] | blocked[1:]] = True
+        ir = inroom if not level.get("free") else np.ones_like(inroom)
+        f_repel = np.where(cl > 0, cfg.repel_distance / np.maximum(cl, 1e-12), np.inf)
+        f_unary = cfg.w_repel * f_repel + cfg.w_attract * f_attract      # (Kn, G)
+        pair_ok = ef & step_ok[None] & ir[:-1, :, None] & ir[1:, None, :] & (cl[1:, None, :] > 0)
+        viable = _backward(pair_ok, f_unary, g, thr, cfg)
+        if viable[0][i0].any():
+            break
+    blocked_s = float(s[np.argmax(blocked)]) if level.get("unblock") and blocked.any() else np.inf
+
+    targets = _targets(g, room_l, room_r, n_knots, cfg, rng)
+    paths = [_walk(viable, f_unary, g, thr, i0, t, cfg) for t in targets]
+    d = np.unique(np.array(paths), axis=0)
+    d = g[d]
+    d[:, 0] = d0                                                    # the start is the ego's own offset
+    return PathSet(s, d, blocked_s)
+
+
+def _clearance(points: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """Distance from points (..., 2) to the nearest disk edge (inf without disks)."""
+    if len(centres) == 0:
+        return np.full(points.shape[:-1], np.inf)
+    d = np.sqrt(((points[..., None, :] - centres) ** 2).sum(-1)) - radii
+    return d.min(-1)
+
+
+def _contract(g: np.ndarray, cfg: PathConfig) -> np.ndarray:
+    """(G, G, G) normalised contraction force of the middle node for (previous, node, next)."""
+    return np.abs(2 * g[None, :, None] - g[:, None, None] - g[None, None, :]) / cfg.contract_scale
+
+
+def _backward(pair_ok, f_unary, g, thr, cfg):
+    """viable[k][a, b]: the pair (a at station k, b at station k+1) is usable and can reach the end."""
+    n = len(pair_ok) + 1
+    fc = cfg.w_contract * _contract(g, cfg)
+    viable = [None] * (n - 1)
+    viable[n - 2] = pair_ok[n - 2] & (f_unary[n - 1][None, :] <= thr)
+    for k in range(n - 3, -1, -1):
+        # the force on node b at station k+1 with neighbours a (station k) and c (station k+2)
+        ok = (fc + f_unary[k + 1][None, :, None] <= thr) & viable[k + 1][None]
+        viable[k] = pair_ok[k] & ok.any(2)
+    return viable
+
+
+def _targets(g, room_l, room_r, n_knots, cfg, rng):
+    """Target offsets (n_paths, Kn): constant offsets across the lane, then randomly redrawn ones."""
+    lo, hi = -min(cfg.target_spread, room_r.min()), min(cfg.target_spread, room_l.min())
+    lo, hi = min(lo, 0.0), max(hi, 0.0)
+    const = np.linspace(lo, hi, cfg.n_offset_paths) if cfg.n_offset_paths > 1 else np.zeros(cfg.n_offset_paths)
+    out = [np.full(n_knots, c) for c in const]
+    every = max(1, cfg.random_target_every)
+    for _ in range(cfg.n_random_paths):
+        draws = rng.uniform(lo, hi, size=n_knots // every + 1)
+        out.append(np.repeat(draws, every)[:n_knots])
+    return out
+
+
+def _walk(viable, f_unary, g, thr, i0, target, cfg):
+    """Indices (Kn,) of a path through viable pairs, each step the successor closest to the target."""
+    n = len(viable) + 1
+    fc = cfg.w_contract * _contract(g, cfg)
+    idx = [i0]
+    cand = np.nonzero(viable[0][i0])[0]
+    idx.append(int(cand[np.argmin(np.abs(g[cand] - target[1]))]))
+    for k in range(1, n - 1):
+        a, b = idx[-2], idx[-1]
+        ok = viable[k][b] & (fc[a, b] + f_unary[k, b] <= thr)
+        cand = np.nonzero(ok)[0]
+        idx.append(int(cand[np.argmin(np.abs(g[cand] - target[k + 1]))]))
+    return idx

@@ -1,0 +1,258 @@
+"""SampleSet (the proposals for one demonstration) and ``sample``, which builds it in three steps.
+
+``sample(demo, config, rng)``: paths by the discrete elastic band (:mod:`.paths`), pure-pursuit
+smoothing (:mod:`.smoothing`), suggested and local speed profiles with yield/pass decisions
+(:mod:`.speed`), then every sample is checked against the limits and, in space and time, against
+all recorded agents (:mod:`.collision`); what remains is feasible by construction.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from roundabout_env.kinematics import DT
+
+from .collision import Obstacles, collides, disk_cover
+from .config import SamplerConfig
+from .paths import extend_reference, sample_paths
+from .smoothing import smooth_paths
+from .speed import (Leaders, braking_envelope, conflict_window, decisions, local_samples,
+                    suggested_profiles, within_limits)
+
+FORMAT_VERSION = 1
+
+
+@dataclass(frozen=True, eq=False)
+class SampleSet:
+    """K feasible trajectories on a demonstration's N-frame grid, all starting at its initial state."""
+
+    key: str
+    xy: np.ndarray                  # (K, N, 2) float64 positions
+    speed: np.ndarray               # (K, N) m/s
+    accel: np.ndarray               # (K, N) m/s^2 longitudinal
+    heading: np.ndarray             # (K, N) rad
+    decision: np.ndarray            # (K,) "free" / "yield" / "pass"
+    path_index: np.ndarray          # (K,) index into paths_xy
+    suggestion_index: np.ndarray    # (K,) index into the suggested_* arrays
+    suggested_speed: np.ndarray     # (S, N) suggested (time-optimal) profiles, for plots
+    suggested_xy: np.ndarray        # (S, N, 2)
+    suggested_path: np.ndarray      # (S,)
+    suggested_decision: np.ndarray  # (S,)
+    paths_xy: np.ndarray            # (P, M, 2) smoothed paths
+    seed: int | None
+    config_hash: str
+    stats: dict = field(default_factory=dict)   # counts: raw, rejected by limits / collision / decision
+
+    def __len__(self) -> int:
+        return len(self.xy)
+
+    @property
+    def n(self) -> int:
+        return self.xy.shape[1]
+
+    def subset(self, idx: np.ndarray) -> "SampleSet":
+        """The samples ``idx`` (e.g. the indices of :func:`irl.redistribution.redistribute`)."""
+        idx = np.asarray(idx)
+        return SampleSet(self.key, self.xy[idx], self.speed[idx], self.accel[idx], self.heading[idx],
+                         self.decision[idx], self.path_index[idx], self.suggestion_index[idx],
+                         self.suggested_speed, self.suggested_xy, self.suggested_path, self.suggested_decision,
+                         self.paths_xy, self.seed, self.config_hash, dict(self.stats))
+
+    _ARRAYS = ("xy", "speed", "accel", "heading", "decision", "path_index", "suggestion_index",
+               "suggested_speed", "suggested_xy", "suggested_path", "suggested_decision", "paths_xy")
+
+    def save(self, path) -> None:
+        meta = {"version": FORMAT_VERSION, "key": self.key, "seed": self.seed, "config_hash": self.config_hash,
+                "stats": self.stats}
+        path = Path(path)
+        tmp = path.with_name(path.name + ".tmp.npz")
+        np.savez(tmp, meta=np.array(json.dumps(meta)), **{k: getattr(self, k) for k in self._ARRAYS})
+        tmp.replace(path)   # atomic: parallel workers never see half-written files
+
+    @classmethod
+    def load(cls, path) -> "SampleSet":
+        from roundabout_env.errors import DataError
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                meta = json.loads(str(z["meta"]))
+                arrays = {k: z[k] for k in cls._ARRAYS}
+        except (OSError, KeyError, ValueError) as e:
+            raise DataError(path, f"not a readable sample set ({e})") from e
+        if meta.get("version") != FORMAT_VERSION:
+            raise DataError(path, f"sample set format version {meta.get('version')}, expected {FORMAT_VERSION}")
+        return cls(meta["key"], seed=meta["seed"], config_hash=meta["config_hash"], stats=meta["stats"], **arrays)
+
+
+def sample(demo, config: SamplerConfig | None = None, rng: np.random.Generator | int | None = 0) -> SampleSet:
+    """Feasible trajectory samples for one demonstration (deterministic for a given seed / generator state)."""
+    cfg = config or SamplerConfig()
+    seed = int(rng) if isinstance(rng, (int, np.integer)) else None
+    rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+    n = demo.n
+    if n < 2:
+        raise ValueError(f"demonstration {demo.key}: needs at least 2 frames, has {n}")
+    init = demo.initial_state
+    xy0, h0, v0, a0 = np.asarray(init["xy"], float), init["heading"], init["speed"], init["a_lon"]
+    sc = cfg.speed
+    v_hard = max(sc.speed_limit_factor * demo.v_des, v0)
+    horizon = (n - 1) * DT
+    reach = min(v_hard * horizon, v0 * horizon + 0.5 * max(sc.a_acc_max, a0) * horizon ** 2) + 5.0
+    s0, d0 = (float(x) for x in demo.reference.project(xy0))
+    look_max = cfg.smoothing.lookahead_min + cfg.smoothing.lookahead_gain * demo.v_des
+    ref = extend_reference(demo.reference, s0 + reach + look_max + 2 * cfg.paths.knot_spacing + 5.0)
+    e_off, e_r = disk_cover(demo.length, demo.width, cfg.collision.n_disks)
+
+    obstacles = _obstacles(demo, ref, s0, reach, cfg)
+    path_xy, path_r = _path_obstacles(obstacles, demo, cfg)
+    pset = sample_paths(ref, s0, d0, s0 + reach, demo.width, e_r, path_xy, path_r, cfg.paths, rng)
+    smooth = smooth_paths(ref, pset, xy0, h0, demo.v_des, reach + 1.0, cfg.smoothing)
+    keep = _on_road(smooth, ref, demo.width)
+    P = smooth.xy.shape[0]
+
+    # --- suggested profiles: one per (path, cap, lateral limit, acceleration [, stop deceleration]) ---
+    caps = np.asarray(sc.cap_fractions) * demo.v_des
+    if sc.keep_initial_speed and v0 > 0.5 and np.abs(caps - v0).min() > 0.2:
+        caps = np.r_[caps, v0]
+    lats = np.asarray(sc.a_lat_styles)
+    pp, cc, ll = (x.ravel() for x in np.meshgrid(np.nonzero(keep)[0], caps, lats, indexing="ij"))
+    env = braking_envelope(smooth.curvature[pp], smooth.ds, cc, ll, sc.a_brake)
+    rows = np.arange(len(pp))
+    stop_all = np.full(P, np.inf)
+    if np.isfinite(pset.blocked_s):   # a static obstacle blocks the road: stop before it
+        stop_all = smooth.own_s(pset.blocked_s - cfg.paths.knot_spacing) - demo.length / 2
+    accs = np.asarray(sc.a_acc_styles)
+    r_f, a_f = (x.ravel() for x in np.meshgrid(rows, accs, indexing="ij"))
+    sugg = dict(row=r_f, acc=a_f, stop=stop_all[pp[r_f]], release=np.full(len(r_f), n), a_stop=np.full(len(r_f), sc.a_brake))
+
+    conflict, s_conf = None, np.full(P, np.inf)
+    inter = demo.interaction
+    if inter is not None:
+        conflict = conflict_window(inter.other_s, demo.length, inter.other_length, cfg.interaction)
+        s_c_ref = float(demo.reference.project(np.asarray(inter.conflict_xy, float))[0])
+        s_conf = smooth.own_s(s_c_ref)
+        if conflict is not None:
+            steps = int(np.ceil(cfg.interaction.yield_gap / DT - 1e-9))
+            stops = np.asarray(cfg.interaction.stop_decels)
+            r_y, a_y = (x.ravel() for x in np.meshgrid(rows, stops, indexing="ij"))
+            line = np.minimum(s_conf[pp[r_y]] - conflict.r_ego - 0.05, stop_all[pp[r_y]])
+            for k, vals in (("row", r_y), ("acc", np.full(len(r_y), accs.max())), ("stop", line),
+                            ("release", np.full(len(r_y), conflict.t_out + steps + 1)), ("a_stop", a_y)):
+                sugg[k] = np.r_[sugg[k], vals]
+    leaders = _leaders(obstacles, smooth, pset, ref, demo)
+    sug_s, sug_v = suggested_profiles(env, smooth.ds, sugg["row"], pp[sugg["row"]], sugg["acc"], v0, n,
+                                      sc.a_dec_max, sugg["stop"], sugg["release"], sugg["a_stop"],
+                                      leaders, demo.length / 2, sc)
+    sug_path = pp[sugg["row"]]
+    sug_dec = decisions(sug_s, s_conf[sug_path], conflict, cfg.interaction)
+    if conflict is not None:   # suggestions realising no decision are dropped
+        ok = sug_dec != ""
+        sug_s, sug_v, sug_path, sug_dec = sug_s[ok], sug_v[ok], sug_path[ok], sug_dec[ok]
+
+    # --- local samples around each suggestion ---
+    s, v, a, sidx = local_samples(sug_v, v0, a0, sc, rng)
+    p = sug_path[sidx]
+    stats = {"paths": int(keep.sum()), "suggestions": int(len(sug_v)), "raw": int(len(s))}
+    ok = s[:, -1] <= smooth.length
+    s, v, a, sidx, p = s[ok], v[ok], a[ok], sidx[ok], p[ok]
+    dips = ~(v >= -sc.negative_speed_tol).all(1, keepdims=True)
+    v = np.where(dips, v, np.maximum(v, 0.0))   # clip tiny dips below zero; bigger ones are rejected below
+    xy, hd, kap = smooth.at(p[:, None], s)
+    lim = within_limits(v, a, v ** 2 * kap, v_hard, sc.a_acc_max, sc.a_dec_max, sc.a_lat_max, 0.0)
+    stats["rejected_limits"] = int((~lim).sum()) + int((~ok).sum())
+    s, v, a, sidx, p, xy, hd = s[lim], v[lim], a[lim], sidx[lim], p[lim], xy[lim], hd[lim]
+    dec = decisions(s, s_conf[p], conflict, cfg.interaction)
+    good = dec != ""
+    stats["rejected_decision"] = int((~good).sum())
+    s, v, a, sidx, p, xy, hd, dec = s[good], v[good], a[good], sidx[good], p[good], xy[good], hd[good], dec[good]
+    # duplicates (e.g. caps above the curve limit give equal suggestions) carry no information
+    _, first = np.unique(np.c_[p, np.round(s[:, ::5], 3)], axis=0, return_index=True)
+    first = np.sort(first)
+    stats["duplicates"] = int(len(s) - len(first))
+    s, v, a, sidx, p, xy, hd, dec = s[first], v[first], a[first], sidx[first], p[first], xy[first], hd[first], dec[first]
+    hit = collides(xy, hd, demo.length, demo.width, obstacles, cfg.collision.n_disks, cfg.collision.margin)
+    stats["rejected_collision"] = int(hit.sum())
+    free = ~hit
+    sug_xy = smooth.at(sug_path[:, None], sug_s)[0]
+    return SampleSet(demo.key, xy[free], v[free], a[free], hd[free], dec[free], p[free], sidx[free],
+                     sug_v, sug_xy, sug_path, sug_dec, smooth.xy, seed, cfg.hash, stats)
+
+
+def _obstacles(demo, ref, s0: float, reach: float, cfg: SamplerConfig) -> Obstacles:
+    """All recorded agents (and the ID's other vehicle if it is not among them), restricted to the frames
+    where they are near the sampled corridor (the cheap prefilter of the collision check)."""
+    ag = demo.agents
+    xy, hd, valid = ag.xy, ag.heading, ag.valid
+    length, width = ag.length, ag.width
+    inter = demo.interaction
+    if inter is not None and inter.other_id not in set(np.asarray(ag.ids).tolist()):
+        oxy = np.asarray(inter.other_xy, float)[None]
+        ohd = inter.other_kin.heading[None]
+        xy, hd = np.concatenate([xy.reshape(-1, demo.n, 2), oxy]), np.concatenate([hd.reshape(-1, demo.n), ohd])
+        valid = np.concatenate([valid.reshape(-1, demo.n), np.isfinite(oxy).all(-1)])
+        length, width = np.r_[length, inter.other_length], np.r_[width, inter.other_width]
+    obs = Obstacles.from_arrays(np.asarray(xy, float).reshape(-1, demo.n, 2), np.asarray(hd).reshape(-1, demo.n),
+                                np.asarray(valid).reshape(-1, demo.n), length, width)
+    if len(obs) == 0:
+        return obs
+    s_a, d_a = ref.project(obs.xy)
+    left, right = ref.width_at(s_a)
+    near = (obs.valid & (s_a > s0 - 15.0) & (s_a < s0 + reach + 15.0)
+            & (d_a < left + cfg.collision.corridor) & (d_a > -right - cfg.collision.corridor))
+    keep = near.any(1)
+    o = obs.subset(keep)
+    return Obstacles(o.xy, o.heading, near[keep], o.length, o.width)
+
+
+def _path_obstacles(obs: Obstacles, demo, cfg: SamplerConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Disk centres and radii of the path-level obstacles: static agents, and moving agents' swept
+    volume over the prediction horizon ``sweep_horizon``."""
+    cx, cr = [], []
+    n_sweep = int(round(cfg.paths.sweep_horizon / DT))
+    for a in range(len(obs)):
+        frames = np.nonzero(obs.valid[a])[0]
+        if len(frames) == 0:
+            continue
+        pts = obs.xy[a, frames]
+        static = np.hypot(*(pts - pts[0]).T).max() < cfg.paths.static_displacement
+        use = frames[:1] if static else frames[frames <= n_sweep] if n_sweep > 0 else frames[:0]
+        off, r = disk_cover(obs.length[a], obs.width[a], cfg.collision.n_disks)
+        for t in use:
+            h = obs.heading[a, t]
+            cx.append(obs.xy[a, t] + off[:, None] * np.array([np.cos(h), np.sin(h)]))
+            cr.append(np.full(len(off), r + cfg.collision.margin))
+    if not cx:
+        return np.zeros((0, 2)), np.zeros(0)
+    return np.concatenate(cx), np.concatenate(cr)
+
+
+def _on_road(smooth, ref, ego_width: float, tol: float = 0.25) -> np.ndarray:
+    """(P,) smoothed paths whose centre stays inside the road room (all kept if none does)."""
+    p_ref, h_ref = ref.point(smooth.s_ref)
+    d = (smooth.xy[..., 1] - p_ref[..., 1]) * np.cos(h_ref) - (smooth.xy[..., 0] - p_ref[..., 0]) * np.sin(h_ref)
+    left, right = ref.width_at(smooth.s_ref)
+    inside = ((d <= left - ego_width / 2 + tol) & (-d <= right - ego_width / 2 + tol))
+    inside[:, :4] = True   # the start is the recorded state, wherever it is
+    ok = inside.all(1)
+    return ok if ok.any() else np.ones_like(ok)
+
+
+def _leaders(obs: Obstacles, smooth, pset, ref, demo) -> Leaders | None:
+    """Agents driving ahead in each path's corridor, as own arc lengths (P, A, N) (NaN elsewhere)."""
+    if len(obs) == 0:
+        return None
+    s_a, d_a = ref.project(obs.xy)                                     # (A, N)
+    h_ref = np.interp(s_a, ref.s, ref.heading)
+    aligned = np.cos(obs.heading - h_ref) > 0.5                        # same direction (within 60 deg)
+    d_path = pset.offset_at(s_a)                                       # (P, A, N)
+    half = (demo.width + obs.width[None, :, None]) / 2 + 0.3
+    inside = obs.valid[None] & aligned[None] & (np.abs(d_a[None] - d_path) < half)
+    grid = smooth.ds * np.arange(smooth.xy.shape[1])
+    own = np.stack([np.interp(s_a, np.maximum.accumulate(r), grid, right=np.inf) for r in smooth.s_ref])
+    own = np.where(inside & np.isfinite(own), own, np.nan)
+    # speeds from the agents' positions (the recorded-speed array does not include the ID's other vehicle)
+    vel = np.gradient(obs.xy, DT, axis=1) if obs.xy.shape[1] > 1 else np.zeros_like(obs.xy)
+    speed = np.where(obs.valid, np.hypot(vel[..., 0], vel[..., 1]), 0.0)
+    return Leaders(own, speed, obs.length / 2)

@@ -1,0 +1,90 @@
+"""Step II: smooth the piecewise-linear DEB paths by pure-pursuit tracking with a kinematic bicycle.
+
+All paths are tracked at once, integrating over arc length with a fixed step, from the ego's
+initial position and heading; the result is sampled on a uniform arc-length grid (the step), so
+that positions at any s(t) are one linear interpolation away (see :meth:`SmoothPaths.at`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from roundabout_env.reference import ReferencePath
+
+from .config import SmoothingConfig
+from .paths import PathSet
+
+
+@dataclass(frozen=True, eq=False)
+class SmoothPaths:
+    """Smoothed paths on a common arc-length grid ``ds * arange(M)`` (own arc length, from the start)."""
+
+    ds: float
+    xy: np.ndarray          # (P, M, 2)
+    heading: np.ndarray     # (P, M)
+    curvature: np.ndarray   # (P, M)
+    s_ref: np.ndarray       # (P, M) arc length of the projection on the reference path
+
+    @property
+    def length(self) -> float:
+        return self.ds * (self.xy.shape[1] - 1)
+
+    def at(self, p: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Positions (..., 2), headings and curvatures of paths ``p`` (...) at own arc lengths ``s`` (...)."""
+        f = np.clip(np.asarray(s, float) / self.ds, 0.0, self.xy.shape[1] - 1.0)
+        i = np.minimum(f.astype(np.int64), self.xy.shape[1] - 2)
+        u = f - i
+        xy = self.xy[p, i] * (1 - u)[..., None] + self.xy[p, i + 1] * u[..., None]
+        h = self.heading[p, i] * (1 - u) + self.heading[p, i + 1] * u
+        k = self.curvature[p, i] * (1 - u) + self.curvature[p, i + 1] * u
+        return xy, h, k
+
+    def own_s(self, s_ref: float) -> np.ndarray:
+        """(P,) own arc length at which each path reaches reference arc length ``s_ref``."""
+        grid = self.ds * np.arange(self.xy.shape[1])
+        return np.array([np.interp(s_ref, np.maximum.accumulate(r), grid) for r in self.s_ref])
+
+
+def smooth_paths(ref: ReferencePath, paths: PathSet, xy0: np.ndarray, heading0: float, v_des: float,
+                 length: float, cfg: SmoothingConfig) -> SmoothPaths:
+    """Track every path of ``paths`` for ``length`` metres starting at pose (xy0, heading0)."""
+    P = len(paths.d)
+    M = int(np.ceil(length / cfg.step)) + 1
+    kmax = np.tan(cfg.max_steer) / cfg.wheelbase
+    # look-ahead grows with a nominal speed: the speed limit, lowered in curves
+    v_nom = np.minimum(v_des, np.sqrt(cfg.nominal_a_lat / np.maximum(np.abs(ref.curvature), 1e-6)))
+    look = cfg.lookahead_min + cfg.lookahead_gain * v_nom
+    x = np.full(P, float(xy0[0]))
+    y = np.full(P, float(xy0[1]))
+    yaw = np.full(P, float(heading0))
+    s_est = np.full(P, float(paths.s[0]))
+    xy = np.empty((P, M, 2))
+    hd = np.empty((P, M))
+    kap = np.empty((P, M))
+    sr = np.empty((P, M))
+    rows = np.arange(P)
+    s_k0, dk = paths.s[0], paths.s[1] - paths.s[0]
+    nk = len(paths.s)
+    for m in range(M):
+        # one Newton step of the projection keeps s_est on the reference
+        p_ref, h_ref = ref.point(s_est)
+        s_est = s_est + (x - p_ref[:, 0]) * np.cos(h_ref) + (y - p_ref[:, 1]) * np.sin(h_ref)
+        st = s_est + np.interp(s_est, ref.s, look)
+        f = np.clip((st - s_k0) / dk, 0.0, nk - 1.0)
+        i = np.minimum(f.astype(np.int64), nk - 2)
+        u = f - i
+        dt_ = paths.d[rows, i] * (1 - u) + paths.d[rows, i + 1] * u
+        tgt = ref.frenet_point(st, dt_)
+        ang = np.arctan2(tgt[:, 1] - y, tgt[:, 0] - x) - yaw
+        ang = (ang + np.pi) % (2 * np.pi) - np.pi
+        ld = np.maximum(np.hypot(tgt[:, 0] - x, tgt[:, 1] - y), 1e-3)
+        k = np.clip(2 * np.sin(ang) / ld, -kmax, kmax)
+        xy[:, m, 0], xy[:, m, 1], hd[:, m], kap[:, m], sr[:, m] = x, y, yaw, k, s_est
+        mid = yaw + 0.5 * k * cfg.step
+        x = x + cfg.step * np.cos(mid)
+        y = y + cfg.step * np.sin(mid)
+        yaw = yaw + k * cfg.step
+    # the steering command is piecewise constant per step; average neighbours for a continuous curvature
+    kap[:, 1:-1] = 0.25 * kap[:, :-2] + 0.5 * kap[:, 1:-1] + 0.25 * kap[:, 2:]
+    return SmoothPaths(cfg.step, xy, hd, kap, sr)

@@ -1,0 +1,182 @@
+"""Step III: speed profiles along the smoothed paths, as (K, N) arrays on the 0.1 s grid.
+
+1. Suggested profiles: the time-optimal plan under a speed cap, a lateral-acceleration limit
+   (v <= sqrt(a_lat / |kappa|)), the acceleration and braking limits (a backward pass in arc length
+   gives the braking envelope, a forward pass in time accelerates up to it), optional stop lines
+   (yield: stay short of the conflict zone until a release time) and car following (a safe speed
+   behind agents ahead in the path corridor). Families of caps / limits model driver styles.
+2. Local samples: C1 piecewise-cubic (Hermite) speed curves in time that start at the initial
+   speed and acceleration and pass through perturbed speeds/accelerations of the suggestion at
+   knots every ``knot_interval`` seconds.
+3. Decisions for interactive demonstrations: yield (outside the conflict zone until the other
+   vehicle has left it plus a gap) or pass (out of the zone before it arrives minus a gap).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from roundabout_env.kinematics import DT
+
+from .config import InteractionConfig, SpeedConfig
+
+
+def braking_envelope(curvature: np.ndarray, ds: float, v_cap: np.ndarray, a_lat: np.ndarray,
+                     a_brake: float) -> np.ndarray:
+    """(R, M) highest speed at each arc length from which the driver can brake (at ``a_brake``) to respect
+    ``min(v_cap, sqrt(a_lat / |kappa|))`` everywhere ahead; curvature (R, M), v_cap and a_lat (R,)."""
+    lim = np.minimum(v_cap[:, None], np.sqrt(a_lat[:, None] / np.maximum(np.abs(curvature), 1e-9)))
+    env = lim.copy()
+    inc = 2.0 * a_brake * ds
+    for m in range(env.shape[1] - 2, -1, -1):   # backward pass: v_m^2 <= v_(m+1)^2 + 2 a ds
+        np.minimum(env[:, m], np.sqrt(env[:, m + 1] ** 2 + inc), out=env[:, m])
+    return env
+
+
+@dataclass(frozen=True, eq=False)
+class Leaders:
+    """Agents ahead along each path: own arc length (P, A, N) of agent a, NaN where not in the corridor."""
+
+    s: np.ndarray
+    speed: np.ndarray      # (A, N)
+    half_length: np.ndarray  # (A,)
+
+
+def suggested_profiles(envelope: np.ndarray, ds: float, env_row: np.ndarray, path: np.ndarray,
+                       a_acc: np.ndarray, v0: float, n: int, a_dec_max: float,
+                       stop_s: np.ndarray, release: np.ndarray, a_stop: np.ndarray,
+                       leaders: Leaders | None, ego_half_length: float, cfg: SpeedConfig
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """Forward simulation in time of S suggested profiles at once; returns own arc length and speed (S, n).
+
+    Suggestion i follows envelope row ``env_row[i]`` on path ``path[i]``, accelerates at ``a_acc[i]``,
+    and stays short of ``stop_s[i]`` (braking at ``a_stop[i]``) before step ``release[i]``.
+    """
+    S = len(env_row)
+    M = envelope.shape[1]
+    s = np.zeros((S, n))
+    v = np.zeros((S, n))
+    v[:, 0] = v0
+    si, vi = np.zeros(S), np.full(S, float(v0))
+    for t in range(n - 1):
+        f = np.clip(si / ds, 0, M - 1.0)
+        j = np.minimum(f.astype(np.int64), M - 2)
+        u = f - j
+        target = envelope[env_row, j] * (1 - u) + envelope[env_row, j + 1] * u
+        stopping = t < release
+        v_stop = np.sqrt(2.0 * a_stop * np.maximum(stop_s - si, 0.0))
+        target = np.where(stopping, np.minimum(target, v_stop), target)
+        if leaders is not None and leaders.s.shape[1]:
+            ls = leaders.s[path, :, t]                                   # (S, A)
+            ahead = ls > si[:, None]
+            gap = ls - si[:, None] - ego_half_length - leaders.half_length[None] - cfg.follow_gap
+            v_f = np.sqrt(np.maximum(2.0 * cfg.follow_decel * np.maximum(gap, 0.0)
+                                     + np.where(gap > 0, leaders.speed[None, :, t] ** 2, 0.0), 0.0))
+            v_f = np.where(ahead, v_f, np.inf).min(1)
+            target = np.minimum(target, v_f)
+        vn = np.clip(target, np.maximum(vi - a_dec_max * DT, 0.0), vi + a_acc * DT)
+        si = si + 0.5 * (vi + vn) * DT
+        vi = vn
+        s[:, t + 1], v[:, t + 1] = si, vi
+    return s, v
+
+
+def knot_times(n: int, interval: float) -> np.ndarray:
+    """Knot times 0, interval, 2 interval, ... and the horizon's end (a short last segment is merged)."""
+    end = (n - 1) * DT
+    t = np.arange(0.0, end, interval)
+    if len(t) > 1 and end - t[-1] < 0.5 * interval:
+        t = t[:-1]
+    return np.r_[t, end]
+
+
+def hermite_profiles(knot_t: np.ndarray, knot_v: np.ndarray, knot_a: np.ndarray, n: int
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Speeds and accelerations (K, n) of C1 piecewise-cubic curves through knots (K, J) at times (J,)."""
+    t = np.arange(n) * DT
+    j = np.clip(np.searchsorted(knot_t, t, side="right") - 1, 0, len(knot_t) - 2)
+    T = knot_t[j + 1] - knot_t[j]
+    u = (t - knot_t[j]) / T
+    h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
+    d00, d10, d01, d11 = 6 * u**2 - 6 * u, 3 * u**2 - 4 * u + 1, -6 * u**2 + 6 * u, 3 * u**2 - 2 * u
+    v0, v1, a0, a1 = knot_v[:, j], knot_v[:, j + 1], knot_a[:, j], knot_a[:, j + 1]
+    v = h00 * v0 + h10 * T * a0 + h01 * v1 + h11 * T * a1
+    a = (d00 * v0 + d10 * T * a0 + d01 * v1 + d11 * T * a1) / T
+    return v, a
+
+
+def local_samples(sugg_v: np.ndarray, v0: float, a0: float, cfg: SpeedConfig, rng: np.random.Generator
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``n_local`` Hermite samples around each suggestion (S, n): (own s, speed, acceleration) (S*n_local, n)
+    and the suggestion index (S*n_local,) of each. The first sample of each suggestion is unperturbed."""
+    S, n = sugg_v.shape
+    kt = knot_times(n, cfg.knot_interval)
+    ki = np.clip(np.round(kt / DT).astype(int), 0, n - 1)
+    sugg_a = np.gradient(sugg_v, DT, axis=1) if n > 1 else np.zeros_like(sugg_v)
+    kv = np.repeat(sugg_v[:, ki], cfg.n_local, axis=0)
+    ka = np.repeat(sugg_a[:, ki], cfg.n_local, axis=0)
+    J = len(kt)
+    dv = rng.uniform(-cfg.dv_knot, cfg.dv_knot, size=(S, cfg.n_local, J))
+    da = rng.uniform(-cfg.da_knot, cfg.da_knot, size=(S, cfg.n_local, J))
+    dv[:, 0], da[:, 0] = 0.0, 0.0
+    kv = np.maximum(kv + dv.reshape(-1, J), 0.0)
+    ka = ka + da.reshape(-1, J)
+    ka = np.where(kv < 0.1, 0.0, ka)               # a stop is held, not passed through
+    kv[:, 0], ka[:, 0] = v0, a0
+    v, a = hermite_profiles(kt, kv, ka, n)
+    s = np.zeros_like(v)
+    s[:, 1:] = np.cumsum(0.5 * (v[:, 1:] + v[:, :-1]) * DT, axis=1)
+    return s, v, a, np.repeat(np.arange(S), cfg.n_local)
+
+
+def within_limits(v: np.ndarray, a: np.ndarray, a_lat: np.ndarray, v_max: float, a_acc: float, a_dec: float,
+                  a_lat_max: float, tol: float) -> np.ndarray:
+    """(K,) samples whose speeds, longitudinal and lateral accelerations (K, N) respect the limits.
+
+    Limits are widened to the initial state's values where it already exceeds them."""
+    a_acc = max(a_acc, float(a[:, 0].max(initial=0.0)))
+    a_dec = max(a_dec, float(-a[:, 0].min(initial=0.0)))
+    v_max = max(v_max, float(v[:, 0].max(initial=0.0)))
+    lat_lim = np.maximum(a_lat_max, np.abs(a_lat[:, 0]))
+    return ((v >= -tol).all(1) & (v <= v_max + 1e-9).all(1) & (a <= a_acc + 1e-9).all(1)
+            & (a >= -a_dec - 1e-9).all(1) & (np.abs(a_lat) <= lat_lim[:, None] + 1e-9).all(1))
+
+
+@dataclass(frozen=True)
+class Conflict:
+    """The conflict zone of an ID pair in time: the other vehicle occupies it on steps [t_in, t_out)."""
+
+    t_in: int            # first step the other vehicle is in the zone
+    t_out: int           # first step after it has left the zone (n if it never leaves within the horizon)
+    r_ego: float         # m: the ego is in the zone when |s - s_conflict| <= r_ego
+    r_other: float
+
+
+def conflict_window(other_s: np.ndarray, ego_length: float, other_length: float,
+                    cfg: InteractionConfig) -> Conflict | None:
+    """The other vehicle's occupancy of the conflict zone from its arc length to the conflict point (N,)."""
+    r_o = other_length / 2 + cfg.zone_margin
+    occ = np.abs(np.nan_to_num(np.asarray(other_s, float), nan=np.inf)) <= r_o
+    if not occ.any():
+        return None
+    idx = np.nonzero(occ)[0]
+    return Conflict(int(idx[0]), int(idx[-1]) + 1, ego_length / 2 + cfg.zone_margin, r_o)
+
+
+def decisions(s: np.ndarray, s_conflict: np.ndarray, conflict: Conflict | None, cfg: InteractionConfig
+              ) -> np.ndarray:
+    """(K,) tags of own-arc-length profiles s (K, N) with conflict points s_conflict (K,):
+    "free" without a conflict, else "yield", "pass", or "" (neither: the sample is to be rejected)."""
+    K, n = s.shape
+    if conflict is None:
+        return np.full(K, "free", dtype="<U5")
+    enter, leave = s_conflict - conflict.r_ego, s_conflict + conflict.r_ego
+    out = np.full(K, "", dtype="<U5")
+    until = min(n, conflict.t_out + int(np.ceil(cfg.yield_gap / DT - 1e-9)) + 1)   # steps that must stay out
+    yielded = (s[:, :until] < enter[:, None]).all(1)
+    by = conflict.t_in - int(np.ceil(cfg.pass_gap / DT - 1e-9))                   # step by which it has left
+    passed = (s[:, max(by, 0)] > leave) if by >= 0 else s[:, 0] > leave
+    out[passed] = "pass"
+    out[yielded & ~passed] = "yield"
+    return out

@@ -1,0 +1,107 @@
+"""Sampling a whole split: in parallel across demonstrations, with a progress bar, cached on disk.
+
+The cache (``$SMIRL_CACHE`` or ``~/.cache/smirl-roundabout/samples/``) holds one ``.npz`` per
+demonstration, named by a digest of the demonstration (its key and a hash of its arrays), the
+sampler config and the seed, so that every method and every rerun reuses the same samples and a
+change of data, parameters or seed never serves stale ones.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import zlib
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from .config import SamplerConfig
+from .sampleset import FORMAT_VERSION, SampleSet, sample
+
+
+def cache_dir(path=None) -> Path:
+    """The sample cache directory: ``path``, else ``$SMIRL_CACHE``, else ~/.cache/smirl-roundabout/samples."""
+    if path is None:
+        path = os.environ.get("SMIRL_CACHE") or Path.home() / ".cache" / "smirl-roundabout" / "samples"
+    return Path(path)
+
+
+def demo_digest(demo) -> str:
+    """A hash of everything the sampler reads from a demonstration."""
+    h = hashlib.sha1(demo.key.encode())
+    arrays = [demo.xy, demo.reference.xy, demo.reference.left_width, demo.reference.right_width,
+              demo.agents.xy, demo.agents.heading, demo.agents.valid, demo.agents.length, demo.agents.width,
+              np.array([demo.length, demo.width, demo.v_des])]
+    if demo.interaction is not None:
+        it = demo.interaction
+        arrays += [it.other_xy, it.conflict_xy, it.other_s,
+                   np.array([it.other_id, it.other_length, it.other_width, it.ego_s0, it.ego_first], float)]
+    for a in arrays:
+        a = np.ascontiguousarray(a)
+        h.update(str((a.dtype.str, a.shape)).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()[:16]
+
+
+def demo_seed(seed: int, key: str) -> np.random.Generator:
+    """The generator of one demonstration: independent of the order and the set of demonstrations."""
+    return np.random.default_rng([int(seed), zlib.crc32(key.encode())])
+
+
+def cache_path(demo, config: SamplerConfig, seed: int, directory=None) -> Path:
+    tag = hashlib.sha1(f"{demo_digest(demo)}|{config.hash}|{seed}|v{FORMAT_VERSION}".encode()).hexdigest()[:20]
+    safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", demo.key)
+    return cache_dir(directory) / f"{safe}-{tag}.npz"
+
+
+def _one(args) -> SampleSet:
+    demo, config, seed = args
+    ss = sample(demo, config, demo_seed(seed, demo.key))
+    return SampleSet(**{**ss.__dict__, "seed": int(seed)})
+
+
+def sample_split(demos, config: SamplerConfig | None = None, seed: int = 0, workers: int | None = None,
+                 cache: bool | str | os.PathLike = True, progress: bool = True) -> dict[str, SampleSet]:
+    """SampleSets of ``demos`` keyed by demonstration key (in the demos' order).
+
+    workers: processes (default: the CPU count; 1 runs in this process). cache: True for the
+    default directory, a path for another one, False to neither read nor write.
+    """
+    config = config or SamplerConfig()
+    demos = list(demos)
+    keys = [d.key for d in demos]
+    if len(set(keys)) != len(keys):
+        raise ValueError("demonstration keys are not unique: " + ", ".join(sorted({k for k in keys if keys.count(k) > 1})))
+    directory = None if cache is False else (None if cache is True else cache)
+    out: dict[str, SampleSet] = {}
+    todo = []
+    for d in demos:
+        if cache is not False:
+            p = cache_path(d, config, seed, directory)
+            if p.exists():
+                out[d.key] = SampleSet.load(p)
+                continue
+        todo.append(d)
+    workers = max(1, min(workers or os.cpu_count() or 1, len(todo)))
+    bar = tqdm(total=len(todo), desc="sampling", unit="demo", disable=not progress or not todo)
+    jobs = [(d, config, seed) for d in todo]
+    if cache is not False and todo:
+        cache_dir(directory).mkdir(parents=True, exist_ok=True)
+
+    def done(d, ss):
+        out[d.key] = ss
+        if cache is not False:
+            ss.save(cache_path(d, config, seed, directory))
+        bar.update()
+
+    if workers == 1:
+        for d, job in zip(todo, jobs):
+            done(d, _one(job))
+    else:
+        with ProcessPoolExecutor(workers) as pool:
+            for d, ss in zip(todo, pool.map(_one, jobs, chunksize=max(1, len(jobs) // (8 * workers)))):
+                done(d, ss)
+    bar.close()
+    return {k: out[k] for k in keys}
