@@ -30,9 +30,12 @@ class PathConfig:
     boundary_margin: float = 0.1       # m kept between the vehicle's side and the road bound
     n_offset_paths: int = 7            # paths steering to constant offsets spread across the lane
     target_spread: float = 1.2         # m: those offsets span +-this around the centre (clipped to the room)
+    racing_fractions: tuple[float, ...] = (0.4, 0.7, 1.0)  # paths towards the least-curvature line, scaled
     n_random_paths: int = 4            # paths of the randomised search: random target offsets ...
     random_target_every: int = 5       # ... redrawn every this many stations
-    static_displacement: float = 1.0   # m: agents that move less than this over the horizon are path obstacles
+    static_displacement: float = 1.0   # m: agents that move less than this over the horizon ...
+    static_min_offset: float = 0.5     # m: ... and stand this far off the centre line are path obstacles
+                                       # (a stopped car on the centre line is queueing: the ego follows it)
     # Moving agents' swept volume over this prediction horizon also repels and blocks path nodes.
     # Off by default: sampling covers the whole horizon at once, so the swept volume of ring traffic
     # would block the ego's own lane; moving agents are handled exactly by the space-time check.
@@ -47,7 +50,7 @@ class SmoothingConfig:
     lookahead_min: float = 2.5         # m
     lookahead_gain: float = 0.25       # s: look-ahead = min + gain * nominal speed
     max_steer: float = 0.6             # rad
-    step: float = 0.5                  # m, integration step (= the smoothed path's arc-length grid)
+    step: float = 1.0                  # m, integration step (= the smoothed path's arc-length grid)
     nominal_a_lat: float = 2.0         # m/s^2, for the nominal speed that sets the look-ahead
 
 

@@ -94,24 +94,25 @@ def sample_paths(ref: ReferencePath, s0: float, d0: float, s_end: float, ego_wid
 
     blocked = ~(clear > 0)[:, :].any(1) if len(obstacle_xy) else np.zeros(n_knots, bool)
     blocked[0] = False
-    relax = [dict(), dict(unblock=True), dict(unblock=True, free=True)]
-    for level in relax:
-        cl, ef = clear.copy(), edge_free.copy()
-        thr = cfg.f_threshold if not level.get("free") else np.inf
-        if level.get("unblock"):
-            # fully blocked stations: the path goes through; the speed step must stop before them
+    # relaxations when no path reaches the end: let paths through fully blocked stations (the speed
+    # step then stops before them), then drop obstacles, threshold and room (the space-time check remains)
+    for level in range(3):
+        cl, ef, thr, ir = clear.copy(), edge_free.copy(), cfg.f_threshold, inroom
+        if level == 1:
             cl[blocked] = np.inf
             ef[blocked[:-1] | blocked[1:]] = True
-        ir = inroom if not level.get("free") else np.ones_like(inroom)
+        elif level == 2:
+            cl[:], ef[:], thr, ir = np.inf, True, np.inf, np.ones_like(inroom)
         f_repel = np.where(cl > 0, cfg.repel_distance / np.maximum(cl, 1e-12), np.inf)
+        f_repel[~np.isfinite(cl)] = 0.0
         f_unary = cfg.w_repel * f_repel + cfg.w_attract * f_attract      # (Kn, G)
         pair_ok = ef & step_ok[None] & ir[:-1, :, None] & ir[1:, None, :] & (cl[1:, None, :] > 0)
         viable = _backward(pair_ok, f_unary, g, thr, cfg)
         if viable[0][i0].any():
             break
-    blocked_s = float(s[np.argmax(blocked)]) if level.get("unblock") and blocked.any() else np.inf
+    blocked_s = float(s[np.argmax(blocked)]) if level == 1 and blocked.any() else np.inf
 
-    targets = _targets(g, room_l, room_r, n_knots, cfg, rng)
+    targets = _targets(ref, s, g, room_l, room_r, n_knots, cfg, rng)
     paths = [_walk(viable, f_unary, g, thr, i0, t, cfg) for t in targets]
     d = np.unique(np.array(paths), axis=0)
     d = g[d]
@@ -145,12 +146,32 @@ def _backward(pair_ok, f_unary, g, thr, cfg):
     return viable
 
 
-def _targets(g, room_l, room_r, n_knots, cfg, rng):
+def racing_line(ref: ReferencePath, s: np.ndarray, room_l: np.ndarray, room_r: np.ndarray,
+                iterations: int = 300) -> np.ndarray:
+    """Offsets (Kn,) of the least-curvature line inside the room: an elastic band relaxed by contraction
+    alone (drivers cut a roundabout's ring to keep their lateral acceleration low)."""
+    p, h = ref.point(s)
+    nrm = np.stack([-np.sin(h), np.cos(h)], -1)
+    d = np.zeros(len(s))
+    lo, hi = -np.maximum(room_r, 0.0), np.maximum(room_l, 0.0)
+    for _ in range(iterations):
+        q = p + nrm * d[:, None]
+        lap = np.zeros_like(q)
+        lap[1:-1] = 0.5 * (q[:-2] + q[2:]) - q[1:-1]
+        d = np.clip(d + (lap * nrm).sum(1), lo, hi)
+        d[0] = 0.0
+    return d
+
+
+def _targets(ref, s, g, room_l, room_r, n_knots, cfg, rng):
     """Target offsets (n_paths, Kn): constant offsets across the lane, then randomly redrawn ones."""
     lo, hi = -min(cfg.target_spread, room_r.min()), min(cfg.target_spread, room_l.min())
     lo, hi = min(lo, 0.0), max(hi, 0.0)
     const = np.linspace(lo, hi, cfg.n_offset_paths) if cfg.n_offset_paths > 1 else np.zeros(cfg.n_offset_paths)
     out = [np.full(n_knots, c) for c in const]
+    if cfg.racing_fractions:
+        line = racing_line(ref, s, room_l, room_r)
+        out += [f * line for f in cfg.racing_fractions]
     every = max(1, cfg.random_target_every)
     for _ in range(cfg.n_random_paths):
         draws = rng.uniform(lo, hi, size=n_knots // every + 1)

@@ -105,8 +105,8 @@ def sample(demo, config: SamplerConfig | None = None, rng: np.random.Generator |
     ref = extend_reference(demo.reference, s0 + reach + look_max + 2 * cfg.paths.knot_spacing + 5.0)
     e_off, e_r = disk_cover(demo.length, demo.width, cfg.collision.n_disks)
 
-    obstacles = _obstacles(demo, ref, s0, reach, cfg)
-    path_xy, path_r = _path_obstacles(obstacles, demo, cfg)
+    obstacles, s_a, d_a = _obstacles(demo, ref, s0, reach, cfg)
+    path_xy, path_r = _path_obstacles(obstacles, d_a, cfg)
     pset = sample_paths(ref, s0, d0, s0 + reach, demo.width, e_r, path_xy, path_r, cfg.paths, rng)
     smooth = smooth_paths(ref, pset, xy0, h0, demo.v_des, reach + 1.0, cfg.smoothing)
     keep = _on_road(smooth, ref, demo.width)
@@ -141,7 +141,7 @@ def sample(demo, config: SamplerConfig | None = None, rng: np.random.Generator |
             for k, vals in (("row", r_y), ("acc", np.full(len(r_y), accs.max())), ("stop", line),
                             ("release", np.full(len(r_y), conflict.t_out + steps + 1)), ("a_stop", a_y)):
                 sugg[k] = np.r_[sugg[k], vals]
-    leaders = _leaders(obstacles, smooth, pset, ref, demo)
+    leaders = _leaders(obstacles, s_a, d_a, smooth, pset, ref, demo)
     sug_s, sug_v = suggested_profiles(env, smooth.ds, sugg["row"], pp[sugg["row"]], sugg["acc"], v0, n,
                                       sc.a_dec_max, sugg["stop"], sugg["release"], sugg["a_stop"],
                                       leaders, demo.length / 2, sc)
@@ -180,9 +180,10 @@ def sample(demo, config: SamplerConfig | None = None, rng: np.random.Generator |
                      sug_v, sug_xy, sug_path, sug_dec, smooth.xy, seed, cfg.hash, stats)
 
 
-def _obstacles(demo, ref, s0: float, reach: float, cfg: SamplerConfig) -> Obstacles:
+def _obstacles(demo, ref, s0: float, reach: float, cfg: SamplerConfig):
     """All recorded agents (and the ID's other vehicle if it is not among them), restricted to the frames
-    where they are near the sampled corridor (the cheap prefilter of the collision check)."""
+    where they are near the sampled corridor (the cheap prefilter of the collision check), with their
+    Frenet coordinates (A, N) on the reference."""
     ag = demo.agents
     xy, hd, valid = ag.xy, ag.heading, ag.valid
     length, width = ag.length, ag.width
@@ -196,19 +197,21 @@ def _obstacles(demo, ref, s0: float, reach: float, cfg: SamplerConfig) -> Obstac
     obs = Obstacles.from_arrays(np.asarray(xy, float).reshape(-1, demo.n, 2), np.asarray(hd).reshape(-1, demo.n),
                                 np.asarray(valid).reshape(-1, demo.n), length, width)
     if len(obs) == 0:
-        return obs
-    s_a, d_a = ref.project(obs.xy)
+        return obs, np.zeros((0, demo.n)), np.zeros((0, demo.n))
+    s_a = np.full(obs.valid.shape, np.nan)
+    d_a = np.full(obs.valid.shape, np.nan)
+    s_a[obs.valid], d_a[obs.valid] = ref.project(obs.xy[obs.valid])
     left, right = ref.width_at(s_a)
     near = (obs.valid & (s_a > s0 - 15.0) & (s_a < s0 + reach + 15.0)
             & (d_a < left + cfg.collision.corridor) & (d_a > -right - cfg.collision.corridor))
     keep = near.any(1)
     o = obs.subset(keep)
-    return Obstacles(o.xy, o.heading, near[keep], o.length, o.width)
+    return Obstacles(o.xy, o.heading, near[keep], o.length, o.width), s_a[keep], d_a[keep]
 
 
-def _path_obstacles(obs: Obstacles, demo, cfg: SamplerConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Disk centres and radii of the path-level obstacles: static agents, and moving agents' swept
-    volume over the prediction horizon ``sweep_horizon``."""
+def _path_obstacles(obs: Obstacles, d_a: np.ndarray, cfg: SamplerConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Disk centres and radii of the path-level obstacles: static agents off the centre line, and moving
+    agents' swept volume over the prediction horizon ``sweep_horizon``."""
     cx, cr = [], []
     n_sweep = int(round(cfg.paths.sweep_horizon / DT))
     for a in range(len(obs)):
@@ -216,7 +219,8 @@ def _path_obstacles(obs: Obstacles, demo, cfg: SamplerConfig) -> tuple[np.ndarra
         if len(frames) == 0:
             continue
         pts = obs.xy[a, frames]
-        static = np.hypot(*(pts - pts[0]).T).max() < cfg.paths.static_displacement
+        static = (np.hypot(*(pts - pts[0]).T).max() < cfg.paths.static_displacement
+                  and np.abs(d_a[a, frames]).min() >= cfg.paths.static_min_offset)
         use = frames[:1] if static else frames[frames <= n_sweep] if n_sweep > 0 else frames[:0]
         off, r = disk_cover(obs.length[a], obs.width[a], cfg.collision.n_disks)
         for t in use:
@@ -239,11 +243,11 @@ def _on_road(smooth, ref, ego_width: float, tol: float = 0.25) -> np.ndarray:
     return ok if ok.any() else np.ones_like(ok)
 
 
-def _leaders(obs: Obstacles, smooth, pset, ref, demo) -> Leaders | None:
+def _leaders(obs: Obstacles, s_a, d_a, smooth, pset, ref, demo) -> Leaders | None:
     """Agents driving ahead in each path's corridor, as own arc lengths (P, A, N) (NaN elsewhere)."""
     if len(obs) == 0:
         return None
-    s_a, d_a = ref.project(obs.xy)                                     # (A, N)
+    s_a, d_a = np.nan_to_num(s_a, nan=-1e9), np.nan_to_num(d_a, nan=1e9)
     h_ref = np.interp(s_a, ref.s, ref.heading)
     aligned = np.cos(obs.heading - h_ref) > 0.5                        # same direction (within 60 deg)
     d_path = pset.offset_at(s_a)                                       # (P, A, N)

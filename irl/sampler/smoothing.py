@@ -32,13 +32,16 @@ class SmoothPaths:
 
     def at(self, p: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Positions (..., 2), headings and curvatures of paths ``p`` (...) at own arc lengths ``s`` (...)."""
-        f = np.clip(np.asarray(s, float) / self.ds, 0.0, self.xy.shape[1] - 1.0)
-        i = np.minimum(f.astype(np.int64), self.xy.shape[1] - 2)
+        M = self.xy.shape[1]
+        f = np.clip(np.asarray(s, float) / self.ds, 0.0, M - 1.0)
+        i = np.minimum(f.astype(np.int64), M - 2)
         u = f - i
-        xy = self.xy[p, i] * (1 - u)[..., None] + self.xy[p, i + 1] * u[..., None]
-        h = self.heading[p, i] * (1 - u) + self.heading[p, i + 1] * u
-        k = self.curvature[p, i] * (1 - u) + self.curvature[p, i + 1] * u
-        return xy, h, k
+        flat = (np.asarray(p) * M + i).ravel()       # flat indices: one gather per array
+        w = u.ravel()
+        x, y = self.xy[..., 0].ravel(), self.xy[..., 1].ravel()
+        lerp = lambda a: (a.take(flat) * (1 - w) + a.take(flat + 1) * w).reshape(u.shape)
+        xy = np.stack([lerp(x), lerp(y)], -1)
+        return xy, lerp(self.heading.ravel()), lerp(self.curvature.ravel())
 
     def own_s(self, s_ref: float) -> np.ndarray:
         """(P,) own arc length at which each path reaches reference arc length ``s_ref``."""
