@@ -215,3 +215,13 @@ def test_config_overrides_and_errors(tmp_path):
     bad.write_text("not an archive")
     with pytest.raises(ValueError, match="bad.npz"):
         SampleSet.load(bad)
+
+
+def test_exact_rectangle_test_after_the_disks():
+    from irl.sampler.collision import rectangles_overlap
+    rng = np.random.default_rng(0)
+    c1, c2 = rng.uniform(-4, 4, (2000, 2)), rng.uniform(-4, 4, (2000, 2))
+    h1, h2 = rng.uniform(-np.pi, np.pi, (2, 2000))
+    ours = rectangles_overlap(c1, h1, 4.5, 1.8, c2, h2, 4.0, 2.0)
+    ref = shapely.intersects(rectangles(c1, h1, 4.5, 1.8), rectangles(c2, h2, 4.0, 2.0))
+    assert np.array_equal(ours, ref) and 0.1 < ours.mean() < 0.9

@@ -2,7 +2,8 @@
 
 A rectangle (length L, width W) is covered by n disks centred on its long axis: each disk
 circumscribes an L/n x W slice, so the cover contains the rectangle and a disk-disk test is
-conservative (it never misses a collision).
+conservative (it never misses a collision). Pairs the disks flag are then tested exactly with
+separating axes, so that close but clear manoeuvres (queues, merges) are not rejected.
 """
 from __future__ import annotations
 
@@ -80,5 +81,26 @@ def collides(ego_xy: np.ndarray, ego_heading: np.ndarray, ego_length: float, ego
         dd = ((e_disks[:, :, None] - a_disks[ee][:, None]) ** 2).sum(-1)   # (pairs, n, n)
         lim = (e_r + a_r[ee] + margin) ** 2
         bad = (dd < lim[:, None, None]).any((1, 2))
-        hit[lo + np.unique(kk[bad])] = True
+        kk, ee, h = kk[bad], ee[bad], h[bad]
+        if len(kk) == 0:
+            continue
+        # exact test of the disk-positive pairs: separating axes of the two oriented rectangles
+        over = rectangles_overlap(exy[kk, ee], h, ego_length + 2 * margin, ego_width + 2 * margin,
+                                  a_xy[ee], a_h[ee], a_len[ee], a_wid[ee])
+        hit[lo + np.unique(kk[over])] = True
     return hit
+
+
+def rectangles_overlap(c1, h1, l1, w1, c2, h2, l2, w2) -> np.ndarray:
+    """(P,) whether oriented rectangles (centre (P, 2), heading, length, width) overlap (separating axes)."""
+    u1 = np.stack([np.cos(h1), np.sin(h1)], -1)
+    u2 = np.stack([np.cos(h2), np.sin(h2)], -1)
+    v1, v2 = u1[..., ::-1] * [-1, 1], u2[..., ::-1] * [-1, 1]
+    d = c2 - c1
+    sep = np.zeros(len(d), bool)
+    l1, w1, l2, w2 = (np.broadcast_to(np.asarray(x, float), (len(d),)) / 2 for x in (l1, w1, l2, w2))
+    for ax in (u1, v1, u2, v2):
+        r1 = l1 * np.abs((u1 * ax).sum(-1)) + w1 * np.abs((v1 * ax).sum(-1))
+        r2 = l2 * np.abs((u2 * ax).sum(-1)) + w2 * np.abs((v2 * ax).sum(-1))
+        sep |= np.abs((d * ax).sum(-1)) > r1 + r2
+    return ~sep

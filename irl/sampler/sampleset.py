@@ -204,7 +204,13 @@ def _obstacles(demo, ref, s0: float, reach: float, cfg: SamplerConfig):
     left, right = ref.width_at(s_a)
     near = (obs.valid & (s_a > s0 - 15.0) & (s_a < s0 + reach + 15.0)
             & (d_a < left + cfg.collision.corridor) & (d_a > -right - cfg.collision.corridor))
-    keep = near.any(1)
+    # an agent the recorded ego already overlaps at the first frame (recording noise) cannot be avoided
+    from .collision import rectangles_overlap
+    init = demo.initial_state
+    at0 = obs.valid[:, 0] & rectangles_overlap(np.broadcast_to(init["xy"], (len(obs), 2)), np.full(len(obs), init["heading"]),
+                                               demo.length, demo.width, obs.xy[:, 0], obs.heading[:, 0],
+                                               obs.length, obs.width)
+    keep = near.any(1) & ~at0
     o = obs.subset(keep)
     return Obstacles(o.xy, o.heading, near[keep], o.length, o.width), s_a[keep], d_a[keep]
 
