@@ -66,7 +66,7 @@ class SpeedConfig:
     # Families of suggested profiles: one per (cap, lateral limit, acceleration) combination.
     cap_fractions: tuple[float, ...] = (0.45, 0.6, 0.75, 0.9, 1.0)   # speed caps as fractions of v_des
     keep_initial_speed: bool = True    # also a cap at the initial speed (drivers who hold their speed)
-    a_lat_styles: tuple[float, ...] = (1.0, 1.6, 2.5)                # m/s^2, lateral-acceleration limits
+    a_lat_styles: tuple[float, ...] = (1.0, 1.8, 3.0)                # m/s^2, lateral-acceleration limits
     a_acc_styles: tuple[float, ...] = (0.8, 1.6)                     # m/s^2, accelerations of the suggestion
     a_brake: float = 1.5               # m/s^2, braking used by the suggestion before curves / stop lines
     # Local samples: C1 Hermite speed segments with knots every knot_interval seconds.
