@@ -10,8 +10,10 @@ re-distribution (on simple kinematic stand-in features: the real features live i
 """
 from __future__ import annotations
 
-import argparse
 import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")   # one BLAS thread per process: the pool parallelises
+import argparse
 import sys
 import tempfile
 import time
@@ -108,5 +110,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
     main()
