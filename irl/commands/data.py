@@ -3,25 +3,26 @@ from __future__ import annotations
 
 import time
 from collections import Counter
+from pathlib import Path
 
 import numpy as np
 
-from roundabout_env.dataset import InteractionDataset
 from roundabout_env.errors import DataError
 
+from . import add_common, dataset_and_scenarios
 
-def dataset_and_scenarios(args) -> tuple[InteractionDataset, list[str]]:
-    """The dataset root from --data-root / $INTERACTION_ROOT / the embedded synthetic roundabout."""
-    import os
-    root = args.data_root or os.environ.get("INTERACTION_ROOT")
-    if root is None:
-        from roundabout_env.synthetic import default_root
-        root = default_root()
-    ds = InteractionDataset(root)
-    if args.scenario:
-        ds.map_path(args.scenario)  # raises for an unknown scenario
-        return ds, [args.scenario]
-    return ds, [s for s in ds.scenarios if not s.startswith(".")]
+
+def register(sub) -> None:
+    data = sub.add_parser("data", help="inspect a dataset: scenarios, tracks, demonstrations")
+    dsub = data.add_subparsers(dest="action", required=True)
+    s = dsub.add_parser("summary", help="scenarios, files, tracks, NID/ID counts, splits, feature statistics")
+    add_common(s)
+    s.set_defaults(func=summary)
+    pl = dsub.add_parser("plot", help="the map with the selected demonstrations")
+    add_common(pl)
+    pl.add_argument("--kind", choices=("NID", "ID", "both"), default="both")
+    pl.add_argument("-o", "--output", type=Path, required=True, help="PNG file to write")
+    pl.set_defaults(func=plot)
 
 
 def summary(args) -> dict:
