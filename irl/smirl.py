@@ -326,3 +326,43 @@ def objective(
     problem, _ = _prepare(f_demo, f_samples, mask, [str(i) for i in range(f_demo.shape[-1])], scales, config)
     obj, grad, gap, _ = problem.evaluate(np.asarray(theta, dtype=np.float64))
     return obj, grad, gap
+
+
+# --------------------------------------------------------------------------- on demonstrations
+def fit(self, demos, sample_sets, names=None, redistribution=None, metadata=None):
+    """Fit on demonstrations and their sample sets (``{key: SampleSet}``): features, re-distribution, L-BFGS.
+
+    The normalizers are the maximum of each feature over the training demonstrations (paper, III-B).
+    Returns (LinearReward, FitHistory).
+    """
+    from .sample_features import RedistributionConfig, sample_features
+    sf = sample_features(demos, sample_sets, names, redistribution or RedistributionConfig())
+    scales = _demo_scales(sf.f_demo)
+    meta = {"split_keys": sf.keys, **(metadata or {})}
+    return self.fit_arrays(sf.f_demo, sf.f_samples, sf.mask, sf.names, scales, metadata=meta)
+
+
+SMIRL.fit = fit  # defined here, after the array core, to keep that part readable on its own
+
+
+def _demo_scales(f_demo: np.ndarray) -> np.ndarray:
+    m = np.nanmax(np.abs(f_demo), axis=0)
+    return np.where(m > 1e-12, m, 1.0)
+
+
+def learn_reward(demos, names=None, sampler=None, smirl: SMIRLConfig | None = None, redistribution=None,
+                 seed: int = 0, progress: bool = True, metadata: dict | None = None):
+    """Sample (cached, in parallel), re-distribute and fit SMIRL on a list of demonstrations.
+
+    Returns (LinearReward, FitHistory); the reward's metadata records the sampler and
+    re-distribution settings and the sampling and fitting times.
+    """
+    from .sampler import SamplerConfig, sample_split
+    sampler = sampler or SamplerConfig()
+    t0 = time.perf_counter()
+    sets = sample_split(demos, sampler, seed=seed, progress=progress)
+    t_sample = time.perf_counter() - t0
+    meta = {"sampler_config_hash": sampler.hash, "seed": seed, "sampling_seconds": t_sample,
+            "redistribution": asdict(redistribution) if redistribution else None, **(metadata or {})}
+    reward, history = SMIRL(smirl).fit(demos, sets, names, redistribution, metadata=meta)
+    return reward, history

@@ -32,7 +32,7 @@ class MatchConfig:
     parked_speed: float = 0.5      # m/s: a track that never exceeds this is parked
 
 
-VERSION = 1  # bump when the matcher changes, so that caches are rebuilt
+VERSION = 2  # bump when the matcher changes, so that caches are rebuilt
 _FAR = 1e4   # emission cost of a lanelet that is not a candidate
 
 
@@ -160,8 +160,7 @@ class MapMatcher:
                 follows = False
                 filled.append(b)
         seq = tuple(filled)
-        entry, _ = m.arm_of(seq[0])
-        _, exit_ = m.arm_of(seq[-1])
+        entry, exit_ = _arms(m, seq)
         return Match(
             track_id=track.track_id, lanelet=lanelet, sequence=seq, follows_graph=follows,
             entry=entry, exit=exit_,
@@ -169,6 +168,22 @@ class MapMatcher:
             ends_outer=exit_ is not None and m.exits[exit_][-1] == seq[-1],
             parked=bool(track.kin.speed.max() < self.config.parked_speed),
         )
+
+
+def _arms(m: RoadMap, seq: tuple[int, ...]) -> tuple[str | None, str | None]:
+    """The entry arm passed before first reaching the ring and the exit arm taken after leaving it last.
+
+    Tracks often start inside an arm (the recorded area is smaller than the map), so the arm is
+    the chain containing the last lanelet before the ring, not the track's first lanelet.
+    """
+    ring = set(m.ring)
+    on_ring = [k for k, lid in enumerate(seq) if lid in ring]
+    if not on_ring:
+        return m.arm_of(seq[0])[0], m.arm_of(seq[-1])[1]
+    before, after = seq[:on_ring[0]], seq[on_ring[-1] + 1:]
+    entry = m.arm_of(before[-1])[0] if before else None
+    exit_ = m.arm_of(after[0])[1] if after else None
+    return entry, exit_
 
 
 def _pad(rows: list[list[int]], n: int) -> np.ndarray:
