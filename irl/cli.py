@@ -17,7 +17,7 @@ from pathlib import Path
 
 from roundabout_env.errors import DataError
 
-COMMANDS = ("data",)  # modules of irl.commands, in the order of `smirl --help`
+COMMANDS = ("data", "compare")  # modules of irl.commands, in the order of `smirl --help`
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -32,9 +32,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         result = args.func(args)
-    except (DataError, FileNotFoundError, KeyError, ValueError) as e:
-        msg = e.args[0] if isinstance(e, KeyError) and e.args else e
-        print(f"smirl: error: {msg}", file=sys.stderr)
+    except (DataError, FileNotFoundError, ValueError) as e:
+        print(f"smirl: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("smirl: interrupted", file=sys.stderr)

@@ -256,12 +256,12 @@ class RoadMap:
     def route(self, entry: str, exit: str) -> tuple[int, ...]:
         """The lanelets from the outer end of an entry arm to the outer end of an exit arm."""
         if entry not in self.entries:
-            raise KeyError(f"unknown entry arm {entry!r}; map has {sorted(self.entries)}")
+            raise ValueError(f"unknown entry arm {entry!r}; map has {sorted(self.entries)}")
         if exit not in self.exits:
-            raise KeyError(f"unknown exit arm {exit!r}; map has {sorted(self.exits)}")
+            raise ValueError(f"unknown exit arm {exit!r}; map has {sorted(self.exits)}")
         path = self.shortest_path(self.entries[entry][0], self.exits[exit][-1])
         if path is None:
-            raise KeyError(f"no route from entry {entry} to exit {exit}")
+            raise ValueError(f"no route from entry {entry} to exit {exit}")
         return path
 
     @cached_property

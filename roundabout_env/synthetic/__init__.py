@@ -20,11 +20,16 @@ from .routes import RouteSet
 from .traffic import Simulation, simulate, track_table, write_tracks_csv
 
 SYNTHETIC_SCENARIO = "SMIRL_Synthetic_Roundabout"
-GENERATOR_VERSION = 1          # bump when the map or traffic change, so cached datasets are rebuilt
+# a second, smaller and busier roundabout in the same root: the "unseen" scenario of the
+# generalization experiment on the embedded data
+UNSEEN_SCENARIO = "SMIRL_Synthetic_Roundabout_Small"
+UNSEEN_CONFIG = SyntheticConfig(ring_radius=14.0, entry_radius=12.0, arrival_rates=(0.12, 0.12, 0.12, 0.12),
+                                desired_speed=(7.0, 10.0))
+GENERATOR_VERSION = 2          # bump when the map or traffic change, so cached datasets are rebuilt
 DEFAULT_SEED = 0
 ENV_CACHE = "SMIRL_CACHE"
 
-__all__ = ["SYNTHETIC_SCENARIO", "GENERATOR_VERSION", "SyntheticConfig", "RoundaboutGeometry", "RouteSet",
+__all__ = ["SYNTHETIC_SCENARIO", "UNSEEN_SCENARIO", "UNSEEN_CONFIG", "GENERATOR_VERSION", "SyntheticConfig", "RoundaboutGeometry", "RouteSet",
            "Simulation", "make_synthetic_dataset", "simulate_traffic", "default_root", "cache_dir", "ARMS"]
 
 
@@ -38,16 +43,16 @@ def simulate_traffic(seed: int = 0, duration: float = 300.0, config: SyntheticCo
 
 
 def make_synthetic_dataset(root: str | os.PathLike, seed: int = 0, duration: float = 300.0,
-                           config: SyntheticConfig | None = None) -> Path:
-    """Write the synthetic scenario's map and one track file under ``root``; returns ``root``.
+                           config: SyntheticConfig | None = None, name: str = SYNTHETIC_SCENARIO) -> Path:
+    """Write a synthetic scenario's map and one track file under ``root``; returns ``root``.
 
     Deterministic: the same seed, duration and config give byte-identical files.
     """
     config = config or SyntheticConfig()
     root = Path(root)
     sim = simulate_traffic(seed, duration, config)
-    write_map(root / "maps" / f"{SYNTHETIC_SCENARIO}.osm", sim.routes.geometry)
-    write_tracks_csv(root / "recorded_trackfiles" / SYNTHETIC_SCENARIO / "vehicle_tracks_000.csv", track_table(sim))
+    write_map(root / "maps" / f"{name}.osm", sim.routes.geometry)
+    write_tracks_csv(root / "recorded_trackfiles" / name / "vehicle_tracks_000.csv", track_table(sim))
     return root
 
 
@@ -64,12 +69,13 @@ def default_root(seed: int = DEFAULT_SEED) -> Path:
     folder beside it and renamed into place, so concurrent first uses do not see half a dataset.
     """
     final = cache_dir() / f"synthetic-v{GENERATOR_VERSION}-seed{seed}"
-    if (final / "recorded_trackfiles" / SYNTHETIC_SCENARIO / "vehicle_tracks_000.csv").is_file():
+    if (final / "recorded_trackfiles" / UNSEEN_SCENARIO / "vehicle_tracks_000.csv").is_file():
         return final
     final.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}-", dir=final.parent))
     try:
         make_synthetic_dataset(tmp, seed=seed)
+        make_synthetic_dataset(tmp, seed=seed + 1, config=UNSEEN_CONFIG, name=UNSEEN_SCENARIO)
         try:
             os.rename(tmp, final)
         except OSError:

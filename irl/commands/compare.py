@@ -1,0 +1,133 @@
+"""``smirl compare`` (the paper's tables on a dataset root) and ``smirl demo`` (the same on the embedded data)."""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from . import add_common, dataset_and_scenarios
+
+REAL = {"NID": "DR_USA_Roundabout_SR", "ID": "DR_USA_Roundabout_FT"}
+
+
+def register(sub) -> None:
+    p = sub.add_parser("compare", help="reproduce the paper's tables (I-VII and time) on a dataset root")
+    add_common(p, scenario=False)
+    _options(p)
+    p.set_defaults(func=compare)
+    d = sub.add_parser("demo", help="the whole pipeline on the embedded synthetic roundabout, in about a minute")
+    d.add_argument("--json", type=Path, default=None, metavar="PATH")
+    d.add_argument("--quiet", action="store_true")
+    d.add_argument("--out", type=Path, default=Path("results/demo"), help="folder for tables, JSON and figures")
+    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--methods", default=None, help=argparse_methods_help())
+    d.set_defaults(func=demo, data_root=None, kinds="NID,ID", seen_nid=None, seen_id=None, unseen=None)
+
+
+def argparse_methods_help() -> str:
+    from irl.experiments import METHODS
+    return f"comma-separated methods (available: {', '.join(METHODS)}; default: all)"
+
+
+def _options(p) -> None:
+    p.add_argument("--kinds", default="NID,ID", help="NID, ID or both (default)")
+    p.add_argument("--seen-nid", default=None, help="scenario for NID (default: SR, or the synthetic roundabout)")
+    p.add_argument("--seen-id", default=None, help="scenario for ID (default: FT, or the synthetic roundabout)")
+    p.add_argument("--unseen", default=None,
+                   help="comma-separated unseen scenarios (default: every other roundabout of the root)")
+    p.add_argument("--methods", default=None, help=argparse_methods_help())
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, default=Path("results/compare"), help="folder for tables, JSON and figures")
+
+
+def compare(args) -> dict:
+    from irl.demonstrations import load_demonstrations
+    from irl.experiments import METHODS, ExperimentConfig, run_study
+    from irl import figures, tables
+    from roundabout_env.scenario import load_scenario
+    from roundabout_env.synthetic import SYNTHETIC_SCENARIO
+
+    t_start = time.perf_counter()
+    ds, scenarios = dataset_and_scenarios(args)
+    kinds = [k.strip().upper() for k in args.kinds.split(",") if k.strip()]
+    for k in kinds:
+        if k not in ("NID", "ID"):
+            raise ValueError(f"--kinds: unknown kind {k!r} (expected NID and/or ID)")
+    methods = tuple(m.strip() for m in args.methods.split(",")) if args.methods else tuple(METHODS)
+    cfg = ExperimentConfig(methods=methods, seed=args.seed)
+    synthetic = SYNTHETIC_SCENARIO in scenarios
+
+    def seen_for(kind):
+        chosen = args.seen_nid if kind == "NID" else args.seen_id
+        default = SYNTHETIC_SCENARIO if synthetic else REAL[kind]
+        name = chosen or default
+        ds.map_path(name)
+        return name
+
+    loaded = {}
+
+    def scenario(name):
+        if name not in loaded:
+            loaded[name] = load_scenario(ds, name, progress=not args.quiet)
+        return loaded[name]
+
+    studies, skipped = [], {}
+    for kind in kinds:
+        seen = seen_for(kind)
+        unseen_names = ([u.strip() for u in args.unseen.split(",")] if args.unseen
+                        else [s for s in scenarios if s != seen])
+        dset = load_demonstrations(scenario(seen), seen, kind, progress=False)
+        unseen = {}
+        for u in unseen_names:
+            ds.map_path(u)
+            try:
+                demos = load_demonstrations(scenario(u), u, kind, progress=False).demos
+            except Exception as e:  # a map that is not a roundabout has no demonstrations
+                skipped[f"{kind}:{u}"] = str(e)
+                continue
+            if demos:
+                unseen[u] = demos
+            else:
+                skipped[f"{kind}:{u}"] = f"no {kind} demonstrations under the Foundation rules"
+        res = run_study(kind, seen, dset.split("train"), dset.split("test"), unseen, cfg, progress=not args.quiet,
+                        log=(lambda s: None) if args.quiet else print)
+        studies.append(res)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    md = tables.all_tables(studies)
+    if skipped:
+        md += "\n\nNot evaluated: " + "; ".join(f"{k} ({v})" for k, v in skipped.items())
+    (out / "tables.md").write_text(md + "\n")
+    figs = [figures.learning_curves(studies, out / "learning_curves.png"),
+            figures.med_per_demo(studies, out / "med_per_demo.png")]
+    for s in studies:
+        figs.append(figures.predictions_on_map(s, loaded[s.scenario].map, out / f"predictions_{s.kind}.png"))
+    for s in studies:
+        for m, r in s.rewards.items():
+            if hasattr(r, "save"):
+                r.save(out / f"reward_{s.kind}_{m}.json")
+    result = {"data_root": str(ds.root), "config": {"methods": list(methods), "seed": args.seed},
+              "studies": [s.to_dict() for s in studies], "skipped": skipped,
+              "figures": [str(f) for f in figs], "seconds": time.perf_counter() - t_start}
+    (out / "results.json").write_text(json.dumps(result, indent=2, default=_plain))
+    print(md)
+    print(f"\nwrote {out}/tables.md, results.json, rewards and figures ({time.perf_counter() - t_start:.0f} s)")
+    return result
+
+
+def demo(args) -> dict:
+    args.data_root = None  # always the embedded synthetic roundabout
+    result = compare(args)
+    print("\nNext: run it on a real INTERACTION dataset root with\n"
+          "  smirl compare --data-root /path/to/INTERACTION --out results/paper\n"
+          "(or set INTERACTION_ROOT); `smirl data summary --data-root ...` lists its scenarios and demonstrations.")
+    return result
+
+
+def _plain(o):
+    import numpy as np
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
