@@ -28,3 +28,15 @@ def dataset_and_scenarios(args):
         ds.map_path(args.scenario)  # raises for an unknown scenario
         return ds, [args.scenario]
     return ds, [s for s in ds.scenarios if not s.startswith(".")]
+
+
+def one_scenario(args):
+    """The dataset and the one scenario a command works on (the synthetic roundabout's main one by default)."""
+    from roundabout_env.errors import DataError
+    from roundabout_env.synthetic import SYNTHETIC_SCENARIO
+    ds, names = dataset_and_scenarios(args)
+    if len(names) == 1:
+        return ds, names[0]
+    if SYNTHETIC_SCENARIO in names and not getattr(args, "scenario", None):
+        return ds, SYNTHETIC_SCENARIO
+    raise DataError(ds.root, f"choose one scenario with --scenario ({', '.join(names)})")

@@ -9,7 +9,7 @@ import numpy as np
 
 from roundabout_env.errors import DataError
 
-from . import add_common, dataset_and_scenarios
+from . import add_common, dataset_and_scenarios, one_scenario
 
 
 def register(sub) -> None:
@@ -114,10 +114,8 @@ def plot(args) -> dict:
     from roundabout_env.plotting import draw_map, figure
     from roundabout_env.scenario import load_scenario
 
-    ds, names = dataset_and_scenarios(args)
-    if len(names) != 1:
-        raise DataError(ds.root, f"choose one scenario with --scenario ({', '.join(names)})")
-    sc = load_scenario(ds, names[0], progress=not args.quiet)
+    ds, name = one_scenario(args)
+    sc = load_scenario(ds, name, progress=not args.quiet)
     kinds = ("NID", "ID") if args.kind == "both" else (args.kind,)
     fig, axes = figure(1, len(kinds), figsize=(7 * len(kinds), 7), squeeze=False)
     counts = {}

@@ -1,0 +1,39 @@
+"""``smirl train``: learn a SMIRL reward on a split and save it as JSON."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from . import add_common, one_scenario
+
+
+def register(sub) -> None:
+    p = sub.add_parser("train", help="learn a SMIRL reward from a split and save it (JSON)")
+    add_common(p)
+    p.add_argument("--kind", choices=("NID", "ID"), default="NID")
+    p.add_argument("--split", default="train", help="train (default), test, reserve or all")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("-o", "--output", type=Path, default=Path("reward.json"))
+    p.set_defaults(func=train)
+
+
+def train(args) -> dict:
+    from irl.demonstrations import load_demonstrations
+    from irl.smirl import learn_reward
+
+    ds, name = one_scenario(args)
+    names = [name]
+    dset = load_demonstrations(ds, name, args.kind, progress=not args.quiet)
+    demos = dset.split(args.split)
+    if not demos:
+        raise ValueError(f"no {args.kind} demonstrations in split {args.split!r} of {names[0]}")
+    reward, history = learn_reward(demos, seed=args.seed, progress=not args.quiet,
+                                   metadata={"data_root": str(ds.root), "scenario": names[0], "kind": args.kind,
+                                             "split": args.split})
+    reward.save(args.output)
+    w = reward.normalized_weights()
+    print(f"{args.kind} on {names[0]} ({len(demos)} {args.split} demonstrations): "
+          f"{history.iterations} iterations, {history.wall_time * 1e3:.0f} ms fit, "
+          f"{reward.metadata['sampling_seconds']:.1f} s sampling")
+    print("weights (a_lon = 1): " + ", ".join(f"{k} {v:.3g}" for k, v in w.items()))
+    print(f"wrote {args.output}")
+    return {"reward": reward.to_dict(), "fit": history.to_dict(), "output": str(args.output)}

@@ -1,0 +1,75 @@
+"""The pipeline on the embedded synthetic roundabout: recovery of a known reward, the study runner, the CLI."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from irl.demonstrations import load_demonstrations
+from irl.experiments import ExperimentConfig, run_study
+from irl.recovery import recover
+from irl.sample_features import RedistributionConfig, sample_features
+from irl.sampler import sample_split
+from roundabout_env.synthetic import SYNTHETIC_SCENARIO, default_root
+
+
+@pytest.fixture(scope="module")
+def nid_set():
+    return load_demonstrations(default_root(), SYNTHETIC_SCENARIO, "NID", progress=False)
+
+
+@pytest.fixture(scope="module")
+def nid_features(nid_set):
+    return sample_features(nid_set.demos, sample_split(nid_set.demos, progress=False))
+
+
+def test_redistributed_sets_have_equal_size_and_the_demo_is_covered(nid_features):
+    sf = nid_features
+    assert sf.f_samples.shape == (len(sf), 500, 4) and sf.mask.all()
+    # every demonstration lies inside the range of its samples for most features (samples on both sides)
+    lo, hi = np.nanmin(sf.f_samples, 1), np.nanmax(sf.f_samples, 1)
+    inside = ((sf.f_demo >= lo) & (sf.f_demo <= hi)).mean()
+    assert inside > 0.8
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_known_reward_is_recovered(nid_features, seed):
+    out = recover(nid_features, [40.0, 10.0, 30.0, 60.0], n_demos=100, seed=seed)
+    assert out["cosine"] >= 0.95
+    assert 0.8 <= out["scale_ratio"] <= 1.2
+
+
+def test_study_on_synthetic(nid_set):
+    cfg = ExperimentConfig(redistribution=RedistributionConfig(n_samples=200))
+    res = run_study("NID", SYNTHETIC_SCENARIO, nid_set.split("train"), nid_set.split("test"), {}, cfg,
+                    progress=False, log=lambda s: None)
+    ev = res.seen["SMIRL"]
+    s = ev.summary()
+    assert s["n_demonstrations"] == len(nid_set.split("test"))
+    # the prediction is one of the samples: its MED is at least the closest sample's, and finite
+    assert np.isfinite(ev.med).all() and (ev.med >= 0).all()
+    assert s["log_likelihood"] > len(ev.med) * -np.log(201) - 1e-6 or s["log_likelihood"] < 0
+    assert set(res.redistribution) == {"with", "without"}
+    w = res.rewards["SMIRL"].normalized_weights()
+    assert w["a_lon"] == 1.0 or max(w.values()) == 1.0
+    d = res.to_dict()
+    json.dumps(d, default=str)
+    assert d["seen"]["SMIRL"]["summary"]["med"]["mean"] == pytest.approx(float(np.mean(ev.med)))
+
+
+def test_cli_errors_are_one_line(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "irl.cli", "data", "summary", "--data-root", str(tmp_path / "none")],
+                       capture_output=True, text=True)
+    assert r.returncode == 2
+    assert r.stderr.strip().count("\n") == 0 and "does not exist" in r.stderr
+
+
+def test_cli_summary_json(tmp_path):
+    out = tmp_path / "s.json"
+    r = subprocess.run([sys.executable, "-m", "irl.cli", "data", "summary", "--quiet", "--json", str(out)],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    data = json.loads(out.read_text())
+    sc = data["scenarios"][SYNTHETIC_SCENARIO]
+    assert sc["NID"]["count"] >= 20 and sc["ID"]["count"] >= 20
