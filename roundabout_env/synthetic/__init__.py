@@ -17,6 +17,7 @@ from .config import ARMS, SyntheticConfig
 from .geometry import RoundaboutGeometry
 from .map import build_map, projector, write_map
 from .routes import RouteSet
+from ..cache import cache_dir
 from .traffic import Simulation, simulate, track_table, write_tracks_csv
 
 SYNTHETIC_SCENARIO = "SMIRL_Synthetic_Roundabout"
@@ -27,10 +28,9 @@ UNSEEN_CONFIG = SyntheticConfig(ring_radius=14.0, entry_radius=12.0, arrival_rat
                                 desired_speed=(7.0, 10.0))
 GENERATOR_VERSION = 2          # bump when the map or traffic change, so cached datasets are rebuilt
 DEFAULT_SEED = 0
-ENV_CACHE = "SMIRL_CACHE"
 
 __all__ = ["SYNTHETIC_SCENARIO", "UNSEEN_SCENARIO", "UNSEEN_CONFIG", "GENERATOR_VERSION", "SyntheticConfig", "RoundaboutGeometry", "RouteSet",
-           "Simulation", "make_synthetic_dataset", "simulate_traffic", "default_root", "cache_dir", "ARMS"]
+           "Simulation", "make_synthetic_dataset", "simulate_traffic", "default_root", "ARMS"]
 
 
 def simulate_traffic(seed: int = 0, duration: float = 300.0, config: SyntheticConfig | None = None) -> Simulation:
@@ -56,19 +56,13 @@ def make_synthetic_dataset(root: str | os.PathLike, seed: int = 0, duration: flo
     return root
 
 
-def cache_dir() -> Path:
-    """``$SMIRL_CACHE`` if set, else ``~/.cache/smirl-roundabout``."""
-    env = os.environ.get(ENV_CACHE)
-    return Path(env).expanduser() if env else Path.home() / ".cache" / "smirl-roundabout"
-
-
 def default_root(seed: int = DEFAULT_SEED) -> Path:
     """The embedded default dataset root, generated on first use and reused afterwards.
 
     Its folder name carries the generator version and the seed. It is built in a temporary
     folder beside it and renamed into place, so concurrent first uses do not see half a dataset.
     """
-    final = cache_dir() / f"synthetic-v{GENERATOR_VERSION}-seed{seed}"
+    final = cache_dir() / f"synthetic-v{GENERATOR_VERSION}-seed{seed}"  # $SMIRL_CACHE or ~/.cache/smirl-roundabout
     if (final / "recorded_trackfiles" / UNSEEN_SCENARIO / "vehicle_tracks_000.csv").is_file():
         return final
     final.parent.mkdir(parents=True, exist_ok=True)
