@@ -129,8 +129,8 @@ def test_parked_agent_removes_paths_and_no_sample_collides():
     y_at = ss.paths_xy[np.arange(len(at)), at, 1]
     assert (y_at > -2.2 + 0.9 + 0.9).all()
     # ... while the lane on that side is used elsewhere (the search did offer it)
-    before = ss.paths_xy[..., 0] < 35.0
-    assert (np.where(before, ss.paths_xy[..., 1], 0.0) < -0.9).any()
+    away = np.abs(ss.paths_xy[..., 0] - 60.0) > 10.0
+    assert (np.where(away, ss.paths_xy[..., 1], 0.0) < -0.9).any()
     # the sampler's own collision check agrees with shapely on hand-made overlapping trajectories
     obs = Obstacles.from_arrays(parked, np.zeros((1, n)), np.ones((1, n), bool), [4.5], [1.8])
     probe = np.broadcast_to(np.array([[60.0, -2.2 + 1.7]]), (n, 2))[None]

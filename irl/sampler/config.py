@@ -18,18 +18,19 @@ class PathConfig:
 
     knot_spacing: float = 6.0          # m between elastic-band stations (linear interpolation between)
     lateral_step: float = 0.2          # m between lateral nodes across the lane
-    max_lateral_change: float = 0.6    # m, bound on |d_(i+1) - d_i| between consecutive stations
+    max_lateral_change: float = 2.0    # m, bound on |d_(i+1) - d_i| between stations (Frenet offsets of a straight
+                                       # line change fast where the reference bends: the contraction limits zigzags)
     w_contract: float = 1.0 / 3.0      # paper
     w_repel: float = 1.0 / 3.0         # paper
     w_attract: float = 1.0 / 3.0       # paper
     f_threshold: float = 1.0           # paper: nodes with a weighted force above it are not used
     # Normalisers: each force term is 1 at its scale, so that with weights 1/3 a node passes when
     # the three normalised terms sum to at most 3 (e.g. at the lane edge, straight, far from obstacles).
-    contract_scale: float = 0.6        # m of |2 d_i - d_(i-1) - d_(i+1)|
+    contract_scale: float = 3.0        # m of |2 p_i - p_(i-1) - p_(i+1)| (the 16 m ring centre line at 6 m spacing: 2.25 m)
     repel_distance: float = 0.5        # m of clearance at which the repulsion term is 1 (it is distance/clearance)
     boundary_margin: float = 0.1       # m kept between the vehicle's side and the road bound
     n_offset_paths: int = 7            # paths steering to constant offsets spread across the lane
-    target_spread: float = 1.2         # m: those offsets span +-this around the centre (clipped to the room)
+    target_spread: float = 2.0         # m: those offsets span +-this around the centre (clipped to the room)
     racing_fractions: tuple[float, ...] = (0.4, 0.7, 1.0)  # paths towards the least-curvature line, scaled
     n_random_paths: int = 4            # paths of the randomised search: random target offsets ...
     random_target_every: int = 5       # ... redrawn every this many stations
@@ -47,8 +48,10 @@ class SmoothingConfig:
     """Step II: pure pursuit with a kinematic bicycle along each piecewise-linear path."""
 
     wheelbase: float = 2.7             # m
-    lookahead_min: float = 2.5         # m
-    lookahead_gain: float = 0.25       # s: look-ahead = min + gain * nominal speed
+    lookahead_min: float = 5.0         # m (shorter look-aheads copy the 6 m kinks of the band: ring curvature 3x the drivers')
+    lookahead_gain: float = 0.6        # s: look-ahead = min + gain * nominal speed
+    tight_lookahead_min: float = 1.5   # m: paths that the long look-ahead swings into a static obstacle
+    tight_lookahead_gain: float = 0.1  # s   are tracked again with this tighter one
     max_steer: float = 0.6             # rad
     step: float = 1.0                  # m, integration step (= the smoothed path's arc-length grid)
     nominal_a_lat: float = 2.0         # m/s^2, for the nominal speed that sets the look-ahead

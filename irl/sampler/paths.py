@@ -3,8 +3,10 @@
 Stations ("knots") every ``knot_spacing`` metres carry lateral nodes ``lateral_step`` apart inside
 the road room. A node's force is the weighted sum of
 
-* contraction ``|2 d_i - d_(i-1) - d_(i+1)| / contract_scale`` (it depends on both neighbours,
-  so the search runs over pairs of consecutive nodes),
+* contraction ``|2 p_i - p_(i-1) - p_(i+1)| / contract_scale`` of the node positions in the plane
+  (the elastic band pulls towards straight lines, which cut the ring's curves; measured on the
+  Frenet offsets instead it would favour paths that copy the reference's bends); it depends on
+  both neighbours, so the search runs over pairs of consecutive nodes,
 * repulsion ``repel_distance / clearance`` from obstacle disks (infinite when touching),
 * attraction ``|d_i| / room`` towards the lane centre (1 at the road bound),
 
@@ -31,6 +33,9 @@ class PathSet:
     s: np.ndarray          # (Kn,) station arc lengths on the reference (s[0] = the start)
     d: np.ndarray          # (P, Kn) lateral offsets (d[:, 0] = the start's offset)
     blocked_s: float       # reference arc length of the first fully blocked station (inf if none)
+
+    def subset(self, idx: np.ndarray) -> "PathSet":
+        return PathSet(self.s, self.d[idx], self.blocked_s)
 
     def offset_at(self, s: np.ndarray) -> np.ndarray:
         """Offsets (P, ...) of each path at reference arc lengths ``s`` (...) (held beyond the ends)."""
@@ -91,6 +96,7 @@ def sample_paths(ref: ReferencePath, s0: float, d0: float, s_end: float, ego_wid
                                    np.broadcast_to(du[None], (n_knots - 1, G, G)))
             edge_free &= _clearance(pts, obstacle_xy, obstacle_r + ego_radius) > 0
     step_ok = np.abs(g[:, None] - g[None, :]) <= cfg.max_lateral_change + 1e-9   # (G, G)
+    fc = cfg.w_contract * _contract(nodes, cfg)                      # (Kn-2, G, G, G)
 
     blocked = ~(clear > 0)[:, :].any(1) if len(obstacle_xy) else np.zeros(n_knots, bool)
     blocked[0] = False
@@ -107,13 +113,13 @@ def sample_paths(ref: ReferencePath, s0: float, d0: float, s_end: float, ego_wid
         f_repel[~np.isfinite(cl)] = 0.0
         f_unary = cfg.w_repel * f_repel + cfg.w_attract * f_attract      # (Kn, G)
         pair_ok = ef & step_ok[None] & ir[:-1, :, None] & ir[1:, None, :] & (cl[1:, None, :] > 0)
-        viable = _backward(pair_ok, f_unary, g, thr, cfg)
+        viable = _backward(pair_ok, f_unary, fc, thr)
         if viable[0][i0].any():
             break
     blocked_s = float(s[np.argmax(blocked)]) if level == 1 and blocked.any() else np.inf
 
-    targets = _targets(ref, s, g, room_l, room_r, n_knots, cfg, rng)
-    paths = [_walk(viable, f_unary, g, thr, i0, t, cfg) for t in targets]
+    targets = _targets(ref, s, g, room_l, room_r, n_knots, d0, cfg, rng)
+    paths = [_walk(viable, f_unary, fc, g, thr, i0, t) for t in targets]
     d = np.unique(np.array(paths), axis=0)
     d = g[d]
     d[:, 0] = d0                                                    # the start is the ego's own offset
@@ -128,49 +134,51 @@ def _clearance(points: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np
     return d.min(-1)
 
 
-def _contract(g: np.ndarray, cfg: PathConfig) -> np.ndarray:
-    """(G, G, G) normalised contraction force of the middle node for (previous, node, next)."""
-    return np.abs(2 * g[None, :, None] - g[:, None, None] - g[None, None, :]) / cfg.contract_scale
+def _contract(nodes: np.ndarray, cfg: PathConfig) -> np.ndarray:
+    """(Kn-2, G, G, G) normalised contraction force on the middle node of (previous at station j,
+    node at j+1, next at j+2): the distance of the node from its neighbours' midpoint, times two."""
+    lap = 2 * nodes[1:-1, None, :, None] - nodes[:-2, :, None, None] - nodes[2:, None, None, :]
+    return np.sqrt((lap ** 2).sum(-1)) / cfg.contract_scale
 
 
-def _backward(pair_ok, f_unary, g, thr, cfg):
+def _backward(pair_ok, f_unary, fc, thr):
     """viable[k][a, b]: the pair (a at station k, b at station k+1) is usable and can reach the end."""
     n = len(pair_ok) + 1
-    fc = cfg.w_contract * _contract(g, cfg)
     viable = [None] * (n - 1)
     viable[n - 2] = pair_ok[n - 2] & (f_unary[n - 1][None, :] <= thr)
     for k in range(n - 3, -1, -1):
         # the force on node b at station k+1 with neighbours a (station k) and c (station k+2)
-        ok = (fc + f_unary[k + 1][None, :, None] <= thr) & viable[k + 1][None]
+        ok = (fc[k] + f_unary[k + 1][None, :, None] <= thr) & viable[k + 1][None]
         viable[k] = pair_ok[k] & ok.any(2)
     return viable
 
 
 def racing_line(ref: ReferencePath, s: np.ndarray, room_l: np.ndarray, room_r: np.ndarray,
-                iterations: int = 300) -> np.ndarray:
-    """Offsets (Kn,) of the least-curvature line inside the room: an elastic band relaxed by contraction
-    alone (drivers cut a roundabout's ring to keep their lateral acceleration low)."""
+                iterations: int = 300, d0: float = 0.0) -> np.ndarray:
+    """Offsets (Kn,) of the least-curvature line inside the room from offset ``d0``: an elastic band
+    relaxed by contraction alone (drivers cut a roundabout's ring to keep their lateral acceleration low)."""
     p, h = ref.point(s)
     nrm = np.stack([-np.sin(h), np.cos(h)], -1)
-    d = np.zeros(len(s))
     lo, hi = -np.maximum(room_r, 0.0), np.maximum(room_l, 0.0)
+    d = np.clip(np.full(len(s), float(d0)), lo, hi)
+    d[0] = d0
     for _ in range(iterations):
         q = p + nrm * d[:, None]
         lap = np.zeros_like(q)
         lap[1:-1] = 0.5 * (q[:-2] + q[2:]) - q[1:-1]
         d = np.clip(d + (lap * nrm).sum(1), lo, hi)
-        d[0] = 0.0
+        d[0] = d0
     return d
 
 
-def _targets(ref, s, g, room_l, room_r, n_knots, cfg, rng):
+def _targets(ref, s, g, room_l, room_r, n_knots, d0, cfg, rng):
     """Target offsets (n_paths, Kn): constant offsets across the lane, then randomly redrawn ones."""
     lo, hi = -min(cfg.target_spread, room_r.min()), min(cfg.target_spread, room_l.min())
     lo, hi = min(lo, 0.0), max(hi, 0.0)
     const = np.linspace(lo, hi, cfg.n_offset_paths) if cfg.n_offset_paths > 1 else np.zeros(cfg.n_offset_paths)
     out = [np.full(n_knots, c) for c in const]
     if cfg.racing_fractions:
-        line = racing_line(ref, s, room_l, room_r)
+        line = racing_line(ref, s, room_l, room_r, d0=d0)
         out += [f * line for f in cfg.racing_fractions]
     every = max(1, cfg.random_target_every)
     for _ in range(cfg.n_random_paths):
@@ -179,16 +187,15 @@ def _targets(ref, s, g, room_l, room_r, n_knots, cfg, rng):
     return out
 
 
-def _walk(viable, f_unary, g, thr, i0, target, cfg):
+def _walk(viable, f_unary, fc, g, thr, i0, target):
     """Indices (Kn,) of a path through viable pairs, each step the successor closest to the target."""
     n = len(viable) + 1
-    fc = cfg.w_contract * _contract(g, cfg)
     idx = [i0]
     cand = np.nonzero(viable[0][i0])[0]
     idx.append(int(cand[np.argmin(np.abs(g[cand] - target[1]))]))
     for k in range(1, n - 1):
         a, b = idx[-2], idx[-1]
-        ok = viable[k][b] & (fc[a, b] + f_unary[k, b] <= thr)
+        ok = viable[k][b] & (fc[k - 1][a, b] + f_unary[k, b] <= thr)
         cand = np.nonzero(ok)[0]
         idx.append(int(cand[np.argmin(np.abs(g[cand] - target[k + 1]))]))
     return idx

@@ -8,7 +8,7 @@ all recorded agents (:mod:`.collision`); what remains is feasible by constructio
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -109,7 +109,18 @@ def sample(demo, config: SamplerConfig | None = None, rng: np.random.Generator |
     path_xy, path_r = _path_obstacles(obstacles, d_a, cfg)
     pset = sample_paths(ref, s0, d0, s0 + reach, demo.width, e_r, path_xy, path_r, cfg.paths, rng)
     smooth = smooth_paths(ref, pset, xy0, h0, demo.v_des, reach + 1.0, cfg.smoothing)
-    keep = _on_road(smooth, ref, demo.width)
+    touch = _touches(smooth, path_xy, path_r, e_off, e_r)
+    if touch.any():   # the long look-ahead cuts corners: near static obstacles track more tightly
+        sm = cfg.smoothing
+        tight = replace(sm, lookahead_min=sm.tight_lookahead_min, lookahead_gain=sm.tight_lookahead_gain)
+        redo = smooth_paths(ref, pset.subset(touch), xy0, h0, demo.v_des, reach + 1.0, tight)
+        for a in ("xy", "heading", "curvature", "s_ref"):
+            getattr(smooth, a)[touch] = getattr(redo, a)
+    # paths that leave the road or still touch a static obstacle would only give rejected samples
+    keep = _on_road(smooth, ref, demo.width) & ~_touches(smooth, path_xy, path_r, e_off, e_r)
+    keep = keep if keep.any() else np.ones_like(keep)
+    pset, smooth = pset.subset(keep), smooth.subset(keep)
+    keep = np.ones(len(pset.d), bool)
     P = smooth.xy.shape[0]
 
     # --- suggested profiles: one per (path, cap, lateral limit, acceleration [, stop deceleration]) ---
@@ -238,6 +249,17 @@ def _path_obstacles(obs: Obstacles, d_a: np.ndarray, cfg: SamplerConfig) -> tupl
     return np.concatenate(cx), np.concatenate(cr)
 
 
+def _touches(smooth, centres: np.ndarray, radii: np.ndarray, e_off: np.ndarray, e_r: float) -> np.ndarray:
+    """(P,) smoothed paths on which the ego's disk cover overlaps a static obstacle disk."""
+    P = len(smooth.xy)
+    if len(centres) == 0:
+        return np.zeros(P, bool)
+    u = np.stack([np.cos(smooth.heading), np.sin(smooth.heading)], -1)          # (P, M, 2)
+    disks = smooth.xy[:, :, None] + e_off[:, None] * u[:, :, None]              # (P, M, n, 2)
+    d2 = ((disks[..., None, :] - centres) ** 2).sum(-1)                           # (P, M, n, O)
+    return (d2 < (e_r + radii) ** 2).any((1, 2, 3))
+
+
 def _on_road(smooth, ref, ego_width: float, tol: float = 0.25) -> np.ndarray:
     """(P,) smoothed paths whose centre stays inside the road room (all kept if none does)."""
     p_ref, h_ref = ref.point(smooth.s_ref)
@@ -246,7 +268,7 @@ def _on_road(smooth, ref, ego_width: float, tol: float = 0.25) -> np.ndarray:
     inside = ((d <= left - ego_width / 2 + tol) & (-d <= right - ego_width / 2 + tol))
     inside[:, :4] = True   # the start is the recorded state, wherever it is
     ok = inside.all(1)
-    return ok if ok.any() else np.ones_like(ok)
+    return ok
 
 
 def _leaders(obs: Obstacles, s_a, d_a, smooth, pset, ref, demo) -> Leaders | None:

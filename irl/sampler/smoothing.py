@@ -43,6 +43,9 @@ class SmoothPaths:
         xy = np.stack([lerp(x), lerp(y)], -1)
         return xy, lerp(self.heading.ravel()), lerp(self.curvature.ravel())
 
+    def subset(self, idx: np.ndarray) -> "SmoothPaths":
+        return SmoothPaths(self.ds, self.xy[idx], self.heading[idx], self.curvature[idx], self.s_ref[idx])
+
     def own_s(self, s_ref: float) -> np.ndarray:
         """(P,) own arc length at which each path reaches reference arc length ``s_ref``."""
         grid = self.ds * np.arange(self.xy.shape[1])
