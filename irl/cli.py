@@ -17,7 +17,7 @@ from pathlib import Path
 
 from roundabout_env.errors import DataError
 
-COMMANDS = ("data",)  # modules of irl.commands, in the order of `smirl --help`
+COMMANDS = ("data", "sample")  # modules of irl.commands, in the order of `smirl --help`
 
 
 def build_parser() -> argparse.ArgumentParser:

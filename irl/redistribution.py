@@ -99,3 +99,56 @@ def _check(features) -> np.ndarray:
     if not np.isfinite(f).all():
         raise ValueError("features contain NaN or inf")
     return f
+
+
+# --- per demonstration, on the real features ------------------------------------------------------
+
+DEFAULT_BINS = 3   # per feature: 3^4 = 81 cells for NID, 3^6 = 729 for ID (most empty; see the module doc)
+
+
+def sample_features(demos, sample_sets, names=None) -> dict[str, np.ndarray]:
+    """Features (K, F) of every demonstration's samples, by key, with :func:`irl.features.feature_array`
+    on the SampleSet's positions (names: NID_FEATURES / ID_FEATURES by the demonstration's kind)."""
+    from irl.features import ID_FEATURES, NID_FEATURES, FeatureContext, feature_array
+    out = {}
+    for d in demos:
+        ss = _set_of(sample_sets, d)
+        f_names = names or (ID_FEATURES if d.kind == "ID" else NID_FEATURES)
+        out[d.key] = feature_array(ss.xy, FeatureContext.of(d), f_names)
+    return out
+
+
+def redistribute_sets(demos, sample_sets, names=None, n_out: int = 500, bins: int | tuple[int, ...] = DEFAULT_BINS,
+                      seed: int = 0, features: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+    """Re-distributed sample indices (n_out,) per demonstration key (paper, section II-C).
+
+    Bins are uniform over each demonstration's own sample range per feature (so ``bins`` is per
+    demonstration, not global). ``features``: precomputed :func:`sample_features` (else computed here).
+    The generator of a demonstration depends on (seed, key) only, so the result does not depend on
+    which other demonstrations are passed. Use ``sample_sets[key].subset(idx)`` or index the features.
+    """
+    import zlib
+    features = features if features is not None else sample_features(demos, sample_sets, names)
+    out = {}
+    for d in demos:
+        if len(_set_of(sample_sets, d)) == 0:
+            raise ValueError(f"demonstration {d.key}: no samples to re-distribute")
+        rng = np.random.default_rng([int(seed), zlib.crc32(d.key.encode())])
+        out[d.key] = redistribute(features[d.key], n_out, rng, bins)
+    return out
+
+
+def density_weight_sets(demos, sample_sets, names=None, method: str = "histogram",
+                        bins: int | tuple[int, ...] = DEFAULT_BINS, features: dict[str, np.ndarray] | None = None
+                        ) -> dict[str, np.ndarray]:
+    """Weights (K,) ~ 1 / rho(f) per demonstration key: the density-weighted alternative to
+    :func:`redistribute_sets` (weight each sample's exp(R) in the partition sum by it)."""
+    features = features if features is not None else sample_features(demos, sample_sets, names)
+    return {d.key: density_weights(features[d.key], method, bins) for d in demos}
+
+
+def _set_of(sample_sets, demo):
+    try:
+        return sample_sets[demo.key]
+    except KeyError:
+        raise KeyError(f"no sample set for demonstration {demo.key}") from None

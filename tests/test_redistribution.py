@@ -58,3 +58,29 @@ def test_kernel_weights_favour_sparse_regions():
     assert abs(np.average(z, weights=w) - 0.5) < abs(z.mean() - 0.5) / 2
     with pytest.raises(ValueError, match="method"):
         density_weights(x, "knn")
+
+
+def test_redistribute_sets_on_real_features():
+    """Per-demonstration re-distribution on irl.features of sampler output (synthetic roundabout)."""
+    from irl.demonstrations import load_demonstrations
+    from irl.features import NID_FEATURES
+    from irl.redistribution import density_weight_sets, redistribute_sets, sample_features
+    from irl.sampler import SamplerConfig, sample_split
+    from roundabout_env.synthetic import default_root
+    demos = load_demonstrations(default_root(), "SMIRL_Synthetic_Roundabout", "NID", progress=False).split("test")[:2]
+    sets = sample_split(demos, SamplerConfig(), seed=0, workers=1, cache=False, progress=False)
+    feats = sample_features(demos, sets)
+    assert all(feats[d.key].shape == (len(sets[d.key]), len(NID_FEATURES)) for d in demos)
+    idx = redistribute_sets(demos, sets, n_out=500, seed=0, features=feats)
+    again = redistribute_sets(demos[::-1], sets, n_out=500, seed=0, features=feats)   # order-independent
+    for d in demos:
+        i = idx[d.key]
+        assert i.shape == (500,) and np.array_equal(i, again[d.key]) and i.max() < len(sets[d.key])
+        assert 50 <= len(np.unique(i)) <= 500
+        # the rare high-cost region gains weight: the mean of the re-distributed features moves up
+        f = normalise(feats[d.key])
+        assert (f[i].mean(0) >= f.mean(0) - 0.02).sum() >= 3
+    w = density_weight_sets(demos, sets, features=feats)
+    assert all(np.isclose(w[d.key].mean(), 1.0) for d in demos)
+    with pytest.raises(KeyError, match="no sample set"):
+        redistribute_sets(demos, {}, features=feats)

@@ -29,11 +29,12 @@ class PathConfig:
     contract_scale: float = 3.0        # m of |2 p_i - p_(i-1) - p_(i+1)| (the 16 m ring centre line at 6 m spacing: 2.25 m)
     repel_distance: float = 0.5        # m of clearance at which the repulsion term is 1 (it is distance/clearance)
     boundary_margin: float = 0.1       # m kept between the vehicle's side and the road bound
-    n_offset_paths: int = 7            # paths steering to constant offsets spread across the lane
     target_spread: float = 2.0         # m: those offsets span +-this around the centre (clipped to the room)
-    racing_fractions: tuple[float, ...] = (0.4, 0.7, 1.0)  # paths towards the least-curvature line, scaled
-    n_random_paths: int = 4            # paths of the randomised search: random target offsets ...
-    random_target_every: int = 5       # ... redrawn every this many stations
+    n_offset_paths: int = 5            # paths steering to constant offsets spread across the lane
+    racing_fractions: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0)  # paths towards the least-curvature line, scaled
+    n_random_paths: int = 3            # paths of the randomised search: random target offsets ...
+    random_target_every: int = 4       # ... drawn every this many stations (linear in between)
+    approach_length: float = 20.0      # m over which targets leave the start offset (exponentially)
     static_displacement: float = 1.0   # m: agents that move less than this over the horizon ...
     static_min_offset: float = 0.5     # m: ... and stand this far off the centre line are path obstacles
                                        # (a stopped car on the centre line is queueing: the ego follows it)
@@ -67,15 +68,19 @@ class SpeedConfig:
     a_lat_max: float = 4.0             # m/s^2
     speed_limit_factor: float = 1.1    # hard speed limit = factor * demo.v_des (humans drive a little over)
     # Families of suggested profiles: one per (cap, lateral limit, acceleration) combination.
-    cap_fractions: tuple[float, ...] = (0.45, 0.6, 0.75, 0.9, 1.0)   # speed caps as fractions of v_des
-    keep_initial_speed: bool = True    # also a cap at the initial speed (drivers who hold their speed)
+    cap_fractions: tuple[float, ...] = (0.45, 0.55, 0.65, 0.75, 0.85, 0.95, 1.05)   # caps as fractions of v_des
+    initial_speed_caps: tuple[float, ...] = (-1.0, 0.0, 1.0)   # m/s: also caps at v0 + these (drivers who
+                                                               # hold their speed; v0 may exceed the limit)
+    initial_speed_margin: float = 1.0  # m/s: the hard speed limit is at least v0 + this
     a_lat_styles: tuple[float, ...] = (1.0, 1.8, 3.0)                # m/s^2, lateral-acceleration limits
     a_acc_styles: tuple[float, ...] = (0.8, 1.6)                     # m/s^2, accelerations of the suggestion
     a_brake: float = 1.5               # m/s^2, braking used by the suggestion before curves / stop lines
     # Local samples: C1 Hermite speed segments with knots every knot_interval seconds.
     knot_interval: float = 2.5         # s
     n_local: int = 6                   # local samples per suggestion (the first is unperturbed)
-    dv_knot: float = 1.2               # m/s, half range of the knot speed perturbation
+    dv_knot: float = 1.5               # m/s, half range of the knot speed perturbation
+    dv_shift: float = 1.0              # m/s, half range of a shift common to all knots of a sample (after t=0):
+                                       # a driver a little faster or slower all along
     da_knot: float = 0.4               # m/s^2, half range of the knot acceleration perturbation
     negative_speed_tol: float = 0.05   # m/s: dips below -tol are rejected, smaller ones clipped to 0
     # Car following: keep a gap behind agents ahead in the path corridor.

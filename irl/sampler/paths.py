@@ -172,18 +172,23 @@ def racing_line(ref: ReferencePath, s: np.ndarray, room_l: np.ndarray, room_r: n
 
 
 def _targets(ref, s, g, room_l, room_r, n_knots, d0, cfg, rng):
-    """Target offsets (n_paths, Kn): constant offsets across the lane, then randomly redrawn ones."""
+    """Target offsets (n_paths, Kn): constant offsets across the lane, fractions of the racing line,
+    then random ones; each leaves the start offset ``d0`` gradually (over ``approach_length``), as
+    drivers drift across a lane rather than jump."""
     lo, hi = -min(cfg.target_spread, room_r.min()), min(cfg.target_spread, room_l.min())
     lo, hi = min(lo, 0.0), max(hi, 0.0)
+    fade = np.exp(-(s - s[0]) / max(cfg.approach_length, 1e-9))          # 1 at the start, -> 0
     const = np.linspace(lo, hi, cfg.n_offset_paths) if cfg.n_offset_paths > 1 else np.zeros(cfg.n_offset_paths)
-    out = [np.full(n_knots, c) for c in const]
+    out = [c + (d0 - c) * fade for c in const]
     if cfg.racing_fractions:
         line = racing_line(ref, s, room_l, room_r, d0=d0)
-        out += [f * line for f in cfg.racing_fractions]
+        out += [f * line + (1 - f) * d0 * fade for f in cfg.racing_fractions]
     every = max(1, cfg.random_target_every)
+    knots = np.r_[np.arange(0, n_knots, every), n_knots - 1]
     for _ in range(cfg.n_random_paths):
-        draws = rng.uniform(lo, hi, size=n_knots // every + 1)
-        out.append(np.repeat(draws, every)[:n_knots])
+        draws = rng.uniform(lo, hi, size=len(knots))
+        draws[0] = d0
+        out.append(np.interp(np.arange(n_knots), knots, draws))
     return out
 
 

@@ -97,7 +97,7 @@ def sample(demo, config: SamplerConfig | None = None, rng: np.random.Generator |
     init = demo.initial_state
     xy0, h0, v0, a0 = np.asarray(init["xy"], float), init["heading"], init["speed"], init["a_lon"]
     sc = cfg.speed
-    v_hard = max(sc.speed_limit_factor * demo.v_des, v0)
+    v_hard = max(sc.speed_limit_factor * demo.v_des, v0 + sc.initial_speed_margin)
     horizon = (n - 1) * DT
     reach = min(v_hard * horizon, v0 * horizon + 0.5 * max(sc.a_acc_max, a0) * horizon ** 2) + 5.0
     s0, d0 = (float(x) for x in demo.reference.project(xy0))
@@ -125,8 +125,10 @@ def sample(demo, config: SamplerConfig | None = None, rng: np.random.Generator |
 
     # --- suggested profiles: one per (path, cap, lateral limit, acceleration [, stop deceleration]) ---
     caps = np.asarray(sc.cap_fractions) * demo.v_des
-    if sc.keep_initial_speed and v0 > 0.5 and np.abs(caps - v0).min() > 0.2:
-        caps = np.r_[caps, v0]
+    if v0 > 0.5:   # caps around the initial speed (within the hard limit), unless a cap is close already
+        for c in np.minimum(v0 + np.asarray(sc.initial_speed_caps), v_hard):
+            if c > 0.5 and np.abs(caps - c).min() > 0.2:
+                caps = np.r_[caps, c]
     lats = np.asarray(sc.a_lat_styles)
     pp, cc, ll = (x.ravel() for x in np.meshgrid(np.nonzero(keep)[0], caps, lats, indexing="ij"))
     env = braking_envelope(smooth.curvature[pp], smooth.ds, cc, ll, sc.a_brake)

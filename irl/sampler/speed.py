@@ -119,6 +119,7 @@ def local_samples(sugg_v: np.ndarray, v0: float, a0: float, cfg: SpeedConfig, rn
     J = len(kt)
     dv = rng.uniform(-cfg.dv_knot, cfg.dv_knot, size=(S, cfg.n_local, J))
     da = rng.uniform(-cfg.da_knot, cfg.da_knot, size=(S, cfg.n_local, J))
+    dv += rng.uniform(-cfg.dv_shift, cfg.dv_shift, size=(S, cfg.n_local, 1))
     dv[:, 0], da[:, 0] = 0.0, 0.0
     kv = np.maximum(kv + dv.reshape(-1, J), 0.0)
     ka = ka + da.reshape(-1, J)

@@ -56,6 +56,20 @@ def cache_path(demo, config: SamplerConfig, seed: int, directory=None) -> Path:
     return cache_dir(directory) / f"{safe}-{tag}.npz"
 
 
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+
+
+def _single_threaded() -> None:
+    """Pool initializer: one BLAS / torch thread per worker (the pool is the parallelism; more threads
+    per process only oversubscribe the cores). Libraries a forked worker has loaded already are
+    limited through torch's own setting; the variables cover what is loaded later."""
+    import sys
+    for v in _THREAD_VARS:
+        os.environ[v] = "1"
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
+
+
 def _one(args) -> SampleSet:
     demo, config, seed = args
     ss = sample(demo, config, demo_seed(seed, demo.key))
@@ -100,7 +114,7 @@ def sample_split(demos, config: SamplerConfig | None = None, seed: int = 0, work
         for d, job in zip(todo, jobs):
             done(d, _one(job))
     else:
-        with ProcessPoolExecutor(workers) as pool:
+        with ProcessPoolExecutor(workers, initializer=_single_threaded) as pool:
             for d, ss in zip(todo, pool.map(_one, jobs, chunksize=max(1, len(jobs) // (8 * workers)))):
                 done(d, ss)
     bar.close()
