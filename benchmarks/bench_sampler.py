@@ -4,9 +4,9 @@
     PYTHONPATH=$PWD python benchmarks/bench_sampler.py --real [ROOT]   # SR NID and FT ID training splits
 
 Prints trajectories/s, the time per demonstration, the time of a whole split in a process pool
-(uncached), and the coverage: for each demonstration the distance to its closest sample as the
-paper's MED (||P_gt - P||_F / N) and as ADE (mean per-frame distance, m), and the count left after
-re-distribution (on simple kinematic stand-in features: the real features live in irl.features).
+(uncached), and the figures of ``smirl sample``: coverage (closest sample as the paper's MED
+||P_gt - P||_F / N and as ADE in m), independent feasibility, the share of demonstrations inside
+their samples' feature range, and the distinct samples left after re-distribution to 500.
 """
 from __future__ import annotations
 
@@ -21,7 +21,6 @@ from pathlib import Path
 
 import numpy as np
 
-from irl.redistribution import redistribute
 from irl.sampler import SamplerConfig, sample, sample_split
 from roundabout_env.kinematics import DT
 
@@ -42,56 +41,44 @@ def hand_built(n_demos: int = 12) -> list:
     return demos
 
 
-def real_splits(root: str) -> dict[str, list]:
+def real_splits(root: str, splits=("train", "test")) -> dict[str, list]:
     from irl.demonstrations import load_demonstrations
-    nid = load_demonstrations(root, "DR_USA_Roundabout_SR", "NID", progress=False).split("train")
-    idd = load_demonstrations(root, "DR_USA_Roundabout_FT", "ID", progress=False).split("train")
-    return {"NID train (SR)": nid, "ID train (FT)": idd}
-
-
-def stand_in_features(ss) -> np.ndarray:
-    """Mean squares of speed, acceleration and jerk of each sample (for the re-distribution count only)."""
-    j = np.diff(ss.accel, axis=1) / DT
-    return np.c_[(ss.speed ** 2).mean(1), (ss.accel ** 2).mean(1), (j ** 2).mean(1)]
+    nid = load_demonstrations(root, "DR_USA_Roundabout_SR", "NID", progress=False)
+    idd = load_demonstrations(root, "DR_USA_Roundabout_FT", "ID", progress=False)
+    return {f"{k} {s} ({sc})": ds.split(s) for k, sc, ds in (("NID", "SR", nid), ("ID", "FT", idd)) for s in splits}
 
 
 def coverage(demo, ss) -> tuple[float, float]:
-    d = ss.xy - demo.xy[None]
-    med = np.sqrt((d ** 2).sum((1, 2))) / demo.n
-    ade = np.hypot(d[..., 0], d[..., 1]).mean(1)
-    return float(med.min()), float(ade.min())
+    from irl.commands.sample import closest_sample
+    return closest_sample(demo, ss)[1:]
 
 
 def report(name: str, demos: list, cfg: SamplerConfig, workers: int) -> None:
-    t0 = time.perf_counter()
-    sets, times = [], []
-    for d in demos:
-        t = time.perf_counter()
-        sets.append(sample(d, cfg, rng=0))
-        times.append(time.perf_counter() - t)
-    serial = time.perf_counter() - t0
-    K = np.array([len(s) for s in sets])
-    cov = np.array([coverage(d, s) for d, s in zip(demos, sets)])
-    rng = np.random.default_rng(0)
-    kept = [len(np.unique(redistribute(stand_in_features(s), 500, rng, bins=4))) if len(s) else 0 for s in sets]
+    """The figures of ``smirl sample`` for one split, sampled uncached in a pool of ``workers``."""
+    from irl.commands.sample import coverage_figures, diversity_figures, feasibility_figures
+    from irl.redistribution import DEFAULT_BINS, redistribute_sets, sample_features
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()
-        sample_split(demos, cfg, seed=0, workers=workers, cache=tmp, progress=False)
-        pooled = time.perf_counter() - t
-    dec = {}
-    for s in sets:
-        for k, c in zip(*np.unique(s.decision, return_counts=True)):
-            dec[str(k)] = dec.get(str(k), 0) + int(c)
+        sets = sample_split(demos, cfg, seed=0, workers=workers, cache=tmp, progress=False)
+        wall = time.perf_counter() - t
+    K = np.array([len(sets[d.key]) for d in demos])
+    cov = coverage_figures(demos, sets)
+    feas = feasibility_figures(demos, sets, cfg)
+    feats = sample_features(demos, sets)
+    div = diversity_figures(demos, feats)
+    idx = redistribute_sets(demos, sets, n_out=500, bins=DEFAULT_BINS, seed=0, features=feats)
+    kept = np.array([len(np.unique(i)) for i in idx.values()])
+    fmt = lambda d, p=3: f"mean {d['mean']:.{p}f} median {d['median']:.{p}f} p90 {d['p90']:.{p}f} max {d['max']:.{p}f}"
     print(f"\n{name}: {len(demos)} demos, N {min(d.n for d in demos)}-{max(d.n for d in demos)} frames")
-    print(f"  samples/demo: min {K.min()} median {int(np.median(K))} max {K.max()}; decisions {dec}")
-    print(f"  serial: {serial:.2f} s, {K.sum() / serial:,.0f} trajectories/s, per demo median "
-          f"{1e3 * np.median(times):.0f} ms (max {1e3 * max(times):.0f} ms)")
-    print(f"  split in a pool of {workers}: {pooled:.2f} s (uncached)")
-    print(f"  coverage (closest sample): MED mean {cov[:, 0].mean():.4f} median {np.median(cov[:, 0]):.4f} "
-          f"max {cov[:, 0].max():.4f}; ADE mean {cov[:, 1].mean():.3f} m median {np.median(cov[:, 1]):.3f} m "
-          f"max {cov[:, 1].max():.3f} m")
-    print(f"  distinct samples after re-distribution to 500 (stand-in features, 4 bins): "
-          f"min {min(kept)} median {int(np.median(kept))}")
+    print(f"  pool of {workers}: {wall:.1f} s uncached, {K.sum() / wall:,.0f} trajectories/s; "
+          f"samples/demo min {K.min()} median {int(np.median(K))} max {K.max()}")
+    print(f"  coverage MED {fmt(cov['med'])}; ADE {fmt(cov['ade_m'], 2)} m")
+    print(f"  feasibility (independent): limits {100 * feas['share_limits']:.2f} %, collision-free "
+          f"{100 * feas['share_collision_free']:.2f} %, all {100 * feas['share_all']:.2f} %")
+    print(f"  demonstration inside its samples' feature range: all {100 * div['share_inside_all']:.0f} %; "
+          + ", ".join(f"{n} {100 * v:.0f} %" for n, v in div["share_inside"].items()))
+    print(f"  re-distribution to 500 ({DEFAULT_BINS} bins/feature): distinct min {kept.min()} median "
+          f"{int(np.median(kept))} max {kept.max()}")
 
 
 def main() -> None:
@@ -101,12 +88,14 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
     cfg = SamplerConfig()
-    report("hand-built", hand_built(), cfg, args.workers)
-    if args.real:
-        if not Path(args.real).is_dir():
-            sys.exit(f"dataset root not found: {args.real}")
-        for name, demos in real_splits(args.real).items():
-            report(name, demos, cfg, args.workers)
+    if args.real is None:
+        report("hand-built", hand_built(), cfg, args.workers)
+        return
+    if not Path(args.real).is_dir():
+        print(f"skipped: dataset root {args.real} not found")
+        return
+    for name, demos in real_splits(args.real).items():
+        report(name, demos, cfg, args.workers)
 
 
 if __name__ == "__main__":
