@@ -125,9 +125,10 @@ def sample(demo, config: SamplerConfig | None = None, rng: np.random.Generator |
 
     # --- suggested profiles: one per (path, cap, lateral limit, acceleration [, stop deceleration]) ---
     caps = np.asarray(sc.cap_fractions) * demo.v_des
-    if v0 > 0.5:   # caps around the initial speed (within the hard limit), unless a cap is close already
-        for c in np.minimum(v0 + np.asarray(sc.initial_speed_caps), v_hard):
-            if c > 0.5 and np.abs(caps - c).min() > 0.2:
+    if v0 > 0.5:   # caps around the initial speed (within the hard limit); v0 itself always (holding it)
+        for off in sc.initial_speed_caps:
+            c = min(v0 + off, v_hard)
+            if c > 0.5 and (off == 0 or np.abs(caps - c).min() > 0.2):
                 caps = np.r_[caps, c]
     lats = np.asarray(sc.a_lat_styles)
     pp, cc, ll = (x.ravel() for x in np.meshgrid(np.nonzero(keep)[0], caps, lats, indexing="ij"))
