@@ -99,3 +99,42 @@ def _check(features) -> np.ndarray:
     if not np.isfinite(f).all():
         raise ValueError("features contain NaN or inf")
     return f
+
+
+# --- per demonstration, on the real features ------------------------------------------------------
+
+DEFAULT_BINS = 3   # per feature: 3^4 = 81 cells for NID, 3^6 = 729 for ID (most empty; see the module doc)
+
+
+def redistribute_sets(demos, features: dict[str, np.ndarray], n_out: int = 500,
+                      bins: int | tuple[int, ...] = DEFAULT_BINS, seed: int = 0) -> dict[str, np.ndarray]:
+    """Re-distributed sample indices (n_out,) per demonstration key (paper, section II-C).
+
+    Bins are uniform over each demonstration's own sample range per feature (so ``bins`` is per
+    demonstration, not global). ``features``: each demonstration's sample features (K, F) by key, from
+    :func:`irl.sample_features.set_features`.
+    The generator of a demonstration depends on (seed, key) only, so the result does not depend on
+    which other demonstrations are passed. Use ``sample_sets[key].subset(idx)`` or index the features.
+    """
+    import zlib
+    out = {}
+    for d in demos:
+        if len(_features_of(features, d)) == 0:
+            raise ValueError(f"demonstration {d.key}: no samples to re-distribute")
+        rng = np.random.default_rng([int(seed), zlib.crc32(d.key.encode())])
+        out[d.key] = redistribute(_features_of(features, d), n_out, rng, bins)
+    return out
+
+
+def density_weight_sets(demos, features: dict[str, np.ndarray], method: str = "histogram",
+                        bins: int | tuple[int, ...] = DEFAULT_BINS) -> dict[str, np.ndarray]:
+    """Weights (K,) ~ 1 / rho(f) per demonstration key: the density-weighted alternative to
+    :func:`redistribute_sets` (weight each sample's exp(R) in the partition sum by it)."""
+    return {d.key: density_weights(_features_of(features, d), method, bins) for d in demos}
+
+
+def _features_of(features, demo):
+    try:
+        return features[demo.key]
+    except KeyError:
+        raise ValueError(f"no sample features for demonstration {demo.key}") from None

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .features import ID_FEATURES, NID_FEATURES, FeatureConfig, FeatureContext, feature_array
-from .redistribution import redistribute
+from .redistribution import DEFAULT_BINS, redistribute_sets
 
 
 @dataclass(frozen=True)
@@ -27,7 +27,7 @@ class RedistributionConfig:
 
     mode: str = "bins"
     n_samples: int = 500
-    bins: int = 4
+    bins: int = DEFAULT_BINS
     seed: int = 0
 
     def __post_init__(self):
@@ -59,33 +59,42 @@ class SampleFeatures:
         return len(self.keys)
 
 
+def set_features(demos, sample_sets: dict, names=None, feature_config: FeatureConfig = FeatureConfig()
+                 ) -> dict[str, np.ndarray]:
+    """Features (K, F) of every demonstration's samples, by key (names: the paper's set for the kind)."""
+    out = {}
+    for d in demos:
+        if d.key not in sample_sets:
+            raise ValueError(f"no sample set for demonstration {d.key}")
+        out[d.key] = feature_array(sample_sets[d.key].xy, FeatureContext.of(d),
+                                   names or default_names([d]), feature_config)
+    return out
+
+
 def sample_features(demos, sample_sets: dict, names=None, redistribution: RedistributionConfig = RedistributionConfig(),
                     feature_config: FeatureConfig = FeatureConfig()) -> SampleFeatures:
     """Compute features of ``demos`` and their sample sets (``{key: SampleSet}``), then re-distribute."""
     names = tuple(names or default_names(demos))
     rc = redistribution
-    f_demo, f_s, xy_s, dec = [], [], [], []
-    for d in demos:
-        ss = sample_sets[d.key]
-        ctx = FeatureContext.of(d)
-        f_demo.append(feature_array(d.xy, ctx, names, feature_config))
-        fk = feature_array(ss.xy, ctx, names, feature_config)
-        rng = np.random.default_rng([rc.seed, zlib.crc32(d.key.encode())])
-        if rc.mode == "bins":
-            idx = redistribute(fk, rc.n_samples, rng, bins=rc.bins)
-        elif rc.mode == "random":
-            idx = np.sort(rng.choice(len(fk), min(rc.n_samples, len(fk)), replace=False))
-        else:
-            idx = np.arange(len(fk))
-        f_s.append(fk[idx])
-        xy_s.append(ss.xy[idx])
-        dec.append(np.asarray(ss.decision)[idx])
+    feats = set_features(demos, sample_sets, names, feature_config)
+    if rc.mode == "bins":
+        picks = redistribute_sets(demos, feats, rc.n_samples, rc.bins, rc.seed)
+    else:
+        picks = {}
+        for d in demos:
+            k = len(feats[d.key])
+            rng = np.random.default_rng([rc.seed, zlib.crc32(d.key.encode())])
+            picks[d.key] = (np.sort(rng.choice(k, min(rc.n_samples, k), replace=False)) if rc.mode == "random"
+                            else np.arange(k))
+    f_s = [feats[d.key][picks[d.key]] for d in demos]
     K = max(len(f) for f in f_s)
-    F = len(names)
-    f_samples = np.full((len(demos), K, F), np.nan)
+    f_samples = np.full((len(demos), K, len(names)), np.nan)
     mask = np.zeros((len(demos), K), bool)
     for i, f in enumerate(f_s):
         f_samples[i, :len(f)] = f
         mask[i, :len(f)] = True
-    return SampleFeatures([d.key for d in demos], names, np.stack(f_demo), f_samples, mask,
-                          [np.asarray(d.xy) for d in demos], xy_s, dec)
+    f_demo = np.stack([feature_array(d.xy, FeatureContext.of(d), names, feature_config) for d in demos])
+    return SampleFeatures([d.key for d in demos], names, f_demo, f_samples, mask,
+                          [np.asarray(d.xy) for d in demos],
+                          [sample_sets[d.key].xy[picks[d.key]] for d in demos],
+                          [np.asarray(sample_sets[d.key].decision)[picks[d.key]] for d in demos])

@@ -8,7 +8,7 @@ all recorded agents (:mod:`.collision`); what remains is feasible by constructio
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -97,7 +97,7 @@ def sample(demo, config: SamplerConfig | None = None, rng: np.random.Generator |
     init = demo.initial_state
     xy0, h0, v0, a0 = np.asarray(init["xy"], float), init["heading"], init["speed"], init["a_lon"]
     sc = cfg.speed
-    v_hard = max(sc.speed_limit_factor * demo.v_des, v0)
+    v_hard = max(sc.speed_limit_factor * demo.v_des, v0 + sc.initial_speed_margin)
     horizon = (n - 1) * DT
     reach = min(v_hard * horizon, v0 * horizon + 0.5 * max(sc.a_acc_max, a0) * horizon ** 2) + 5.0
     s0, d0 = (float(x) for x in demo.reference.project(xy0))
@@ -109,13 +109,27 @@ def sample(demo, config: SamplerConfig | None = None, rng: np.random.Generator |
     path_xy, path_r = _path_obstacles(obstacles, d_a, cfg)
     pset = sample_paths(ref, s0, d0, s0 + reach, demo.width, e_r, path_xy, path_r, cfg.paths, rng)
     smooth = smooth_paths(ref, pset, xy0, h0, demo.v_des, reach + 1.0, cfg.smoothing)
-    keep = _on_road(smooth, ref, demo.width)
+    touch = _touches(smooth, path_xy, path_r, e_off, e_r)
+    if touch.any():   # the long look-ahead cuts corners: near static obstacles track more tightly
+        sm = cfg.smoothing
+        tight = replace(sm, lookahead_min=sm.tight_lookahead_min, lookahead_gain=sm.tight_lookahead_gain)
+        redo = smooth_paths(ref, pset.subset(touch), xy0, h0, demo.v_des, reach + 1.0, tight)
+        for a in ("xy", "heading", "curvature", "s_ref"):
+            getattr(smooth, a)[touch] = getattr(redo, a)
+    # paths that leave the road or still touch a static obstacle would only give rejected samples
+    keep = _on_road(smooth, ref, demo.width) & ~_touches(smooth, path_xy, path_r, e_off, e_r)
+    keep = keep if keep.any() else np.ones_like(keep)
+    pset, smooth = pset.subset(keep), smooth.subset(keep)
+    keep = np.ones(len(pset.d), bool)
     P = smooth.xy.shape[0]
 
     # --- suggested profiles: one per (path, cap, lateral limit, acceleration [, stop deceleration]) ---
     caps = np.asarray(sc.cap_fractions) * demo.v_des
-    if sc.keep_initial_speed and v0 > 0.5 and np.abs(caps - v0).min() > 0.2:
-        caps = np.r_[caps, v0]
+    if v0 > 0.5:   # caps around the initial speed (within the hard limit); v0 itself always (holding it)
+        for off in sc.initial_speed_caps:
+            c = min(v0 + off, v_hard)
+            if c > 0.5 and (off == 0 or np.abs(caps - c).min() > 0.2):
+                caps = np.r_[caps, c]
     lats = np.asarray(sc.a_lat_styles)
     pp, cc, ll = (x.ravel() for x in np.meshgrid(np.nonzero(keep)[0], caps, lats, indexing="ij"))
     env = braking_envelope(smooth.curvature[pp], smooth.ds, cc, ll, sc.a_brake)
@@ -238,6 +252,17 @@ def _path_obstacles(obs: Obstacles, d_a: np.ndarray, cfg: SamplerConfig) -> tupl
     return np.concatenate(cx), np.concatenate(cr)
 
 
+def _touches(smooth, centres: np.ndarray, radii: np.ndarray, e_off: np.ndarray, e_r: float) -> np.ndarray:
+    """(P,) smoothed paths on which the ego's disk cover overlaps a static obstacle disk."""
+    P = len(smooth.xy)
+    if len(centres) == 0:
+        return np.zeros(P, bool)
+    u = np.stack([np.cos(smooth.heading), np.sin(smooth.heading)], -1)          # (P, M, 2)
+    disks = smooth.xy[:, :, None] + e_off[:, None] * u[:, :, None]              # (P, M, n, 2)
+    d2 = ((disks[..., None, :] - centres) ** 2).sum(-1)                           # (P, M, n, O)
+    return (d2 < (e_r + radii) ** 2).any((1, 2, 3))
+
+
 def _on_road(smooth, ref, ego_width: float, tol: float = 0.25) -> np.ndarray:
     """(P,) smoothed paths whose centre stays inside the road room (all kept if none does)."""
     p_ref, h_ref = ref.point(smooth.s_ref)
@@ -246,7 +271,7 @@ def _on_road(smooth, ref, ego_width: float, tol: float = 0.25) -> np.ndarray:
     inside = ((d <= left - ego_width / 2 + tol) & (-d <= right - ego_width / 2 + tol))
     inside[:, :4] = True   # the start is the recorded state, wherever it is
     ok = inside.all(1)
-    return ok if ok.any() else np.ones_like(ok)
+    return ok
 
 
 def _leaders(obs: Obstacles, s_a, d_a, smooth, pset, ref, demo) -> Leaders | None:

@@ -1,6 +1,6 @@
 """Sampling a whole split: in parallel across demonstrations, with a progress bar, cached on disk.
 
-The cache (``$SMIRL_CACHE`` or ``~/.cache/smirl-roundabout/samples/``) holds one ``.npz`` per
+The cache (``samples/`` under ``$SMIRL_CACHE`` or ``~/.cache/smirl-roundabout``) holds one ``.npz`` per
 demonstration, named by a digest of the demonstration (its key and a hash of its arrays), the
 sampler config and the seed, so that every method and every rerun reuses the same samples and a
 change of data, parameters or seed never serves stale ones.
@@ -22,9 +22,10 @@ from .sampleset import FORMAT_VERSION, SampleSet, sample
 
 
 def cache_dir(path=None) -> Path:
-    """The sample cache directory: ``path``, else ``$SMIRL_CACHE``, else ~/.cache/smirl-roundabout/samples."""
+    """The sample cache directory: ``path``, else ``samples/`` in the project cache ($SMIRL_CACHE)."""
     if path is None:
-        path = os.environ.get("SMIRL_CACHE") or Path.home() / ".cache" / "smirl-roundabout" / "samples"
+        from roundabout_env.cache import cache_dir as project_cache
+        return project_cache("samples")
     return Path(path)
 
 
@@ -54,6 +55,20 @@ def cache_path(demo, config: SamplerConfig, seed: int, directory=None) -> Path:
     tag = hashlib.sha1(f"{demo_digest(demo)}|{config.hash}|{seed}|v{FORMAT_VERSION}".encode()).hexdigest()[:20]
     safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", demo.key)
     return cache_dir(directory) / f"{safe}-{tag}.npz"
+
+
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+
+
+def _single_threaded() -> None:
+    """Pool initializer: one BLAS / torch thread per worker (the pool is the parallelism; more threads
+    per process only oversubscribe the cores). Libraries a forked worker has loaded already are
+    limited through torch's own setting; the variables cover what is loaded later."""
+    import sys
+    for v in _THREAD_VARS:
+        os.environ[v] = "1"
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
 
 
 def _one(args) -> SampleSet:
@@ -100,7 +115,7 @@ def sample_split(demos, config: SamplerConfig | None = None, seed: int = 0, work
         for d, job in zip(todo, jobs):
             done(d, _one(job))
     else:
-        with ProcessPoolExecutor(workers) as pool:
+        with ProcessPoolExecutor(workers, initializer=_single_threaded) as pool:
             for d, ss in zip(todo, pool.map(_one, jobs, chunksize=max(1, len(jobs) // (8 * workers)))):
                 done(d, ss)
     bar.close()
