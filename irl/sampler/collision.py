@@ -60,6 +60,13 @@ def collides(ego_xy: np.ndarray, ego_heading: np.ndarray, ego_length: float, ego
         return hit
     e_off, e_r = disk_cover(ego_length, ego_width, n_disks)
     a_idx, t_idx = np.nonzero(obstacles.valid)
+    # cheap corridor prefilter: drop (agent, frame) pairs outside the box spanned by all samples at that frame
+    reach_max = np.hypot(ego_length / 2, ego_width / 2) + np.hypot(obstacles.length / 2, obstacles.width / 2) + margin
+    box_lo, box_hi = ego_xy.min(0), ego_xy.max(0)                 # (N, 2)
+    p = obstacles.xy[a_idx, t_idx]
+    r = reach_max[a_idx, None]
+    near = ((p >= box_lo[t_idx] - r) & (p <= box_hi[t_idx] + r)).all(1)
+    a_idx, t_idx = a_idx[near], t_idx[near]
     if len(a_idx) == 0:
         return hit
     a_xy = obstacles.xy[a_idx, t_idx]                               # (E, 2)
