@@ -77,11 +77,17 @@ class SpeedConfig:
     a_brake: float = 1.5               # m/s^2, braking used by the suggestion before curves / stop lines
     # Local samples: C1 Hermite speed segments with knots every knot_interval seconds.
     knot_interval: float = 2.5         # s
-    n_local: int = 6                   # local samples per suggestion (the first is unperturbed)
+    n_local: int = 3                   # local samples per suggestion (the first is unperturbed)
     dv_knot: float = 1.5               # m/s, half range of the knot speed perturbation
     dv_shift: float = 1.0              # m/s, half range of a shift common to all knots of a sample (after t=0):
                                        # a driver a little faster or slower all along
     da_knot: float = 0.4               # m/s^2, half range of the knot acceleration perturbation
+    # Each sample's perturbations are scaled by one of these: humans change speed gently, so a share of
+    # the samples must be as smooth as they are (SMIRL needs samples on both sides of a demonstration).
+    perturbation_scales: tuple[float, ...] = (0.25, 1.0)
+    # Suggestions are also offered smoothed in time (Gaussian, sigma in s; 0 = as planned): the time-optimal
+    # plan switches between full acceleration, cruise and braking, far more abruptly than drivers do.
+    suggestion_smoothing: tuple[float, ...] = (0.0, 1.5)
     negative_speed_tol: float = 0.05   # m/s: dips below -tol are rejected, smaller ones clipped to 0
     # Car following: keep a gap behind agents ahead in the path corridor.
     follow_gap: float = 2.0            # m bumper to bumper at standstill

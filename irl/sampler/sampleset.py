@@ -20,7 +20,7 @@ from .config import SamplerConfig
 from .paths import extend_reference, sample_paths
 from .smoothing import smooth_paths
 from .speed import (Leaders, braking_envelope, conflict_window, decisions, local_samples,
-                    suggested_profiles, within_limits)
+                    smoothed_suggestions, suggested_profiles, within_limits)
 
 FORMAT_VERSION = 1
 
@@ -159,7 +159,8 @@ def sample(demo, config: SamplerConfig | None = None, rng: np.random.Generator |
     sug_s, sug_v = suggested_profiles(env, smooth.ds, sugg["row"], pp[sugg["row"]], sugg["acc"], v0, n,
                                       sc.a_dec_max, sugg["stop"], sugg["release"], sugg["a_stop"],
                                       leaders, demo.length / 2, sc)
-    sug_path = pp[sugg["row"]]
+    sug_s, sug_v, orig = smoothed_suggestions(sug_s, sug_v, sc.suggestion_smoothing)
+    sug_path = pp[sugg["row"]][orig]
     sug_dec = decisions(sug_s, s_conf[sug_path], conflict, cfg.interaction)
     if conflict is not None:   # suggestions realising no decision are dropped
         ok = sug_dec != ""

@@ -117,8 +117,9 @@ def local_samples(sugg_v: np.ndarray, v0: float, a0: float, cfg: SpeedConfig, rn
     kv = np.repeat(sugg_v[:, ki], cfg.n_local, axis=0)
     ka = np.repeat(sugg_a[:, ki], cfg.n_local, axis=0)
     J = len(kt)
-    dv = rng.uniform(-cfg.dv_knot, cfg.dv_knot, size=(S, cfg.n_local, J))
-    da = rng.uniform(-cfg.da_knot, cfg.da_knot, size=(S, cfg.n_local, J))
+    scale = rng.choice(np.asarray(cfg.perturbation_scales, float), size=(S, cfg.n_local, 1))
+    dv = rng.uniform(-cfg.dv_knot, cfg.dv_knot, size=(S, cfg.n_local, J)) * scale
+    da = rng.uniform(-cfg.da_knot, cfg.da_knot, size=(S, cfg.n_local, J)) * scale
     dv += rng.uniform(-cfg.dv_shift, cfg.dv_shift, size=(S, cfg.n_local, 1))
     dv[:, 0], da[:, 0] = 0.0, 0.0
     kv = np.maximum(kv + dv.reshape(-1, J), 0.0)
@@ -129,6 +130,27 @@ def local_samples(sugg_v: np.ndarray, v0: float, a0: float, cfg: SpeedConfig, rn
     s = np.zeros_like(v)
     s[:, 1:] = np.cumsum(0.5 * (v[:, 1:] + v[:, :-1]) * DT, axis=1)
     return s, v, a, np.repeat(np.arange(S), cfg.n_local)
+
+
+def smoothed_suggestions(sug_s: np.ndarray, sug_v: np.ndarray, sigmas: tuple[float, ...]
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The suggestions (S, n) as planned and Gaussian-smoothed in time for each sigma > 0 (seconds):
+    (own s, speed) (S * len(sigmas), n) and the index of the original suggestion of each row."""
+    from scipy.ndimage import gaussian_filter1d
+    S, n = sug_v.shape
+    vs, idx = [], []
+    for sigma in sigmas:
+        if sigma > 0:
+            v = gaussian_filter1d(sug_v, sigma / DT, axis=1, mode="nearest")
+            v[:, 0] = sug_v[:, 0]
+        else:
+            v = sug_v
+        vs.append(v)
+        idx.append(np.arange(S))
+    v = np.concatenate(vs)
+    s = np.zeros_like(v)
+    s[:, 1:] = np.cumsum(0.5 * (v[:, 1:] + v[:, :-1]) * DT, axis=1)
+    return s, v, np.concatenate(idx)
 
 
 def within_limits(v: np.ndarray, a: np.ndarray, a_lat: np.ndarray, v_max: float, a_acc: float, a_dec: float,
