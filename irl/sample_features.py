@@ -62,12 +62,18 @@ class SampleFeatures:
 def set_features(demos, sample_sets: dict, names=None, feature_config: FeatureConfig = FeatureConfig()
                  ) -> dict[str, np.ndarray]:
     """Features (K, F) of every demonstration's samples, by key (names: the paper's set for the kind)."""
+    import torch
     out = {}
-    for d in demos:
-        if d.key not in sample_sets:
-            raise ValueError(f"no sample set for demonstration {d.key}")
-        out[d.key] = feature_array(sample_sets[d.key].xy, FeatureContext.of(d),
-                                   names or default_names([d]), feature_config)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # elementwise work on small tensors: extra threads only contend (8x slower under load)
+    try:
+        for d in demos:
+            if d.key not in sample_sets:
+                raise ValueError(f"no sample set for demonstration {d.key}")
+            out[d.key] = feature_array(sample_sets[d.key].xy, FeatureContext.of(d),
+                                       names or default_names([d]), feature_config)
+    finally:
+        torch.set_num_threads(threads)
     return out
 
 
