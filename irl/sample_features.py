@@ -70,8 +70,14 @@ def set_features(demos, sample_sets: dict, names=None, feature_config: FeatureCo
         for d in demos:
             if d.key not in sample_sets:
                 raise ValueError(f"no sample set for demonstration {d.key}")
-            out[d.key] = feature_array(sample_sets[d.key].xy, FeatureContext.of(d),
-                                       names or default_names([d]), feature_config)
+            ss = sample_sets[d.key]
+            # remembered on the sample set (it belongs to this demonstration), so that several fits and
+            # evaluations on the same samples compute their features once
+            memo = ss.__dict__.setdefault("_features", {})
+            key = (tuple(names or default_names([d])), feature_config)
+            if key not in memo:
+                memo[key] = feature_array(ss.xy, FeatureContext.of(d), key[0], feature_config)
+            out[d.key] = memo[key]
     finally:
         torch.set_num_threads(threads)
     return out
