@@ -219,12 +219,10 @@ def _follower(env, s0: float, speed: float):
     xy, h = ref.point(s0 + np.arange(n) * speed * 0.1)
     valid = np.ones(n, bool)
     path, lanes = route_path(env.road_map, env.network, xy, valid)
-    a = RecordedAgent(env.road, 99, xy, h, np.full(n, speed), valid, 4.5, 1.8,
-                      env.network.closest_lanes(xy, h), "idm", 0.0, IDMParams(env.cfg.agents, demo.v_des),
-                      path, lanes)
+    a = RecordedAgent(env.road, 99, xy, h, np.full(n, speed), valid, 4.5, 1.8, "idm", 0.0,
+                      IDMParams(env.cfg.agents, demo.v_des), path, lanes)
     env.agents.append(a)
-    env._idm.append(a)
-    env.road.vehicles.append(a)
+    env.index_agents()
     return a
 
 

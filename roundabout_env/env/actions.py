@@ -11,38 +11,48 @@ from highway_env.envs.common.action import ActionType, ContinuousAction
 
 @dataclass(frozen=True)
 class ProposalRequest:
-    """What a proposer gets every decision period: the ego's state and the scene it plans in."""
+    """What a proposer gets every decision period: the ego's state and the scene over the next ``horizon``
+    frames (frame 0 = now). Logged agents carry their recorded future; IDM-driven ones a constant-velocity
+    prediction from their current state."""
 
     frame: int                 # simulation frame of the episode (index into the demonstration's frames)
     xy: np.ndarray             # (2,) ego position
     heading: float
     speed: float
+    a_lon: float               # m/s^2, the ego's current longitudinal acceleration
     k: int                     # number of proposals wanted
     horizon: int               # frames each proposal must cover
-    demonstration: object      # the episode's Demonstration (route, reference, v_des, agents, interaction)
+    demonstration: object      # the episode's Demonstration (route reference, v_des, size, key)
+    agents_xy: np.ndarray      # (A, horizon + 1, 2) the other agents from now on (NaN where absent)
+    agents_heading: np.ndarray  # (A, horizon + 1)
+    agents_speed: np.ndarray   # (A, horizon + 1)
+    agents_valid: np.ndarray   # (A, horizon + 1) bool
+    agents_length: np.ndarray  # (A,)
+    agents_width: np.ndarray   # (A,)
+    agents_ids: np.ndarray     # (A,)
     rng: np.random.Generator
 
 
 class Proposer(Protocol):
     def __call__(self, request: ProposalRequest) -> np.ndarray:
-        """(K, horizon, 2) positions of the ego at the next ``horizon`` frames, one row per proposal."""
+        """(K, horizon, 2) positions of the ego at the next ``horizon`` frames, one row per proposal; rows
+        of NaN mark missing proposals (the env substitutes braking along the route)."""
 
 
 def sampler_proposer(request: ProposalRequest) -> np.ndarray:
     """The SMIRL sampler as a proposer (irl is imported lazily: roundabout_env does not depend on it)."""
-    try:
-        from irl.sampler import propose  # type: ignore[attr-defined]
-    except ImportError as e:
-        raise RuntimeError(
-            "action.type='proposal' needs a proposer: irl.sampler.propose is not available "
-            f"({e}); pass proposer=<callable(ProposalRequest) -> (K, H, 2)> to gymnasium.make") from None
-    return propose(request)
+    from .proposals import SamplerProposer
+    return SamplerProposer()(request)
+
+
+PROPOSAL_FEATURES = ("valid", "progress", "a_lon", "j_lon", "a_lat", "v_des", "clearance")
 
 
 class ProposalAction(ActionType):
     """Discrete(K): every ``decision_period`` policy steps the proposer offers K trajectories from the current
-    state and the ego tracks the chosen one (an index outside the offered ones is an error); between
-    decisions the action is ignored and the ego keeps tracking its last choice."""
+    state (they are in the observation before the choice) and the ego tracks the chosen one; between
+    decisions the action is ignored and the ego keeps tracking its last choice. Missing proposals are
+    replaced by braking to a stop along the route (and flagged invalid in the observation)."""
 
     def __init__(self, env, n_proposals: int, decision_period: int, proposal_horizon: int,
                  proposer: Callable[[ProposalRequest], np.ndarray] | None = None, **kwargs):
@@ -51,8 +61,11 @@ class ProposalAction(ActionType):
         self.decision_period = decision_period
         self.horizon = proposal_horizon
         self.proposer = proposer or sampler_proposer
-        self.proposals: np.ndarray | None = None   # (K, H, 2) offered at the last decision
+        self.proposals: np.ndarray | None = None   # (K, H, 2) offered for the next decision
+        self.valid = np.zeros(n_proposals, bool)
+        self.features = np.zeros((n_proposals, len(PROPOSAL_FEATURES)), np.float32)
         self.decisions = 0
+        self.chosen: int | None = None
         self._policy_steps = 0
 
     def space(self) -> spaces.Discrete:
@@ -64,20 +77,24 @@ class ProposalAction(ActionType):
         return EgoVehicle
 
     def reset(self) -> None:
-        self.proposals = None
+        """Called at the end of the env's reset: the first proposals are offered with the first observation."""
         self._policy_steps = 0
+        self.decisions = 0
+        self.chosen = None
+        self.propose()
 
     def propose(self) -> np.ndarray:
         env = self.env
-        ego = self.controlled_vehicle
         horizon = self.horizon * env.frames_per_action
-        req = ProposalRequest(frame=env.frame, xy=ego.position.copy(), heading=float(ego.heading),
-                              speed=float(ego.speed), k=self.k, horizon=horizon,
-                              demonstration=env.demonstration, rng=env.proposal_rng)
+        req = env.proposal_request(self.k, horizon)
         out = np.asarray(self.proposer(req), float)
         if out.ndim != 3 or out.shape[0] != self.k or out.shape[2] != 2 or out.shape[1] < 2:
             raise ValueError(f"proposer returned an array of shape {out.shape}, expected ({self.k}, H >= 2, 2)")
+        self.valid = np.isfinite(out).all((1, 2))
+        if not self.valid.all():
+            out[~self.valid] = env.braking_trajectory(out.shape[1])
         self.proposals = out
+        self.features = env.proposal_features(out, self.valid, req)
         return out
 
     def act(self, action) -> None:
@@ -85,10 +102,17 @@ class ProposalAction(ActionType):
             a = int(np.asarray(action).reshape(-1)[0])
             if not 0 <= a < self.k:
                 raise ValueError(f"proposal action {a} outside Discrete({self.k})")
-            self.propose()
+            if self.proposals is None:
+                self.propose()
             self.controlled_vehicle.track(self.proposals[a])
+            self.chosen = a
             self.decisions += 1
         self._policy_steps += 1
+
+    def after_step(self) -> None:
+        """Offer the next proposals when the coming step is a decision step (so the policy sees them)."""
+        if self._policy_steps % self.decision_period == 0:
+            self.propose()
 
 
 class EgoContinuousAction(ContinuousAction):

@@ -3,7 +3,8 @@ and sorts by lane distance, a Python loop over every vehicle each step)."""
 from __future__ import annotations
 
 import numpy as np
-from highway_env.envs.common.observation import KinematicObservation, observation_factory
+from gymnasium import spaces
+from highway_env.envs.common.observation import KinematicObservation, ObservationType, observation_factory
 
 
 class FastKinematics(KinematicObservation):
@@ -22,18 +23,20 @@ class FastKinematics(KinematicObservation):
         self.perception_distance = perception_distance
         self._ranges = [(i, *self.features_range[f]) for i, f in enumerate(self.features) if f in self.features_range]
 
-    def _rows(self, vehicles) -> np.ndarray:
+    def space(self):
+        if getattr(self, "_space", None) is None:   # built once: highway-env makes a new Box every call
+            self._space = super().space()
+        return self._space
+
+    def _rows(self, xy, h, sp, length, width) -> np.ndarray:
         cols = []
-        pos = np.array([v.position for v in vehicles], float).reshape(-1, 2)
-        h = np.array([v.heading for v in vehicles], float)
-        sp = np.array([v.speed for v in vehicles], float)
         for f in self.features:
             if f == "presence":
-                cols.append(np.ones(len(vehicles)))
+                cols.append(np.ones(len(xy)))
             elif f == "x":
-                cols.append(pos[:, 0])
+                cols.append(xy[:, 0])
             elif f == "y":
-                cols.append(pos[:, 1])
+                cols.append(xy[:, 1])
             elif f == "vx":
                 cols.append(sp * np.cos(h))
             elif f == "vy":
@@ -45,35 +48,38 @@ class FastKinematics(KinematicObservation):
             elif f == "sin_h":
                 cols.append(np.sin(h))
             elif f == "length":
-                cols.append(np.array([v.LENGTH for v in vehicles], float))
+                cols.append(length)
             elif f == "width":
-                cols.append(np.array([v.WIDTH for v in vehicles], float))
-        return np.stack(cols, 1) if vehicles else np.zeros((0, len(self.features)))
+                cols.append(width)
+        return np.stack(cols, 1)
 
     def observe(self) -> np.ndarray:
+        space = self.space()
         out = np.zeros((self.vehicles_count, len(self.features)))
-        road = self.env.road
+        env = self.env
         ego = self.observer_vehicle
-        if road is None or ego is None:
-            return out.astype(self.space().dtype)
-        others = [v for v in road.vehicles if v is not ego]
-        rows = self._rows([ego])
+        if env.road is None or ego is None:
+            return out.astype(space.dtype)
+        rows = self._rows(np.asarray(ego.position, float)[None], np.array([ego.heading], float),
+                          np.array([ego.speed], float), np.array([ego.LENGTH]), np.array([ego.WIDTH]))
+        ego_row = rows[0].copy()
         if not self.absolute:
-            centre = getattr(road.network, "centre", np.zeros(2))
+            centre = getattr(env.road.network, "centre", np.zeros(2))
             for f, c in (("x", 0), ("y", 1)):
                 if f in self.features:
                     rows[0, self.features.index(f)] -= centre[c]
-        if others and self.vehicles_count > 1:
-            pos = np.array([v.position for v in others])
-            d = np.hypot(*(pos - ego.position).T)
+        sc = env.scene   # the agents on the road as arrays (SMIRLRoundaboutEnv._update_scene)
+        if len(sc["index"]) and self.vehicles_count > 1:
+            rel = sc["xy"] - ego.position
+            d = np.hypot(rel[:, 0], rel[:, 1])
             keep = d < self.perception_distance
             if not self.see_behind:
-                keep &= (pos - ego.position) @ ego.direction > -2 * ego.LENGTH
+                keep &= rel @ ego.direction > -2 * ego.LENGTH
             idx = np.flatnonzero(keep)
             idx = idx[np.argsort(d[idx], kind="stable")][: self.vehicles_count - 1]
-            near = self._rows([others[i] for i in idx])
+            near = self._rows(sc["xy"][idx], sc["heading"][idx], sc["speed"][idx], sc["length"][idx],
+                              sc["width"][idx])
             if not self.absolute and len(idx):
-                ego_row = self._rows([ego])[0]
                 for f in ("x", "y", "vx", "vy"):
                     if f in self.features:
                         j = self.features.index(f)
@@ -86,8 +92,30 @@ class FastKinematics(KinematicObservation):
                 rows = np.clip(rows, -1, 1)
         out[: len(rows)] = rows
         if self.order == "shuffled":
-            self.env.np_random.shuffle(out[1:])
-        return out.astype(self.space().dtype)
+            env.np_random.shuffle(out[1:])
+        return out.astype(space.dtype)
+
+
+class ProposalObservation(ObservationType):
+    """Dict observation of the proposal action: ``kinematics`` (the base observation) and ``proposals``,
+    one row of features per offered trajectory (see ``ProposalAction`` / PROPOSAL_FEATURES)."""
+
+    def __init__(self, env, base: ObservationType):
+        super().__init__(env)
+        self.base = base
+        self._space = None
+
+    def space(self) -> spaces.Dict:
+        if self._space is None:
+            from .actions import PROPOSAL_FEATURES
+            k = self.env.action_type.k
+            self._space = spaces.Dict({
+                "kinematics": self.base.space(),
+                "proposals": spaces.Box(-np.inf, np.inf, (k, len(PROPOSAL_FEATURES)), np.float32)})
+        return self._space
+
+    def observe(self) -> dict:
+        return {"kinematics": self.base.observe(), "proposals": self.env.action_type.features.copy()}
 
 
 def make_observation(env, cfg):

@@ -24,7 +24,8 @@ from highway_env.road.road import Road
 from ..kinematics import DT
 from .actions import ProposalAction, ProposalRequest, make_action
 from .config import ConfigError, EnvConfig, merge_config
-from .observation import make_observation
+from .features import NUMPY_FEATURES, batch_features, last_step_terms
+from .observation import ProposalObservation, make_observation
 from .road import MapRoadNetwork
 from .vehicles import EgoVehicle, IDMParams, RecordedAgent, rectangles_overlap, route_path, tracking_action
 
@@ -125,8 +126,17 @@ class SMIRLRoundaboutEnv(AbstractEnv):
         return self._networks[key]
 
     def define_spaces(self) -> None:
-        self.observation_type = make_observation(self, self.cfg.observation)
+        # highway-env calls this twice per reset; the types read the env's state when used, so they are
+        # built once per configuration (the proposal action keeps its proposals across the calls)
+        key = (self.cfg.observation, self.cfg.action)
+        if getattr(self, "_spaces_key", None) == key:
+            return
+        self._spaces_key = key
         self.action_type = make_action(self, self.cfg.action, self.proposer)
+        base = make_observation(self, self.cfg.observation)
+        if isinstance(self.action_type, ProposalAction):
+            base = ProposalObservation(self, base)
+        self.observation_type = base
         self.observation_space = self.observation_type.space()
         self.action_space = self.action_type.space()
 
@@ -165,8 +175,7 @@ class SMIRLRoundaboutEnv(AbstractEnv):
         ego.steering_range = tuple(self.cfg.action.steering_range)
         self.controlled_vehicles = [ego]
         self.agents = self._make_agents(demo, net)
-        self.road.vehicles = [ego] + [a for a in self.agents if a.present(0)]
-        self._idm = [a for a in self.agents if a.mode != "log"]
+        self.index_agents()
         self.ego_xy = [ego.position.copy()]
         self.crashed = self.offroad = False
         self.s_start = self.s_prev = self.s_now = float(demo.reference.project(ego.position)[0])
@@ -175,11 +184,12 @@ class SMIRLRoundaboutEnv(AbstractEnv):
         if demo.interaction is None:
             self._feature_names = tuple(n for n in self._feature_names if n not in ("fut_dist", "fut_int_dist"))
         self._features_ok = True
+        self._numpy_features = all(n in NUMPY_FEATURES for n in self._feature_names)
         n_frames = demo.n - 1
         h = self.cfg.horizon if self.cfg.horizon is not None else n_frames // self.frames_per_action
         self.horizon = int(max(h, 1))
         if isinstance(self.action_type, ProposalAction):
-            self.action_type.reset()
+            self.action_type.reset()   # the first proposals, seen in the first observation
 
     def _make_agents(self, demo, net: MapRoadNetwork) -> list[RecordedAgent]:
         ag = demo.agents
@@ -189,9 +199,6 @@ class SMIRLRoundaboutEnv(AbstractEnv):
         valid = np.asarray(ag.valid, bool)
         heading = np.nan_to_num(np.asarray(ag.heading, float))
         xy = np.asarray(ag.xy, float)
-        # every agent's lane at every logged frame, in one vectorised lookup
-        lanes = np.zeros(valid.shape, int)
-        lanes[valid] = net.closest_lanes(xy[valid], heading[valid])
         params = IDMParams(c, demo.v_des)
         out = []
         for i, tid in enumerate(ag.ids):
@@ -202,54 +209,92 @@ class SMIRLRoundaboutEnv(AbstractEnv):
             if mode != "log":
                 path, path_lanes = route_path(self.road_map, net, xy[i], valid[i])
             out.append(RecordedAgent(self.road, int(tid), xy[i], heading[i], np.nan_to_num(ag.speed[i]),
-                                     valid[i], float(ag.length[i]), float(ag.width[i]), lanes[i], mode,
+                                     valid[i], float(ag.length[i]), float(ag.width[i]), mode,
                                      c.handover_distance, params, path, path_lanes))
         return out
 
     # ------------------------------------------------------------------ simulation
+    def index_agents(self) -> None:
+        """Stack the agents' logs into (A, N) arrays read once per frame (call after changing ``agents``)."""
+        ag = self.agents
+        n = self.demonstration.n
+        self._ag_xy = np.array([a.log_xy for a in ag], float).reshape(len(ag), n, 2)
+        self._ag_heading = np.array([a.log_heading for a in ag], float).reshape(len(ag), n)
+        self._ag_speed = np.array([a.log_speed for a in ag], float).reshape(len(ag), n)
+        self._ag_valid = np.array([a.valid for a in ag], bool).reshape(len(ag), n)
+        self._ag_length = np.array([a.LENGTH for a in ag], float)
+        self._ag_width = np.array([a.WIDTH for a in ag], float)
+        self._idm = [(i, a) for i, a in enumerate(ag) if a.mode != "log"]
+        self._update_scene()
+
+    def _update_scene(self) -> None:
+        """Who is on the road at this frame and their states as arrays (replayed agents in one gather)."""
+        f = self.frame
+        n = self.demonstration.n
+        present = self._ag_valid[:, f].copy() if f < n else np.zeros(len(self.agents), bool)
+        for i, a in self._idm:
+            present[i] = a.present(f)
+        idx = np.flatnonzero(present)
+        t = min(f, n - 1)
+        xy, hd, sp = self._ag_xy[idx, t], self._ag_heading[idx, t], self._ag_speed[idx, t]
+        driven = [(j, self.agents[i]) for j, i in enumerate(idx) if self.agents[i].driving]
+        for j, a in driven:
+            xy[j], hd[j], sp[j] = a.position, a.heading, a.speed
+        self.scene = {"index": idx, "xy": xy, "heading": hd, "speed": sp, "length": self._ag_length[idx],
+                      "width": self._ag_width[idx], "driven": np.array([j for j, _ in driven], int)}
+        self.road.vehicles = [self.vehicle] + [self.agents[i] for i in idx]
+
     def _simulate(self, action=None) -> None:
+        dt = 1.0 / self.cfg.simulation_frequency
         for k in range(self.frames_per_action):
             if k == 0 and action is not None:
                 self.action_type.act(action)
             ego = self.vehicle
-            for a in self._idm:
+            for _, a in self._idm:
                 a.hand_over(ego.position)
             ego.act()
-            for a in self._idm:
+            for _, a in self._idm:
                 if a.present(self.frame):
                     a.act()
             self.frame += 1
             self.road.frame = self.frame
-            dt = 1.0 / self.cfg.simulation_frequency
             ego.step(dt)
-            for a in self.agents:
+            for _, a in self._idm:   # replayed agents have nothing to step: they are read from the log
                 if not a.finished:
                     a.step(dt)
-            self.road.vehicles = [ego] + [a for a in self.agents if a.present(self.frame)]
+            self._update_scene()
             self._collisions()
             self.steps += 1
             self.ego_xy.append(ego.position.copy())
             if k < self.frames_per_action - 1:
                 self._automatic_rendering()
         self.enable_auto_render = False
+        if isinstance(self.action_type, ProposalAction):
+            self.action_type.after_step()
 
     def _collisions(self) -> None:
-        """Ego against every present agent and IDM agents against the others, vectorised; replayed agents
-        against each other are skipped (the log is what it is)."""
-        vs = self.road.vehicles
-        if len(vs) < 2:
+        """Ego against every present agent and IDM-driven agents against the others, on the scene arrays;
+        replayed agents against each other are skipped (the log is what it is)."""
+        sc = self.scene
+        if len(sc["index"]) == 0:
             return
-        pos = np.array([v.position for v in vs])
-        hd = np.array([v.heading for v in vs])
-        ln = np.array([v.LENGTH for v in vs])
-        wd = np.array([v.WIDTH for v in vs])
-        movers = [0] + [i for i, v in enumerate(vs) if i > 0 and v.driving]
-        for i in movers:
-            hit = rectangles_overlap(pos[i], hd[i], ln[i], wd[i], pos, hd, ln, wd)
-            hit[i] = False
-            if hit.any():
+        ego = self.vehicle
+        pos = np.r_[ego.position[None], sc["xy"]]
+        hd = np.r_[ego.heading, sc["heading"]]
+        ln = np.r_[ego.LENGTH, sc["length"]]
+        wd = np.r_[ego.WIDTH, sc["width"]]
+        vs = self.road.vehicles
+        for i in [0, *(sc["driven"] + 1)]:
+            # disk prefilter: only rectangles whose circumcircles touch go to the exact test
+            r = np.hypot(ln, wd) / 2
+            near = np.flatnonzero(np.hypot(*(pos - pos[i]).T) <= r + r[i])
+            near = near[near != i]
+            if len(near) == 0:
+                continue
+            hit = near[rectangles_overlap(pos[i], hd[i], ln[i], wd[i], pos[near], hd[near], ln[near], wd[near])]
+            if len(hit):
                 vs[i].crashed = True
-                for j in np.flatnonzero(hit):
+                for j in hit:
                     vs[j].crashed = True
 
     # ------------------------------------------------------------------ reward, termination
@@ -316,6 +361,9 @@ class SMIRLRoundaboutEnv(AbstractEnv):
             return None
         lo = max(0, hi - FEATURE_WINDOW)
         xy = np.asarray(self.ego_xy[lo:hi])
+        if self._numpy_features:   # the same terms as irl.features, without a torch call per step
+            row = last_step_terms(xy, self.demonstration.v_des, self._feature_names)
+            return {n: float(v) for n, v in zip(self._feature_names, row)}
         try:
             from irl.features import per_step_terms
             terms = per_step_terms(xy, self._feature_context(lo, hi, xy), self._feature_names)
@@ -346,6 +394,68 @@ class SMIRLRoundaboutEnv(AbstractEnv):
             except ImportError:
                 pass
         return out
+
+    # ------------------------------------------------------------------ proposals
+    def proposal_request(self, k: int, horizon: int) -> ProposalRequest:
+        """The ego's state and every agent over the next ``horizon`` frames: logged agents from the log,
+        IDM-driven ones at constant velocity from their current state."""
+        ego, demo, f = self.vehicle, self.demonstration, self.frame
+        n = demo.n
+        frames = f + np.arange(horizon + 1)
+        inside = frames < n
+        t = np.minimum(frames, n - 1)
+        xy = np.where(inside[None, :, None], self._ag_xy[:, t], np.nan)
+        hd = np.where(inside[None], self._ag_heading[:, t], np.nan)
+        sp = np.where(inside[None], self._ag_speed[:, t], np.nan)
+        valid = self._ag_valid[:, t] & inside[None]
+        tau = np.arange(horizon + 1) * DT
+        for i, a in self._idm:
+            if a.driving:
+                if a.finished:
+                    valid[i] = False
+                    continue
+                d = np.array([np.cos(a.heading), np.sin(a.heading)])
+                xy[i] = a.position + a.speed * tau[:, None] * d
+                hd[i], sp[i], valid[i] = a.heading, a.speed, True
+        acc = float(ego.action.get("acceleration", 0.0)) if isinstance(ego.action, dict) else 0.0
+        return ProposalRequest(frame=f, xy=ego.position.copy(), heading=float(ego.heading), speed=float(ego.speed),
+                               a_lon=acc, k=k, horizon=horizon, demonstration=demo, agents_xy=xy,
+                               agents_heading=hd, agents_speed=sp, agents_valid=valid,
+                               agents_length=self._ag_length, agents_width=self._ag_width,
+                               agents_ids=np.array([a.track_id for a in self.agents], int),
+                               rng=self.proposal_rng)
+
+    def braking_trajectory(self, horizon: int, decel: float = 3.0) -> np.ndarray:
+        """(horizon, 2): braking to a stop along the route from the ego's state (the fallback proposal)."""
+        ego, ref = self.vehicle, self.demonstration.reference
+        s0, d0 = (float(x) for x in ref.project(ego.position))
+        t = np.arange(1, horizon + 1) * DT
+        v = max(float(ego.speed), 0.0)
+        stop = v / decel
+        s = s0 + np.where(t < stop, v * t - 0.5 * decel * t ** 2, 0.5 * v * stop)
+        return ref.frenet_point(s, np.full_like(s, d0))
+
+    def proposal_features(self, proposals: np.ndarray, valid: np.ndarray, request: ProposalRequest) -> np.ndarray:
+        """(K, len(PROPOSAL_FEATURES)) observation rows: validity, progress as a fraction of driving the
+        horizon at v_des, log(1 + cost feature) of each NID feature, and clearance to the agents' future
+        (bumper-ish distance / 20 m, clipped to 1)."""
+        ego, demo = self.vehicle, self.demonstration
+        k, h, _ = proposals.shape
+        xy = np.concatenate([np.broadcast_to(ego.position, (k, 1, 2)), proposals], 1)
+        feats = batch_features(xy, demo.v_des, NUMPY_FEATURES)
+        ref = demo.reference
+        s_end = ref.project(proposals[:, -1])[0]
+        s_now = float(ref.project(ego.position)[0])
+        progress = (np.asarray(s_end) - s_now) / max(demo.v_des * h * DT, 1e-6)
+        clearance = np.ones(k)
+        m = min(h + 1, request.agents_xy.shape[1])
+        if len(request.agents_xy):
+            pos = np.where(request.agents_valid[:, :m, None], request.agents_xy[:, :m], np.nan)
+            rel = xy[:, None, :m] - pos[None]                                   # (K, A, m, 2)
+            d = np.nan_to_num(np.hypot(rel[..., 0], rel[..., 1]), nan=np.inf)
+            d = d - request.agents_length[None, :, None] / 2 - ego.LENGTH / 2
+            clearance = np.clip(d.min((1, 2)) / 20.0, -1.0, 1.0)
+        return np.c_[valid, progress, np.log1p(feats), clearance].astype(np.float32)
 
     # ------------------------------------------------------------------ helpers
     def log_action(self) -> np.ndarray:

@@ -1,10 +1,10 @@
 """Vehicles of SMIRLRoundabout-v0: the ego, recorded agents (log / IDM / log-then-IDM), collision tests.
 
-Recorded agents are highway-env vehicles whose lane for every logged frame is
-looked up once, in one vectorised call, when the episode starts: replaying a
-frame is an array read, never a lane search. IDM agents drive along their
-recorded route (the logged path, continued along the map's successors), whose
-lanes are cached per station the same way.
+A replayed agent has no per-step state: its position, heading and speed are
+views of its log at the road's frame, and its lane is looked up only when
+something reads it (highway-env looks lanes up after every step). IDM agents
+drive along their recorded route (the logged path, continued along the map's
+successors), whose lanes are cached per station.
 """
 from __future__ import annotations
 
@@ -38,7 +38,42 @@ def rectangles_overlap(c, h, length, width, cs, hs, lengths, widths) -> np.ndarr
     return (dist <= ra + rb).all(1)
 
 
-class EgoVehicle(Vehicle):
+class _LazyLane:
+    """``lane_index`` / ``lane`` looked up only when read (highway-env searches them after every step;
+    nothing in this env needs them per step), cached for the pose they were computed at."""
+
+    _lane_key = None
+    _lane_k = 0
+
+    def _pose(self) -> tuple[np.ndarray, float]:
+        return self.position, self.heading
+
+    @property
+    def lane_index(self):
+        if self.road is None:
+            return None
+        xy, h = self._pose()
+        key = (float(xy[0]), float(xy[1]), float(h))
+        if key != self._lane_key:
+            self._lane_key = key
+            self._lane_k = int(self.road.network.closest_lanes(xy, [h])[0])
+        return self.road.network.lane_indices[self._lane_k]
+
+    @lane_index.setter
+    def lane_index(self, value) -> None:   # highway-env assigns it; the lookup above is the truth
+        pass
+
+    @property
+    def lane(self):
+        index = self.lane_index
+        return None if index is None else self.road.network.get_lane(index)
+
+    @lane.setter
+    def lane(self, value) -> None:
+        pass
+
+
+class EgoVehicle(_LazyLane, Vehicle):
     """highway-env's kinematic bicycle; optionally tracking a trajectory (proposal actions, log following)."""
 
     def __init__(self, road: Road, position, heading: float, speed: float, length: float, width: float):
@@ -48,6 +83,10 @@ class EgoVehicle(Vehicle):
         self.target_step = 0
         self.acceleration_range = (-5.0, 5.0)
         self.steering_range = (-np.pi / 4, np.pi / 4)
+
+    def on_state_update(self) -> None:
+        if self.road is not None and self.road.record_history:
+            self.history.appendleft(Vehicle(None, self.position.copy(), self.heading, self.speed))
 
     def track(self, xy: np.ndarray | None) -> None:
         """Track positions ``xy[k]`` at the k-th next frame (None: stop tracking, keep the last action)."""
@@ -109,46 +148,88 @@ class IDMParams:
         self.v0 = max(float(v0), 0.1)
 
 
-class RecordedAgent(IDMVehicle):
+class RecordedAgent(_LazyLane, IDMVehicle):
     """A recorded agent: replayed from the log (``log``), driven by IDM along its recorded route (``idm``), or
-    replayed until the ego comes within ``handover_distance`` and IDM-driven from then on (``log_then_idm``)."""
+    replayed until the ego comes within ``handover_distance`` and IDM-driven from then on (``log_then_idm``).
+
+    While replayed, position, heading and speed are read from the log at the road's frame
+    (``road.frame``): stepping a replayed agent costs nothing, and the env reads all of them at once
+    from its own arrays. Under IDM they are the agent's own state.
+    """
 
     def __init__(self, road: Road, track_id: int, xy: np.ndarray, heading: np.ndarray, speed: np.ndarray,
-                 valid: np.ndarray, length: float, width: float, lanes: np.ndarray, mode: str,
+                 valid: np.ndarray, length: float, width: float, mode: str,
                  handover_distance: float, params: IDMParams, path: ReferencePath | None,
                  path_lanes: np.ndarray | None):
         self.LENGTH, self.WIDTH = float(length), float(width)
         first = int(np.argmax(valid))
-        # Vehicle.__init__ without a road: no lane search; the lane comes from the cache below
+        self.log_xy, self.log_heading, self.log_speed, self.valid = (
+            _read_only(xy), _read_only(heading), _read_only(speed), _read_only(valid))
+        self.first_frame = first
+        self.last_frame = int(len(valid) - 1 - np.argmax(valid[::-1]))
+        self.driving = mode == "idm"            # under IDM control now
+        self.road = None
+        self._xy, self._heading, self._speed = xy[first].copy(), float(heading[first]), float(speed[first])
+        # Vehicle.__init__ without a road: no lane search (lanes are looked up lazily)
         Vehicle.__init__(self, None, xy[first], float(heading[first]), float(speed[first]))
         self.road = road
         self.track_id = int(track_id)
-        self.log_xy, self.log_heading, self.log_speed, self.valid = xy, heading, speed, valid
-        self.lanes = lanes                      # (N,) index into road.network.lane_indices per frame
         self.mode = mode
         self.handover_distance = float(handover_distance)
         self.params = params
         self.path, self.path_lanes = path, path_lanes
-        self.first_frame = first
-        self.last_frame = int(len(valid) - 1 - np.argmax(valid[::-1]))
-        self.driving = mode == "idm"            # under IDM control now
         self.s = 0.0
         self.finished = False                   # left the simulation (end of its log or of its route)
         self.enable_lane_change = False
         self.route = None
         self.timer = 0.0
         self.frame = 0                          # the episode starts at frame 0
-        self._set_lane(int(lanes[first]))
-        self.target_lane_index = self.lane_index
+        self._path_lane = None
+        self.target_lane_index = None
         self.target_speed = params.v0
         self.color = None
         if self.driving:
             self.s = float(path.project(self.position)[0]) if path is not None else 0.0
         self.idm_acc = 0.0
 
-    def _set_lane(self, k: int) -> None:
-        self.lane_index = self.road.network.lane_indices[k]
-        self.lane = self.road.network.get_lane(self.lane_index)
+    # replayed: the log at the road's frame; driven: own state
+    def _t(self) -> int:
+        f = self.road.frame if self.road is not None else 0
+        return min(max(f, self.first_frame), self.last_frame)
+
+    @property
+    def position(self) -> np.ndarray:
+        return self._xy if self.driving else self.log_xy[self._t()]
+
+    @position.setter
+    def position(self, value) -> None:
+        self._xy = np.array(value, float)
+
+    @property
+    def heading(self) -> float:
+        return self._heading if self.driving else float(self.log_heading[self._t()])
+
+    @heading.setter
+    def heading(self, value) -> None:
+        self._heading = float(value)
+
+    @property
+    def speed(self) -> float:
+        return self._speed if self.driving else float(self.log_speed[self._t()])
+
+    @speed.setter
+    def speed(self, value) -> None:
+        self._speed = float(value)
+
+    @property
+    def lane_index(self):
+        if self.driving and self._path_lane is not None:
+            return self.road.network.lane_indices[self._path_lane]
+        return _LazyLane.lane_index.fget(self)
+
+    @lane_index.setter
+    def lane_index(self, value) -> None:
+        pass
 
     def present(self, frame: int) -> bool:
         if self.finished or frame < self.first_frame:
@@ -160,6 +241,9 @@ class RecordedAgent(IDMVehicle):
         """Switch from replay to IDM when the ego comes close (log_then_idm)."""
         if self.mode == "log_then_idm" and not self.driving and self.path is not None:
             if np.hypot(*(self.position - ego_xy)) <= self.handover_distance:
+                t = self._t()
+                self._xy, self._heading = self.log_xy[t].copy(), float(self.log_heading[t])
+                self._speed = float(self.log_speed[t])
                 self.driving = True
                 self.s = float(self.path.project(self.position)[0])
 
@@ -214,21 +298,21 @@ class RecordedAgent(IDMVehicle):
             self.position = xy
             self.heading = float(h)
             k = int(np.searchsorted(self.path.s, self.s, side="right") - 1)
-            self._set_lane(int(self.path_lanes[max(k, 0)]))
+            self._path_lane = int(self.path_lanes[max(k, 0)])
             return
-        t = self.frame
-        if t > self.last_frame:
+        if self.frame > self.last_frame:
             self.finished = True
-            return
-        if self.valid[t]:
-            self.position = self.log_xy[t]
-            self.heading = float(self.log_heading[t])
-            self.speed = float(self.log_speed[t])
-            self._set_lane(int(self.lanes[t]))
 
     @property
     def velocity(self) -> np.ndarray:
         return self.speed * np.array([np.cos(self.heading), np.sin(self.heading)])
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    """A read-only copy: replayed states are views into it, so an in-place update would corrupt the log."""
+    a = np.array(a)
+    a.setflags(write=False)
+    return a
 
 
 def route_path(road_map, network, xy: np.ndarray, valid: np.ndarray, extend: float = 30.0
