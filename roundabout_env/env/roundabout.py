@@ -387,9 +387,12 @@ class SMIRLRoundaboutEnv(AbstractEnv):
                "steps": self.steps // self.frames_per_action, "frames": self.frame}
         if self._feature_names and self._features_ok and m >= 2:
             try:
-                from irl.features import feature_array
                 names = self._feature_names
-                f = feature_array(xy[:m], self._feature_context(0, m, xy[:m]), names)
+                if self._numpy_features:
+                    f = batch_features(xy[None, :m], demo.v_des, names)[0]
+                else:
+                    from irl.features import feature_array
+                    f = feature_array(xy[:m], self._feature_context(0, m, xy[:m]), names)
                 out["features"] = {n: float(v) for n, v in zip(names, f)}
             except ImportError:
                 pass
