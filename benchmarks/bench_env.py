@@ -1,11 +1,12 @@
 """Steps per second of SMIRLRoundabout-v0 (no rendering, FT with all its recorded agents replayed) and of
-highway-env's roundabout-v0, both at 10 Hz simulation and policy frequency, and their ratio.
+highway-env's roundabout-v0, both at 10 Hz simulation and policy frequency, and their ratio, in one run.
 
-    PYTHONPATH=. python benchmarks/bench_env.py [--data-root ../shared/interaction] [--steps 2000]
+    PYTHONPATH=. python benchmarks/bench_env.py [--data-root ../shared/interaction] [--steps 2000] [--files 5]
 
-Episodes: the FT demonstrations when irl.demonstrations can extract them; otherwise one episode per
-track of vehicle_tracks_000.csv built here (ego = that track, agents = every other track recorded at the
-same time), which is the same replay work.
+SMIRLRoundabout-v0 is measured twice: on the FT ID demonstrations (every agent recorded near the pair,
+about 9 on the road), and on episodes built here from the first ``--files`` FT track files overlaid on
+one clock (ego = one track, agents = every other track recorded meanwhile; 5 files give about 33 agents
+on the road), the density of the 30-agent target. The ego follows its log (``log_action``).
 """
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ import time
 from pathlib import Path
 
 os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import gymnasium
 import highway_env  # noqa: F401
@@ -72,18 +74,14 @@ def raw_episodes(root: Path, files: int = 1, min_frames: int = 100, max_episodes
 
 def make_smirl(root: Path, files: int):
     register_envs()
-    if files > 1:
+    if files > 0:
         road_map, demos = raw_episodes(root, files)
         # overlaid files put agents on top of each other: keep driving through contacts instead of resetting
         return gymnasium.make(ENV_ID, demonstrations=demos, road_map=road_map,
                               config={"terminate_on_collision": False}), f"raw FT tracks, {files} files overlaid"
-    try:
-        env = gymnasium.make(ENV_ID, config={"data_root": str(root), "scenario": SCENARIO, "episodes": "ID",
-                                             "split": "all"})
-        return env, "ID demonstrations"
-    except (ImportError, AttributeError):
-        road_map, demos = raw_episodes(root)
-        return gymnasium.make(ENV_ID, demonstrations=demos, road_map=road_map), "raw FT tracks (file 000)"
+    env = gymnasium.make(ENV_ID, config={"data_root": str(root), "scenario": SCENARIO, "episodes": "ID",
+                                         "split": "all"})
+    return env, "FT ID demonstrations"
 
 
 def rate(env, steps: int, action_fn) -> tuple[float, float]:
@@ -106,18 +104,24 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data-root", default=str(Path(__file__).resolve().parents[1] / ".." / "shared" / "interaction"))
     ap.add_argument("--steps", type=int, default=2000)
-    ap.add_argument("--files", type=int, default=1, help="overlay this many FT track files (density)")
+    ap.add_argument("--files", type=int, default=5, help="overlay this many FT track files (density)")
     args = ap.parse_args()
     root = Path(args.data_root)
     if not (root / "maps").is_dir():
         raise SystemExit(f"no INTERACTION data at {root} (pass --data-root)")
-    smirl, source = make_smirl(root, args.files)
-    r_smirl, n_smirl = rate(smirl, args.steps, lambda e: e.unwrapped.log_action())
     hw = gymnasium.make("roundabout-v0", config={"simulation_frequency": 10, "policy_frequency": 10})
     r_hw, n_hw = rate(hw, args.steps, lambda e: 1)
-    print(f"SMIRLRoundabout-v0 ({source}, {n_smirl:.1f} agents on average): {r_smirl:8.1f} steps/s")
-    print(f"roundabout-v0 (10/10 Hz, {n_hw:.1f} vehicles):                  {r_hw:8.1f} steps/s")
-    print(f"ratio: {r_smirl / r_hw:.2f}x")
+    rows = []
+    for files in (0, args.files):
+        env, source = make_smirl(root, files)
+        rows.append((source, *rate(env, args.steps, lambda e: e.unwrapped.log_action())))
+        env.close()
+    r_hw2, _ = rate(hw, args.steps, lambda e: 1)   # again after: the machine's load drifts
+    r_hw = (r_hw + r_hw2) / 2
+    print(f"roundabout-v0 (10/10 Hz, {n_hw:.1f} vehicles): {r_hw:8.1f} steps/s (mean of a run before and after)")
+    for source, r, n in rows:
+        print(f"SMIRLRoundabout-v0 ({source}, {n:.1f} agents on the road on average): {r:8.1f} steps/s, "
+              f"ratio {r / r_hw:.2f}x")
 
 
 if __name__ == "__main__":

@@ -23,6 +23,8 @@ from typing import Callable, Sequence
 import gymnasium as gym
 import numpy as np
 
+from roundabout_env.env.features import NUMPY_FEATURES, last_step_terms
+
 FEATURE_WINDOW = 21     # frames (2 s) of ego history the per-step terms are computed on
 INTERACTION_FEATURES = ("fut_dist", "fut_int_dist")
 RewardFn = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
@@ -66,6 +68,8 @@ class TrajectoryFeatures:
             lane = getattr(ego, "lane", None)
             v_des = getattr(lane, "speed_limit", None) or getattr(env.unwrapped, "demonstration", None).v_des
         xy = np.asarray(self.xy[-self.window:])
+        if all(n in NUMPY_FEATURES for n in self.names):   # the same terms without a torch call per step
+            return last_step_terms(xy, float(v_des), self.names)
         terms = per_step_terms(xy, FeatureContext(v_des=float(v_des)), self.names)
         return terms.detach().numpy()[-1].astype(float)
 

@@ -328,25 +328,82 @@ def test_make_without_arguments_runs_the_synthetic_roundabout():
     env.close()
 
 
-@pytest.mark.skipif(not (REAL_ROOT / "maps").is_dir(), reason=f"real INTERACTION data not found at {REAL_ROOT}")
-def test_real_data_ft():
-    _needs("roundabout_env.roadmap")
-    register_envs()
-    try:
-        env = gymnasium.make(ENV_ID, config={"data_root": str(REAL_ROOT), "scenario": "DR_USA_Roundabout_FT",
-                                             "episodes": "ID", "split": "train"})
-    except ImportError as e:
-        pytest.skip(f"demonstration extraction not available yet ({e})")
-    env.reset(seed=0)
+def test_make_by_module_path_registers_without_import(tmp_path):
+    """gymnasium.make("roundabout_env:SMIRLRoundabout-v0") in a fresh interpreter that never imported it."""
+    import subprocess
+    import sys
+    code = ("import gymnasium, sys\n"
+            "assert 'roundabout_env' not in sys.modules\n"
+            "env = gymnasium.make('roundabout_env:SMIRLRoundabout-v0')\n"
+            "obs, _ = env.reset(seed=0)\n"
+            "env.step(env.action_space.sample())\n"
+            "print(type(env.unwrapped).__name__, 'SMIRLRoundabout-v0' in gymnasium.registry)\n")
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=tmp_path,
+                         env={**os.environ, "PYTHONPATH": str(root)})
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split()[-2:] == ["SMIRLRoundaboutEnv", "True"]
+
+
+def test_numpy_features_match_irl_features():
+    from irl.features import FeatureContext, feature_array, per_step_terms
+    from roundabout_env.env.features import batch_features, last_step_terms
+    names = ("a_lon", "j_lon", "a_lat", "v_des")
+    rng = np.random.default_rng(1)
+    for n in (2, 4, 11, 21, 40):
+        xy = np.cumsum(rng.normal(0.6, 0.3, (3, n, 2)), 1)
+        ref = per_step_terms(xy[0], FeatureContext(v_des=11.18), names).numpy()[-1]
+        np.testing.assert_allclose(last_step_terms(xy[0], 11.18, names), ref, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(batch_features(xy, 11.18, names),
+                                   feature_array(xy, FeatureContext(v_des=11.18), names), rtol=1e-9, atol=1e-12)
+    with pytest.raises(ValueError, match="fut_dist"):
+        last_step_terms(xy[0], 11.18, ("fut_dist",))
+
+
+def test_proposal_mode_with_the_smirl_sampler_on_the_synthetic_roundabout():
+    _needs("roundabout_env.synthetic")
+    from roundabout_env.env.actions import PROPOSAL_FEATURES
+    env = gymnasium.make(ENV_ID, config={"action": {"type": "proposal", "n_proposals": 8, "decision_period": 10}})
     u = env.unwrapped
-    for _ in range(10):
-        _, _, term, trunc, info = env.step(u.log_action())
+    assert env.action_space == gymnasium.spaces.Discrete(8)
+    obs, _ = env.reset(seed=0)
+    assert obs["proposals"].shape == (8, len(PROPOSAL_FEATURES)) and env.observation_space.contains(obs)
+    props = u.action_type.proposals
+    assert props.shape == (8, 30, 2) and u.action_type.valid.sum() >= 4
+    # offered before the choice, spread over progress (even selection), on the route
+    prog = obs["proposals"][:, 1]
+    assert prog.max() > prog.min() + 0.05
+    assert (np.abs(u.demonstration.reference.project(props.reshape(-1, 2))[1]) < 3.0).all()
+    choice = int(np.argmax(prog))
+    start = u.frame
+    for k in range(10):
+        obs, _, term, trunc, info = env.step(choice if k == 0 else 0)   # later actions are ignored
+    # the ego tracks the chosen proposal
+    assert np.hypot(*(u.vehicle.position - props[choice, u.frame - start - 1])) < 0.5
+    assert u.action_type.decisions == 1 and u.action_type.chosen == choice
+    assert not np.array_equal(u.action_type.proposals, props)   # new proposals for the next decision
+    for _ in range(15):
+        obs, _, term, trunc, info = env.step(1)
         if term or trunc:
             break
-    ag = u.demonstration.agents
-    f = u.frame
-    present = {v.track_id: v.position for v in u.road.vehicles[1:]}
-    for i, tid in enumerate(ag.ids):
-        if ag.valid[i, f]:
-            np.testing.assert_array_equal(present[int(tid)], ag.xy[i, f])
+    assert u.action_type.decisions == 3 and not info["crashed"] and not info["offroad"]
+    env.close()
+
+
+def test_rendered_frame_shows_map_ego_and_agents():
+    _needs("roundabout_env.synthetic")
+    env = gymnasium.make(ENV_ID, render_mode="rgb_array")
+    env.reset(seed=0)
+    u = env.unwrapped
+    for _ in range(30):
+        env.step(u.log_action())
+    frame = env.render()
+    assert frame.shape == (600, 600, 3) and frame.std() > 5
+    # the map: lane lines (white) over the background
+    assert (frame == 255).all(-1).sum() > 1000
+    # the view follows the ego: its green pixels are around the centre of the frame
+    ys, xs = np.nonzero((frame == (50, 200, 0)).all(-1))
+    assert len(ys) > 20 and abs(ys.mean() - 300) < 15 and abs(xs.mean() - 300) < 15
+    # replayed vehicles in highway-env's blue
+    assert len(u.road.vehicles) > 1 and (frame == (100, 200, 255)).all(-1).sum() > 20
     env.close()

@@ -25,7 +25,9 @@ class FastKinematics(KinematicObservation):
 
     def space(self):
         if getattr(self, "_space", None) is None:   # built once: highway-env makes a new Box every call
-            self._space = super().space()
+            shape = (self.vehicles_count, len(self.features))
+            bound = 1.0 if self.normalize and self.clip else np.inf
+            self._space = spaces.Box(-bound, bound, shape, np.float32)
         return self._space
 
     def _rows(self, xy, h, sp, length, width) -> np.ndarray:

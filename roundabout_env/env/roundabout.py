@@ -460,6 +460,12 @@ class SMIRLRoundaboutEnv(AbstractEnv):
             clearance = np.clip(d.min((1, 2)) / 20.0, -1.0, 1.0)
         return np.c_[valid, progress, np.log1p(feats), clearance].astype(np.float32)
 
+    def render(self):
+        if self.render_mode is not None and self.viewer is None:
+            from .rendering import MapViewer
+            self.viewer = MapViewer(self)
+        return super().render()
+
     # ------------------------------------------------------------------ helpers
     def log_action(self) -> np.ndarray:
         """The continuous action that makes the ego follow its own demonstration (one-step inverse model);

@@ -84,6 +84,15 @@ class EgoVehicle(_LazyLane, Vehicle):
         self.acceleration_range = (-5.0, 5.0)
         self.steering_range = (-np.pi / 4, np.pi / 4)
 
+    @property
+    def color(self):
+        """Drawn green (red once crashed), whatever highway-env's class-based colouring would pick."""
+        return (200, 0, 0) if self.crashed else (50, 200, 0)
+
+    @color.setter
+    def color(self, value) -> None:
+        pass
+
     def on_state_update(self) -> None:
         if self.road is not None and self.road.record_history:
             self.history.appendleft(Vehicle(None, self.position.copy(), self.heading, self.speed))
@@ -229,6 +238,15 @@ class RecordedAgent(_LazyLane, IDMVehicle):
 
     @lane_index.setter
     def lane_index(self, value) -> None:
+        pass
+
+    @property
+    def color(self):
+        """Replayed agents: highway-env's blue (red when hit); IDM-driven ones orange."""
+        return (255, 150, 50) if self.driving and not self.crashed else None
+
+    @color.setter
+    def color(self, value) -> None:
         pass
 
     def present(self, frame: int) -> bool:
