@@ -45,9 +45,9 @@ def parse_args(argv=None):
     ap.add_argument("--episodes", default="NID", choices=("NID", "ID"))
     ap.add_argument("--action", default="proposal", choices=("proposal", "continuous"))
     ap.add_argument("--timesteps", type=int, default=16384, help="PPO environment steps (all envs together)")
-    ap.add_argument("--agents", default="log_then_idm", choices=("log", "idm", "log_then_idm"),
-                    help="other agents: replayed, IDM, or replayed until the ego comes close (then IDM, so that "
-                         "logged followers do not run into an ego slower than the human)")
+    ap.add_argument("--agents", default="log", choices=("log", "idm", "log_then_idm"),
+                    help="other agents: replayed (default: the sampler's proposals avoid their logged future), "
+                         "IDM, or replayed until the ego comes close (IDM agents do not yield at merges)")
     ap.add_argument("--n-envs", type=int, default=2)
     ap.add_argument("--max-demos", type=int, default=None, help="use at most this many training demonstrations")
     ap.add_argument("--eval-episodes", type=int, default=None, help="test episodes per policy (default: all)")
@@ -142,6 +142,22 @@ def evaluate(env, policy, n_episodes: int, reward, seed: int) -> dict:
     return {"summary": agg, "episodes": rows}
 
 
+def greedy_policy(reward):
+    """Without RL: the proposal whose own features score best under the learned reward (one-step look-ahead)."""
+    from roundabout_env.env.actions import PROPOSAL_FEATURES
+    from roundabout_env.env.features import NUMPY_FEATURES
+    cols = [PROPOSAL_FEATURES.index(n) for n in reward.names if n in NUMPY_FEATURES]
+    names = [n for n in reward.names if n in NUMPY_FEATURES]
+    sub = type(reward)(names=names, theta=[reward.theta[reward.names.index(n)] for n in names],
+                       scales=[reward.scales[reward.names.index(n)] for n in names])
+
+    def policy(env, obs):
+        p = obs["proposals"]
+        score = sub(np.expm1(p[:, cols]).astype(float))   # the observation holds log(1 + feature)
+        return int(np.argmax(np.where(p[:, 0] > 0, score, -np.inf)))
+    return policy
+
+
 def record(env, policy, path_gif: Path, path_png: Path, seed: int, max_frames: int = 150) -> int:
     import imageio.v2 as imageio
     obs, _ = env.reset(seed=seed, options={"episode": 0})
@@ -200,8 +216,11 @@ def main(argv=None) -> dict:
     random_policy = lambda env, obs: untrained.predict(obs, deterministic=False)[0]  # noqa: E731
     results = {}
     replay = lambda env, obs: env.unwrapped.log_action()                        # noqa: E731
-    for name, policy, action, agents in (("PPO on learned reward", trained, args.action, args.agents),
-                                         ("untrained policy", random_policy, args.action, args.agents),
+    runs = [("PPO on learned reward", trained, args.action, args.agents),
+            ("untrained policy", random_policy, args.action, args.agents)]
+    if args.action == "proposal":
+        runs.append(("greedy on learned reward", greedy_policy(reward), "proposal", args.agents))
+    for name, policy, action, agents in (*runs,
                                          ("log replay (human)", replay, "continuous", args.agents),
                                          ("log replay, log agents", replay, "continuous", "log")):
         if name == "log replay, log agents" and args.agents == "log":

@@ -388,6 +388,8 @@ def test_proposal_mode_with_the_smirl_sampler_on_the_synthetic_roundabout():
             break
     assert u.action_type.decisions == 3 and not info["crashed"] and not info["offroad"]
     env.close()
+    from gymnasium.utils.env_checker import check_env
+    check_env(SMIRLRoundaboutEnv(config={"action": {"type": "proposal", "n_proposals": 4}}), skip_render_check=True)
 
 
 def test_rendered_frame_shows_map_ego_and_agents():
@@ -399,8 +401,9 @@ def test_rendered_frame_shows_map_ego_and_agents():
         env.step(u.log_action())
     frame = env.render()
     assert frame.shape == (600, 600, 3) and frame.std() > 5
-    # the map: lane lines (white) over the background
-    assert (frame == 255).all(-1).sum() > 1000
+    # the map: lanelets filled in road grey with their bounds drawn, over the background
+    from roundabout_env.env.rendering import BOUND, ROAD
+    assert (frame == ROAD).all(-1).sum() > 10000 and (frame == BOUND).all(-1).sum() > 500
     # the view follows the ego: its green pixels are around the centre of the frame
     ys, xs = np.nonzero((frame == (50, 200, 0)).all(-1))
     assert len(ys) > 20 and abs(ys.mean() - 300) < 15 and abs(xs.mean() - 300) < 15

@@ -5,7 +5,11 @@ state, every other recorded agent is replayed from the log (or IDM-driven, per
 agent), one log frame per 0.1 s simulation step. The template methods follow
 highway-env (``_reset``, ``_reward``, ``_rewards``, ``_is_terminated``,
 ``_is_truncated``, ``_info``); the simulation loop is our own so that replayed
-agents skip what they do not need (lane search, pairwise collision checks).
+agents cost nothing per step: the agents' logs are stacked into (A, N) arrays,
+the scene of a frame (who is present, positions, headings, speeds) is one gather
+from them, and observation and collision checks work on that scene; only
+IDM-driven agents are stepped one by one. Per-step reward features are computed
+in numpy (:mod:`.features`, equal to irl.features).
 
 ``roundabout_env`` does not import ``irl`` at module level: demonstrations
 (real data), the synthetic roundabout's demonstrations, the features and the
