@@ -79,11 +79,14 @@ class SafetyPenalty(gymnasium.Wrapper):
         return obs, r - self.penalty * (hit.get("collision", 0.0) + hit.get("offroad", 0.0)), term, trunc, info
 
 
-def make_env_fn(args, reward, split: str, render_mode=None):
+def make_env_fn(args, reward, split: str, data, render_mode=None):
+    """A factory of the wrapped env on the demonstrations of ``split`` (loaded once here, not per worker)."""
     from irl.wrappers import LearnedRewardWrapper
+    road_map, demos = data["road_map"], data[split]
 
     def make():
-        env = gymnasium.make(ENV_ID, config=env_config(args, split), render_mode=render_mode)
+        env = gymnasium.make(ENV_ID, config=env_config(args, split), render_mode=render_mode,
+                             demonstrations=demos, road_map=road_map)
         env = LearnedRewardWrapper(env, reward)
         if args.action == "continuous" and args.penalty:
             env = SafetyPenalty(env, args.penalty)
@@ -102,14 +105,15 @@ def learn(args):
         root, scenario = default_root(), SYNTHETIC_SCENARIO
     else:
         root, scenario = Path(args.data_root), args.scenario
-    dset = load_demonstrations(InteractionDataset(root), scenario, kind=args.episodes)
+    ds = InteractionDataset(root)
+    dset = load_demonstrations(ds, scenario, kind=args.episodes)
     train = dset.split("train")[: args.max_demos]
     test = dset.split("test") or dset.split("train")
     if not train:
         raise SystemExit(f"no {args.episodes} training demonstrations in {scenario} under {root}")
     names = ID_FEATURES if args.episodes == "ID" else NID_FEATURES
     reward, history = learn_reward(train, names=names, seed=args.seed, progress=True)
-    return reward, history, train, test, scenario
+    return reward, history, {"train": train, "test": test, "road_map": ds.load_map(scenario)}, scenario
 
 
 def evaluate(env, policy, n_episodes: int, reward, seed: int) -> dict:
@@ -180,7 +184,8 @@ def main(argv=None) -> dict:
 
     print("== 1. SMIRL reward")
     t0 = time.perf_counter()
-    reward, history, train, test, scenario = learn(args)
+    reward, history, data, scenario = learn(args)
+    train, test = data["train"], data["test"]
     t_learn = time.perf_counter() - t0
     print(f"   {len(train)} demonstrations of {scenario}, {history.iterations} iterations, {t_learn:.1f} s; "
           f"weights (a_lon = 1): " + ", ".join(f"{k} {v:.3g}" for k, v in reward.normalized_weights().items()))
@@ -191,7 +196,7 @@ def main(argv=None) -> dict:
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
     vec_cls = SubprocVecEnv if args.n_envs > 1 else DummyVecEnv
-    venv = make_vec_env(make_env_fn(args, reward, "train"), n_envs=args.n_envs, seed=args.seed, vec_env_cls=vec_cls)
+    venv = make_vec_env(make_env_fn(args, reward, "train", data), n_envs=args.n_envs, seed=args.seed, vec_env_cls=vec_cls)
     # the summed per-step learned reward is N R(xi), thousands per episode: PPO sees it rescaled
     venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=0.99)
     policy_name = "MultiInputPolicy" if args.action == "proposal" else "MlpPolicy"
@@ -225,14 +230,14 @@ def main(argv=None) -> dict:
                                          ("log replay, log agents", replay, "continuous", "log")):
         if name == "log replay, log agents" and args.agents == "log":
             continue
-        env = make_env_fn(argparse.Namespace(**{**vars(args), "action": action, "agents": agents}), reward, "test")()
+        env = make_env_fn(argparse.Namespace(**{**vars(args), "action": action, "agents": agents}), reward, "test", data)()
         t0 = time.perf_counter()
         results[name] = evaluate(env, policy, n_eval, reward, args.seed)
         results[name]["seconds"] = time.perf_counter() - t0
         env.close()
 
     print("== 4. GIF and frame")
-    env = make_env_fn(args, reward, "test", render_mode="rgb_array")()
+    env = make_env_fn(args, reward, "test", data, render_mode="rgb_array")()
     n_frames = record(env, trained, out / "episode.gif", out / "frame.png", args.seed)
     env.close()
 

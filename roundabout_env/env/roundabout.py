@@ -110,9 +110,14 @@ class SMIRLRoundaboutEnv(AbstractEnv):
                 root, scenario = default_root(), SYNTHETIC_SCENARIO
             else:
                 root, scenario = c.data_root, c.scenario
+            import multiprocessing
+            from ..scenario import load_scenario
             ds = InteractionDataset(root)
             self.road_map = ds.load_map(scenario)
-            dset = load_demonstrations(ds, scenario, kind=c.episodes, progress=False)
+            # inside a daemonic worker (SB3's SubprocVecEnv) the track files cannot load in a process pool
+            workers = 1 if multiprocessing.current_process().daemon else None
+            sc = load_scenario(ds, scenario, progress=False, workers=workers)
+            dset = load_demonstrations(sc, scenario, kind=c.episodes, progress=False)
             self.demonstrations = dset.split(c.split)
         if not self.demonstrations:
             raise ConfigError(f"no {c.episodes} demonstrations in split {c.split!r}"
