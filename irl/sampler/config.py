@@ -31,7 +31,10 @@ class PathConfig:
     boundary_margin: float = 0.1       # m kept between the vehicle's side and the road bound
     target_spread: float = 2.0         # m: those offsets span +-this around the centre (clipped to the room)
     n_offset_paths: int = 5            # paths steering to constant offsets spread across the lane
-    racing_fractions: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0)  # paths towards the least-curvature line, scaled
+    # paths towards the least-curvature line, scaled: drivers cut the ring a little, but full racing lines
+    # are faster and smoother than any driver in every feature (on SR NID they Pareto-dominated 55 % of the
+    # test demonstrations, against 9 % with 0.25 only; see the sampler issue's note)
+    racing_fractions: tuple[float, ...] = (0.25,)
     n_random_paths: int = 3            # paths of the randomised search: random target offsets ...
     random_target_every: int = 4       # ... drawn every this many stations (linear in between)
     approach_length: float = 20.0      # m over which targets leave the start offset (exponentially)
