@@ -89,8 +89,10 @@ def sample_features(demos, sample_sets: dict, names=None, redistribution: Redist
     names = tuple(names or default_names(demos))
     rc = redistribution
     feats = set_features(demos, sample_sets, names, feature_config)
+    empty = [d for d in demos if len(feats[d.key]) == 0]   # the sampler found no feasible alternative
     if rc.mode == "bins":
-        picks = redistribute_sets(demos, feats, rc.n_samples, rc.bins, rc.seed)
+        picks = redistribute_sets([d for d in demos if len(feats[d.key])], feats, rc.n_samples, rc.bins, rc.seed)
+        picks.update({d.key: np.zeros(0, int) for d in empty})
     else:
         picks = {}
         for d in demos:
@@ -99,7 +101,7 @@ def sample_features(demos, sample_sets: dict, names=None, redistribution: Redist
             picks[d.key] = (np.sort(rng.choice(k, min(rc.n_samples, k), replace=False)) if rc.mode == "random"
                             else np.arange(k))
     f_s = [feats[d.key][picks[d.key]] for d in demos]
-    K = max(len(f) for f in f_s)
+    K = max(1, max(len(f) for f in f_s))
     f_samples = np.full((len(demos), K, len(names)), np.nan)
     mask = np.zeros((len(demos), K), bool)
     for i, f in enumerate(f_s):

@@ -73,3 +73,14 @@ def test_cli_summary_json(tmp_path):
     data = json.loads(out.read_text())
     sc = data["scenarios"][SYNTHETIC_SCENARIO]
     assert sc["NID"]["count"] >= 20 and sc["ID"]["count"] >= 20
+
+
+def test_a_demonstration_without_samples_is_masked(nid_set):
+    from irl.sampler import SampleSet
+    demos = nid_set.demos[:3]
+    sets = sample_split(demos, progress=False)
+    ss = sets[demos[0].key]
+    sets[demos[0].key] = ss.subset(np.zeros(0, int))
+    sf = sample_features(demos, sets, redistribution=RedistributionConfig(n_samples=50))
+    assert not sf.mask[0].any() and sf.mask[1:].all()
+    assert isinstance(ss, SampleSet)
