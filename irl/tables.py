@@ -55,12 +55,13 @@ def weights_table(studies) -> str:
         for m, r in s.rewards.items():
             if hasattr(r, "normalized_weights"):
                 w = r.normalized_weights()
-                rows.append([f"{s.kind} {m} (ours, a_lon = 1)", *(f"{w[f]:.3g}" if f in w else "-" for f in names)])
+                rows.append([f"{s.kind} {m} (ours, normalised)", *(f"{w[f]:.3g}" if f in w else "-" for f in names)])
                 raw = dict(zip(r.names, r.theta_array))
                 rows.append([f"{s.kind} {m} (ours, raw θ)", *(f"{raw[f]:.3g}" if f in raw else "-" for f in names)])
         p = paper.WEIGHTS[s.kind]
         rows.append([f"{s.kind} (paper)", *(p.get(f, "-") for f in names)])
-    return "**Table III: learned weights** (reward R = -θᵀ f/scale, θ ≥ 0).\n\n" + _table(header, rows)
+    return ("**Table III: learned weights** (reward R = -θᵀ f/scale, θ ≥ 0; normalised: a_lon = 1 as the paper prints "
+            "them, or the largest weight = 1 where a_lon is 0).\n\n" + _table(header, rows))
 
 
 def generalization_table(studies) -> str:
