@@ -13,9 +13,10 @@ import argparse
 import importlib
 import json
 import sys
-from pathlib import Path
 
 from roundabout_env.errors import DataError
+
+from .reward import json_default
 
 COMMANDS = ("data", "sample", "train", "compare")  # modules of irl.commands, in the order of `smirl --help`
 
@@ -40,20 +41,9 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     if getattr(args, "json", None) and result is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result, indent=2, default=_jsonable))
+        args.json.write_text(json.dumps(result, indent=2, default=json_default))
         print(f"wrote {args.json}")
     return 0
-
-
-def _jsonable(o):
-    import numpy as np
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
 if __name__ == "__main__":

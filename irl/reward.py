@@ -38,8 +38,8 @@ def make_metadata(method: str, **fields: Any) -> dict[str, Any]:
     return meta
 
 
-def _json_default(obj: Any) -> Any:
-    # Metadata often carries numpy scalars/arrays or paths from configs.
+def json_default(obj: Any) -> Any:
+    """``json.dumps(default=...)`` for what results and metadata carry: numpy values, paths, sets."""
     if isinstance(obj, np.ndarray):
         return obj.tolist()
     if isinstance(obj, np.generic):
@@ -48,7 +48,7 @@ def _json_default(obj: Any) -> Any:
         return str(obj)
     if isinstance(obj, (set, frozenset)):
         return sorted(obj)
-    raise TypeError(f"metadata value {obj!r} of type {type(obj).__name__} is not JSON-serialisable")
+    raise TypeError(f"value {obj!r} of type {type(obj).__name__} is not JSON-serialisable")
 
 
 @dataclass(frozen=True)
@@ -139,7 +139,7 @@ class LinearReward:
     def save(self, path: str | Path) -> Path:
         """Write the reward as pretty JSON with sorted keys (stable diffs). Returns the path."""
         path = Path(path)
-        text = json.dumps(self.to_dict(), indent=2, sort_keys=True, default=_json_default, allow_nan=False)
+        text = json.dumps(self.to_dict(), indent=2, sort_keys=True, default=json_default, allow_nan=False)
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(text + "\n", encoding="utf-8")
         return path

@@ -5,6 +5,8 @@ import json
 import time
 from pathlib import Path
 
+from irl.reward import json_default
+
 from . import add_common, dataset_and_scenarios
 
 REAL = {"NID": "DR_USA_Roundabout_SR", "ID": "DR_USA_Roundabout_FT"}
@@ -109,7 +111,7 @@ def compare(args) -> dict:
     result = {"data_root": str(ds.root), "config": {"methods": list(methods), "seed": args.seed},
               "studies": [s.to_dict() for s in studies], "skipped": skipped,
               "figures": [str(f) for f in figs], "seconds": time.perf_counter() - t_start}
-    (out / "results.json").write_text(json.dumps(result, indent=2, default=_plain))
+    (out / "results.json").write_text(json.dumps(result, indent=2, default=json_default))
     print(md)
     print(f"\nwrote {out}/tables.md, results.json, rewards and figures ({time.perf_counter() - t_start:.0f} s)")
     return result
@@ -122,12 +124,3 @@ def demo(args) -> dict:
           "  smirl compare --data-root /path/to/INTERACTION --out results/paper\n"
           "(or set INTERACTION_ROOT); `smirl data summary --data-root ...` lists its scenarios and demonstrations.")
     return result
-
-
-def _plain(o):
-    import numpy as np
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    return str(o)
