@@ -9,10 +9,8 @@ Methods are registered by name; a method is a factory ``(ExperimentConfig) -> tr
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable
-
-import numpy as np
 
 from .metrics import Evaluation, evaluate, win_counts
 from .reward import LinearReward

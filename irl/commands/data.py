@@ -7,8 +7,6 @@ from pathlib import Path
 
 import numpy as np
 
-from roundabout_env.errors import DataError
-
 from . import add_common, dataset_and_scenarios, one_scenario
 
 

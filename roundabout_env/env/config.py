@@ -232,7 +232,7 @@ def _validate(c: Any) -> None:
             _check(getattr(c, name) > 0, f"agents.{name} must be > 0, got {getattr(c, name)}")
     elif isinstance(c, ObservationConfig):
         _check(c.vehicles_count >= 1, f"observation.vehicles_count must be >= 1, got {c.vehicles_count}")
-        _check(c.perception_distance > 0, f"observation.perception_distance must be > 0")
+        _check(c.perception_distance > 0, "observation.perception_distance must be > 0")
         if c.type == "Kinematics":
             bad = [f for f in c.features if f not in KINEMATIC_FEATURES]
             _check(not bad, f"observation.features: unknown {bad}; available: {', '.join(KINEMATIC_FEATURES)}")

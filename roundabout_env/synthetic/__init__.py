@@ -15,7 +15,7 @@ from pathlib import Path
 
 from .config import ARMS, SyntheticConfig
 from .geometry import RoundaboutGeometry
-from .map import build_map, projector, write_map
+from .map import write_map
 from .routes import RouteSet
 from ..cache import cache_dir
 from .traffic import Simulation, simulate, track_table, write_tracks_csv

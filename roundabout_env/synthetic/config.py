@@ -68,5 +68,5 @@ class SyntheticConfig:
             checks[name] = 0 < lo <= hi
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
-            raise ValueError(f"invalid SyntheticConfig value(s): "
+            raise ValueError("invalid SyntheticConfig value(s): "
                              + ", ".join(f"{k}={getattr(self, k)!r}" for k in bad))

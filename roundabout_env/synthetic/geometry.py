@@ -132,7 +132,7 @@ class RoundaboutGeometry:
         fillet_len = re * (-np.pi / 2 - th_t)
         x_out = xc + (L - fillet_len)                   # outer end of the arm
         x_split = xc + min(15.0, 0.4 * (x_out - xc))     # outer lanelet / approach lanelet
-        curb, solid, dashed, virtual = ("curbstone", "low"), ("line_thin", "solid"), ("line_thin", "dashed"), ("virtual", "")
+        curb, dashed, virtual = ("curbstone", "low"), ("line_thin", "dashed"), ("virtual", "")
         out: dict[str, LaneletGeometry] = {}
 
         def add(name, role, arm, prims, lt, rt):

@@ -153,13 +153,6 @@ def simulate(routes: RouteSet, config: SyntheticConfig, duration: float, seed: i
             conf = ~np.isnan(mo) & com[None, :] & (dk > -La[None, :]) & (dk < config.merge_lookahead)
             Li, Lk = La[ent][:, None], La[None, :]
             vi, vk = va[ent][:, None], va[None, :]
-            # the entrant's time to the merge point if it goes now: accelerate to the speed allowed there
-            a_i = d.a[i][:, None]
-            v_cap = vlim[i, np.minimum((merge_s[i] / DS).astype(int), routes.n_grid - 1)][:, None]
-            t1 = np.maximum(v_cap - vi, 0) / a_i
-            d1 = (vi + np.maximum(v_cap, vi)) / 2 * t1
-            t_i = np.where(d1 >= di, (-vi + np.sqrt(vi ** 2 + 2 * a_i * np.maximum(di, 0))) / a_i,
-                           t1 + (di - d1) / np.maximum(v_cap, 0.5))
             t_k = np.maximum(dk, 0) / np.maximum(vk, 0.5)
             # ring vehicle first: ahead in merge order (IDM then keeps the entrant behind it)
             ok_ahead = di - dk - (Li + Lk) / 2 + config.anticipation * np.maximum(vk - vi, 0) > 0
