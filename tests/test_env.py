@@ -17,7 +17,6 @@ from roundabout_env.env import ConfigError, SMIRLRoundaboutEnv, rectangles_overl
 from roundabout_env.reference import ReferencePath, resample_polyline
 from roundabout_env.registration import ENV_ID, register_envs
 
-REAL_ROOT = Path(__file__).resolve().parents[1] / ".." / "shared" / "interaction"
 R = 20.0  # ring radius of the toy roundabout
 
 
