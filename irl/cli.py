@@ -33,16 +33,16 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         result = args.func(args)
-    except (DataError, FileNotFoundError, ValueError) as e:
+        if getattr(args, "json", None) and result is not None:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps(result, indent=2, default=json_default))
+            print(f"wrote {args.json}")
+    except (DataError, OSError, ValueError) as e:   # OSError: unreadable / unwritable paths the user gave
         print(f"smirl: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("smirl: interrupted", file=sys.stderr)
         return 130
-    if getattr(args, "json", None) and result is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result, indent=2, default=json_default))
-        print(f"wrote {args.json}")
     return 0
 
 

@@ -14,7 +14,7 @@ from typing import Any, Callable
 
 from .metrics import Evaluation, evaluate, win_counts
 from .reward import LinearReward
-from .sample_features import RedistributionConfig, SampleFeatures, default_names, sample_features
+from .sample_features import RedistributionConfig, SampleFeatures, default_names, sample_features, set_features
 from .sampler import SamplerConfig, sample_split
 from .smirl import SMIRL, FitHistory, SMIRLConfig
 
@@ -112,6 +112,7 @@ def run_study(kind: str, scenario: str, train: list, test: list, unseen: dict[st
         sets[split] = sample_split(demos, cfg.sampler, seed=cfg.seed, workers=cfg.workers, progress=progress)
         res.times[f"sampling_{split}"] = time.perf_counter() - t0
     t0 = time.perf_counter()
+    set_features(train, sets["train"], names)   # remembered on the sample sets: the fits below reuse them
     res.test = sample_features(test, sets["test"], names, cfg.redistribution)
     res.test_demos = test
     unseen_sf = {k: sample_features(v, sets[f"unseen:{k}"], names, cfg.redistribution)

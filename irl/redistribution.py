@@ -4,7 +4,7 @@ The paper's step: divide the normalised feature space into uniform bins and resa
 occupied bin to about the same count, so that the partition-function estimate is not dominated
 by the regions where the sampler happens to put many trajectories. The principled alternative is
 importance weighting by ``1 / rho(f)`` with ``rho`` a density estimate (the same histogram or a
-Gaussian kernel estimate); the trainer accepts either resampled sets or weights.
+Gaussian kernel estimate), offered here; the trainer uses the resampled sets (weights are not wired into it yet).
 
 Few bins per dimension: with F = 6 features, 4 bins already make 4096 cells, most of them empty.
 """

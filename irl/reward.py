@@ -20,12 +20,14 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
+from irl.features import ID_FEATURES
+
 from roundabout_env.errors import DataError
 
 FORMAT_VERSION = 1
 
 # The six feature names of the paper (NID uses the first four, ID all six).
-PAPER_FEATURES: tuple[str, ...] = ("a_lon", "j_lon", "a_lat", "v_des", "fut_dist", "fut_int_dist")
+PAPER_FEATURES: tuple[str, ...] = ID_FEATURES  # the six features of the paper
 
 _REQUIRED_KEYS = ("format_version", "features", "theta", "scales", "metadata")
 

@@ -357,12 +357,14 @@ def learn_reward(demos, names=None, sampler=None, smirl: SMIRLConfig | None = No
     Returns (LinearReward, FitHistory); the reward's metadata records the sampler and
     re-distribution settings and the sampling and fitting times.
     """
+    from .sample_features import RedistributionConfig
     from .sampler import SamplerConfig, sample_split
     sampler = sampler or SamplerConfig()
+    redistribution = redistribution or RedistributionConfig()
     t0 = time.perf_counter()
     sets = sample_split(demos, sampler, seed=seed, progress=progress)
     t_sample = time.perf_counter() - t0
     meta = {"sampler_config_hash": sampler.hash, "seed": seed, "sampling_seconds": t_sample,
-            "redistribution": asdict(redistribution) if redistribution else None, **(metadata or {})}
+            "redistribution": asdict(redistribution), **(metadata or {})}
     reward, history = SMIRL(smirl).fit(demos, sets, names, redistribution, metadata=meta)
     return reward, history

@@ -6,6 +6,7 @@ import time
 from pathlib import Path
 
 from irl.reward import json_default
+from roundabout_env.errors import DataError
 
 from . import add_common, dataset_and_scenarios
 
@@ -84,7 +85,7 @@ def compare(args) -> dict:
             ds.map_path(u)
             try:
                 demos = load_demonstrations(scenario(u), u, kind, progress=False).demos
-            except Exception as e:  # a map that is not a roundabout has no demonstrations
+            except (DataError, ValueError) as e:  # a map that is not a roundabout has no demonstrations
                 skipped[f"{kind}:{u}"] = str(e)
                 continue
             if demos:

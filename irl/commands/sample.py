@@ -18,9 +18,8 @@ import numpy as np
 
 from roundabout_env.errors import DataError
 
-from . import add_common, dataset_and_scenarios
+from . import add_common, one_scenario
 
-SYNTHETIC_SCENARIO = "SMIRL_Synthetic_Roundabout"
 TOL_SPEED, TOL_ACC = 0.1, 0.3   # m/s, m/s^2: the smoothing filter's error on exact profiles is below these
 
 
@@ -54,13 +53,7 @@ def run(args) -> dict:
     bins = DEFAULT_BINS if args.bins is None else args.bins
     if bins < 1:
         raise ValueError(f"--bins must be positive, got {bins}")
-    ds, names = dataset_and_scenarios(args)
-    if len(names) != 1:
-        if SYNTHETIC_SCENARIO in names:
-            names = [SYNTHETIC_SCENARIO]
-        else:
-            raise DataError(ds.root, f"choose one scenario with --scenario ({', '.join(names)})")
-    name = names[0]
+    ds, name = one_scenario(args)
     kind = args.kind or ("ID" if "FT" in name else "NID")
     sc = load_scenario(ds, name, progress=not args.quiet)
     dset = load_demonstrations(sc, name, kind, progress=False)
