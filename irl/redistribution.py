@@ -116,12 +116,12 @@ def redistribute_sets(demos, features: dict[str, np.ndarray], n_out: int = 500,
     The generator of a demonstration depends on (seed, key) only, so the result does not depend on
     which other demonstrations are passed. Use ``sample_sets[key].subset(idx)`` or index the features.
     """
-    import zlib
+    from irl.sampler.split import demo_seed
     out = {}
     for d in demos:
         if len(_features_of(features, d)) == 0:
             raise ValueError(f"demonstration {d.key}: no samples to re-distribute")
-        rng = np.random.default_rng([int(seed), zlib.crc32(d.key.encode())])
+        rng = demo_seed(seed, d.key)
         out[d.key] = redistribute(_features_of(features, d), n_out, rng, bins)
     return out
 

@@ -7,13 +7,13 @@ samples.
 """
 from __future__ import annotations
 
-import zlib
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .features import ID_FEATURES, NID_FEATURES, FeatureConfig, FeatureContext, feature_array
 from .redistribution import DEFAULT_BINS, redistribute_sets
+from .sampler.split import demo_seed
 
 
 @dataclass(frozen=True)
@@ -97,7 +97,7 @@ def sample_features(demos, sample_sets: dict, names=None, redistribution: Redist
         picks = {}
         for d in demos:
             k = len(feats[d.key])
-            rng = np.random.default_rng([rc.seed, zlib.crc32(d.key.encode())])
+            rng = demo_seed(rc.seed, d.key)
             picks[d.key] = (np.sort(rng.choice(k, min(rc.n_samples, k), replace=False)) if rc.mode == "random"
                             else np.arange(k))
     f_s = [feats[d.key][picks[d.key]] for d in demos]
