@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from roundabout_env.geometry import rectangles_overlap
+
 
 def disk_cover(length: float, width: float, n: int) -> tuple[np.ndarray, float]:
     """Offsets (n,) of the disk centres along the heading from the rectangle centre, and their radius."""
@@ -96,18 +98,3 @@ def collides(ego_xy: np.ndarray, ego_heading: np.ndarray, ego_length: float, ego
                                   a_xy[ee], a_h[ee], a_len[ee], a_wid[ee])
         hit[lo + np.unique(kk[over])] = True
     return hit
-
-
-def rectangles_overlap(c1, h1, l1, w1, c2, h2, l2, w2) -> np.ndarray:
-    """(P,) whether oriented rectangles (centre (P, 2), heading, length, width) overlap (separating axes)."""
-    u1 = np.stack([np.cos(h1), np.sin(h1)], -1)
-    u2 = np.stack([np.cos(h2), np.sin(h2)], -1)
-    v1, v2 = u1[..., ::-1] * [-1, 1], u2[..., ::-1] * [-1, 1]
-    d = c2 - c1
-    sep = np.zeros(len(d), bool)
-    l1, w1, l2, w2 = (np.broadcast_to(np.asarray(x, float), (len(d),)) / 2 for x in (l1, w1, l2, w2))
-    for ax in (u1, v1, u2, v2):
-        r1 = l1 * np.abs((u1 * ax).sum(-1)) + w1 * np.abs((v1 * ax).sum(-1))
-        r2 = l2 * np.abs((u2 * ax).sum(-1)) + w2 * np.abs((v2 * ax).sum(-1))
-        sep |= np.abs((d * ax).sum(-1)) > r1 + r2
-    return ~sep

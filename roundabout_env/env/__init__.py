@@ -6,7 +6,8 @@ from .config import (ActionConfig, AgentsConfig, ConfigError, EnvConfig, Observa
 from .proposals import PlanningProblem, SamplerProposer
 from .road import MapLane, MapRoadNetwork
 from .roundabout import SMIRLRoundaboutEnv
-from .vehicles import EgoVehicle, RecordedAgent, rectangles_overlap, tracking_action
+from ..geometry import rectangles_overlap
+from .vehicles import EgoVehicle, RecordedAgent, tracking_action
 
 __all__ = ["SMIRLRoundaboutEnv", "EnvConfig", "AgentsConfig", "ObservationConfig", "ActionConfig", "RewardConfig",
            "RenderConfig", "ConfigError", "merge_config", "MapRoadNetwork", "MapLane", "EgoVehicle",

@@ -31,7 +31,8 @@ from .config import ConfigError, EnvConfig, merge_config
 from .features import NUMPY_FEATURES, batch_features, last_step_terms
 from .observation import ProposalObservation, make_observation
 from .road import MapRoadNetwork
-from .vehicles import EgoVehicle, IDMParams, RecordedAgent, rectangles_overlap, route_path, tracking_action
+from ..geometry import rectangles_overlap
+from .vehicles import EgoVehicle, IDMParams, RecordedAgent, route_path, tracking_action
 
 FEATURE_WINDOW = 21   # frames of driven history the per-step feature terms are computed on (2 s)
 _DATA_KEYS = ("data_root", "scenario", "episodes", "split")

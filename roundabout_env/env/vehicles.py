@@ -21,23 +21,6 @@ def wrap(a):
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
-def rectangles_overlap(c, h, length, width, cs, hs, lengths, widths) -> np.ndarray:
-    """Separating-axis test of one rectangle against M rectangles: (M,) bool. Centres (2,)/(M, 2), headings rad."""
-    cs = np.asarray(cs, float).reshape(-1, 2)
-    if len(cs) == 0:
-        return np.zeros(0, bool)
-    d = cs - np.asarray(c, float)
-    hs = np.asarray(hs, float)
-    # axes: the two of the single rectangle and the two of each other one, as angles (M, 4)
-    ax = np.stack([np.full_like(hs, h), np.full_like(hs, h + np.pi / 2), hs, hs + np.pi / 2], 1)
-    n = np.stack([np.cos(ax), np.sin(ax)], -1)                     # (M, 4, 2)
-    dist = np.abs((d[:, None, :] * n).sum(-1))                     # (M, 4)
-    ra = 0.5 * length * np.abs(np.cos(ax - h)) + 0.5 * width * np.abs(np.sin(ax - h))
-    rb = (0.5 * np.asarray(lengths)[:, None] * np.abs(np.cos(ax - hs[:, None]))
-          + 0.5 * np.asarray(widths)[:, None] * np.abs(np.sin(ax - hs[:, None])))
-    return (dist <= ra + rb).all(1)
-
-
 class _LazyLane:
     """``lane_index`` / ``lane`` looked up only when read (highway-env searches them after every step;
     nothing in this env needs them per step), cached for the pose they were computed at."""
