@@ -149,6 +149,13 @@ class RecordedAgent(_LazyLane, IDMVehicle):
     from its own arrays. Under IDM they are the agent's own state.
     """
 
+    # Class-level defaults of everything the properties below read: highway-env's base constructors read
+    # and assign ``lane_index``, ``position``... in an order that changes between releases (1.12.2 reads
+    # ``lane_index`` inside ``RoadObject.__init__``), so no property may depend on ``__init__`` having run.
+    road = None
+    driving = False
+    _path_lane: int | None = None
+
     def __init__(self, road: Road, track_id: int, xy: np.ndarray, heading: np.ndarray, speed: np.ndarray,
                  valid: np.ndarray, length: float, width: float, mode: str,
                  handover_distance: float, params: IDMParams, path: ReferencePath | None,
