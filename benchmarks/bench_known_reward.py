@@ -9,9 +9,9 @@ import time
 
 import numpy as np
 
-from irl.demonstrations import load_demonstrations
-from irl.recovery import recover
-from irl.sample_features import sample_features
+from irl.data.demonstrations import load_demonstrations
+from irl.learning.recovery import recover
+from irl.learning.sample_features import sample_features
 from irl.sampler import sample_split
 from roundabout_env.synthetic import SYNTHETIC_SCENARIO, default_root
 

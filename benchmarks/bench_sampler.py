@@ -42,7 +42,7 @@ def hand_built(n_demos: int = 12) -> list:
 
 
 def real_splits(root: str, splits=("train", "test")) -> dict[str, list]:
-    from irl.demonstrations import load_demonstrations
+    from irl.data.demonstrations import load_demonstrations
     nid = load_demonstrations(root, "DR_USA_Roundabout_SR", "NID", progress=False)
     idd = load_demonstrations(root, "DR_USA_Roundabout_FT", "ID", progress=False)
     return {f"{k} {s} ({sc})": ds.split(s) for k, sc, ds in (("NID", "SR", nid), ("ID", "FT", idd)) for s in splits}
@@ -56,8 +56,8 @@ def coverage(demo, ss) -> tuple[float, float]:
 def report(name: str, demos: list, cfg: SamplerConfig, workers: int) -> None:
     """The figures of ``smirl sample`` for one split, sampled uncached in a pool of ``workers``."""
     from irl.commands.sample import coverage_figures, diversity_figures, feasibility_figures
-    from irl.redistribution import DEFAULT_BINS, redistribute_sets
-    from irl.sample_features import set_features
+    from irl.learning.redistribution import DEFAULT_BINS, redistribute_sets
+    from irl.learning.sample_features import set_features
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()
         sets = sample_split(demos, cfg, seed=0, workers=workers, cache=tmp, progress=False)

@@ -5,7 +5,7 @@
 
 On a real INTERACTION root the defaults are the paper's: NID on DR_USA_Roundabout_SR, ID on
 DR_USA_Roundabout_FT, every other roundabout of the root as unseen. All methods registered in
-irl.experiments.METHODS are compared on the same samples. Same as `smirl compare`.
+irl.evaluation.experiments.METHODS are compared on the same samples. Same as `smirl compare`.
 """
 import sys
 

@@ -16,7 +16,7 @@ import sys
 
 from roundabout_env.errors import DataError
 
-from .reward import json_default
+from irl.model.reward import json_default
 
 COMMANDS = ("data", "sample", "train", "compare")  # modules of irl.commands, in the order of `smirl --help`
 

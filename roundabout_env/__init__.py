@@ -4,13 +4,13 @@ the synthetic roundabout and the ``SMIRLRoundabout-v0`` Gymnasium environment.
 Importing this package registers ``SMIRLRoundabout-v0``; without importing it,
 ``gymnasium.make("roundabout_env:SMIRLRoundabout-v0")`` does the same.
 """
-from .dataset import InteractionDataset, read_tracks
-from .errors import DataError
-from .kinematics import DT, Kinematics, kinematics
-from .reference import ReferencePath
-from .registration import ENV_ID, register_envs
-from .roadmap import RoadMap
-from .tracks import Track
+from roundabout_env.dataset import InteractionDataset, read_tracks
+from roundabout_env.errors import DataError
+from roundabout_env.kinematics import DT, Kinematics, kinematics
+from roundabout_env.reference import ReferencePath
+from roundabout_env.registration import ENV_ID, register_envs
+from roundabout_env.roadmap import RoadMap
+from roundabout_env.tracks import Track
 
 register_envs()
 

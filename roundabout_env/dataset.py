@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .errors import DataError
-from .tracks import Track
+from roundabout_env.errors import DataError
+from roundabout_env.tracks import Track
 
 ENV_ROOT = "INTERACTION_ROOT"
 COLUMNS = ("track_id", "frame_id", "timestamp_ms", "agent_type", "x", "y", "vx", "vy",
@@ -101,7 +101,7 @@ class InteractionDataset:
 
     def load_map(self, scenario: str):
         """The scenario's :class:`~roundabout_env.roadmap.RoadMap` (cached per dataset)."""
-        from .roadmap import RoadMap
+        from roundabout_env.roadmap import RoadMap
         if scenario not in self._maps:
             self._maps[scenario] = RoadMap.load(self.map_path(scenario))
         return self._maps[scenario]

@@ -3,7 +3,7 @@
 One implementation for recorded tracks, demonstrations, samples and the
 environment: a Savitzky-Golay fit (window 11, order 3) written as linear
 operators ``S_k`` of shape (N, N), so that ``S_1 @ xy`` is the velocity.
-The same matrices serve numpy here and torch in :mod:`irl.features`, which
+The same matrices serve numpy here and torch in :mod:`roundabout_env.features`, which
 keeps the features differentiable with respect to positions.
 
 Why smoothing: positions are stored to 1 mm, and third differences of raw

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import project_to_polyline
-from .roadmap import RoadMap
-from .tracks import Track
+from roundabout_env.geometry import project_to_polyline
+from roundabout_env.roadmap import RoadMap
+from roundabout_env.tracks import Track
 
 
 @dataclass(frozen=True)

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import DataError
-from .reference import ReferencePath, arc_length, resample_polyline
+from roundabout_env.errors import DataError
+from roundabout_env.reference import ReferencePath, arc_length, resample_polyline
 
 COMPASS = ("E", "NE", "N", "NW", "W", "SW", "S", "SE")  # anticlockwise from east, 45 degrees apart
 _SPEED_UNITS = {"mph": 0.44704, "kmh": 1 / 3.6, "km/h": 1 / 3.6, "mps": 1.0, "m/s": 1.0}
@@ -42,7 +42,7 @@ class Lane:
     @cached_property
     def width(self) -> float:
         """Mean distance between the bounds, measured at the centreline points."""
-        from .geometry import distance_to_polyline
+        from roundabout_env.geometry import distance_to_polyline
         return float(np.mean(distance_to_polyline(self.centerline, self.left)
                              + distance_to_polyline(self.centerline, self.right)))
 
@@ -288,7 +288,7 @@ class RoadMap:
 
     def reference_path(self, lanelets: tuple[int, ...] | list[int], step: float = 1.0) -> ReferencePath:
         """The centreline of a lanelet sequence, resampled every ``step`` m, with lateral room per station."""
-        from .geometry import distance_to_polyline
+        from roundabout_env.geometry import distance_to_polyline
         parts, left, right = [], [], []
         for k, lid in enumerate(lanelets):
             lane = self.lanelets[lid]
@@ -313,7 +313,7 @@ class RoadMap:
 
 def _owner_lanelets(xy: np.ndarray, lanes: list[Lane]) -> tuple[np.ndarray, np.ndarray]:
     """For each point, the index of the lane in the sequence whose centreline is nearest (in order)."""
-    from .geometry import distance_to_polyline
+    from roundabout_env.geometry import distance_to_polyline
     d = np.stack([distance_to_polyline(xy, lane.centerline) for lane in lanes], 1)
     return d.min(1), d.argmin(1)
 

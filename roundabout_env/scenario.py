@@ -12,11 +12,11 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from tqdm.auto import tqdm
 
-from .cache import cache_dir, file_stamp, key_of
-from .dataset import InteractionDataset, TrackFile, read_tracks
-from .matching import VERSION, Match, MapMatcher, MatchConfig
-from .roadmap import RoadMap
-from .tracks import Track
+from roundabout_env.cache import cache_dir, file_stamp, key_of
+from roundabout_env.dataset import InteractionDataset, TrackFile, read_tracks
+from roundabout_env.matching import VERSION, Match, MapMatcher, MatchConfig
+from roundabout_env.roadmap import RoadMap
+from roundabout_env.tracks import Track
 
 
 @dataclass(frozen=True, eq=False)

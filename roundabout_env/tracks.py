@@ -6,7 +6,7 @@ from functools import cached_property
 
 import numpy as np
 
-from .kinematics import DT, Kinematics, kinematics
+from roundabout_env.kinematics import DT, Kinematics, kinematics
 
 
 @dataclass(frozen=True, eq=False)

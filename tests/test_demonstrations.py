@@ -3,8 +3,8 @@ from collections import Counter
 
 import numpy as np
 
-from irl.demonstrations import extract_id, load_demonstrations
-from irl.features import NID_FEATURES, FeatureContext, feature_array
+from irl.data.demonstrations import extract_id, load_demonstrations
+from roundabout_env.features import NID_FEATURES, FeatureContext, feature_array
 
 
 def test_sr_nid_set(sr_scenario):

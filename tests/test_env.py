@@ -12,7 +12,7 @@ import gymnasium
 import numpy as np
 import pytest
 
-from irl.demonstrations import Agents, Demonstration
+from irl.data.demonstrations import Agents, Demonstration
 from roundabout_env.env import ConfigError, SMIRLRoundaboutEnv, rectangles_overlap
 from roundabout_env.reference import ReferencePath, resample_polyline
 from roundabout_env.registration import ENV_ID, register_envs
@@ -345,7 +345,7 @@ def test_make_by_module_path_registers_without_import(tmp_path):
 
 
 def test_numpy_features_match_irl_features():
-    from irl.features import FeatureContext, feature_array, per_step_terms
+    from roundabout_env.features import FeatureContext, feature_array, per_step_terms
     from roundabout_env.env.features import batch_features, last_step_terms
     names = ("a_lon", "j_lon", "a_lat", "v_des")
     rng = np.random.default_rng(1)

@@ -6,10 +6,10 @@ import sys
 import numpy as np
 import pytest
 
-from irl.demonstrations import load_demonstrations
-from irl.experiments import ExperimentConfig, run_study
-from irl.recovery import recover
-from irl.sample_features import RedistributionConfig, sample_features
+from irl.data.demonstrations import load_demonstrations
+from irl.evaluation.experiments import ExperimentConfig, run_study
+from irl.learning.recovery import recover
+from irl.learning.sample_features import RedistributionConfig, sample_features
 from irl.sampler import sample_split
 from roundabout_env.synthetic import SYNTHETIC_SCENARIO, default_root
 

@@ -1,4 +1,4 @@
-"""Tests of irl.features against hand-computed values, brute force, finite differences and the numpy kinematics."""
+"""Tests of roundabout_env.features against hand-computed values, brute force, finite differences and the numpy kinematics."""
 from __future__ import annotations
 
 import json
@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from irl.demonstrations import Agents, Demonstration, Interaction
-from irl.features import (ID_FEATURES, NID_FEATURES, FeatureConfig, FeatureContext, FeatureSpec, Normalizer,
+from irl.data.demonstrations import Agents, Demonstration, Interaction
+from roundabout_env.features import (ID_FEATURES, NID_FEATURES, FeatureConfig, FeatureContext, FeatureSpec, Normalizer,
                           batch_kinematics, compute_features, feature_array, per_step_terms)
 from roundabout_env.kinematics import DT, kinematics
 from roundabout_env.reference import ReferencePath

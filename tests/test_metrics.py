@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from scipy.special import logsumexp
 
-from irl.metrics import evaluate, pad_ragged, win_counts
-from irl.reward import LinearReward
+from irl.evaluation.metrics import evaluate, pad_ragged, win_counts
+from irl.model.reward import LinearReward
 
 NID = ("a_lon", "j_lon", "a_lat", "v_des")
 

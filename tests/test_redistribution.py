@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from irl.redistribution import bin_index, density_weights, normalise, redistribute
+from irl.learning.redistribution import bin_index, density_weights, normalise, redistribute
 
 
 def skewed(K=4000, seed=0):
@@ -61,11 +61,11 @@ def test_kernel_weights_favour_sparse_regions():
 
 
 def test_redistribute_sets_on_real_features():
-    """Per-demonstration re-distribution on irl.features of sampler output (synthetic roundabout)."""
-    from irl.demonstrations import load_demonstrations
-    from irl.features import NID_FEATURES
-    from irl.redistribution import density_weight_sets, redistribute_sets
-    from irl.sample_features import set_features
+    """Per-demonstration re-distribution on roundabout_env.features of sampler output (synthetic roundabout)."""
+    from irl.data.demonstrations import load_demonstrations
+    from roundabout_env.features import NID_FEATURES
+    from irl.learning.redistribution import density_weight_sets, redistribute_sets
+    from irl.learning.sample_features import set_features
     from irl.sampler import SamplerConfig, sample_split
     from roundabout_env.synthetic import default_root
     demos = load_demonstrations(default_root(), "SMIRL_Synthetic_Roundabout", "NID", progress=False).split("test")[:2]

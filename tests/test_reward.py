@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from irl.reward import FORMAT_VERSION, PAPER_FEATURES, LinearReward, make_metadata
+from irl.model.reward import FORMAT_VERSION, PAPER_FEATURES, LinearReward, make_metadata
 from roundabout_env.errors import DataError
 
 NID = ("a_lon", "j_lon", "a_lat", "v_des")

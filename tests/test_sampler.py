@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import shapely
 
-from irl.demonstrations import Agents, Demonstration, Interaction
+from irl.data.demonstrations import Agents, Demonstration, Interaction
 from irl.sampler import SampleSet, SamplerConfig, sample, sample_split
 from irl.sampler.collision import Obstacles, collides
 from roundabout_env.kinematics import DT

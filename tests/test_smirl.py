@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from irl.reward import LinearReward
-from irl.smirl import SMIRL, SMIRLConfig, objective
+from irl.model.reward import LinearReward
+from irl.learning.smirl import SMIRL, SMIRLConfig, objective
 
 NAMES6 = ("a_lon", "j_lon", "a_lat", "v_des", "fut_dist", "fut_int_dist")
 

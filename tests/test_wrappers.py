@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import torch
 
-from irl.wrappers import LearnedRewardWrapper, RewardNetWrapper, RewardVecEnvWrapper, reward_net_fn
+from irl.rl.wrappers import LearnedRewardWrapper, RewardNetWrapper, RewardVecEnvWrapper, reward_net_fn
 from test_env import toy_env
 
 
@@ -40,9 +40,9 @@ def _roundabout_v0():
 
 def _needs_features():
     try:
-        import irl.features  # noqa: F401
+        import roundabout_env.features  # noqa: F401
     except ImportError as e:
-        pytest.skip(f"irl.features not available yet ({e})")
+        pytest.skip(f"roundabout_env.features not available yet ({e})")
 
 
 @pytest.mark.parametrize("make", [toy_env, _roundabout_v0], ids=["smirl", "roundabout-v0"])
@@ -64,7 +64,7 @@ def test_learned_reward_replaces_reward_and_keeps_the_original(make):
 @pytest.mark.parametrize("make", [toy_env, _roundabout_v0], ids=["smirl", "roundabout-v0"])
 def test_learned_reward_from_trajectory_features(make):
     _needs_features()
-    from irl.features import FeatureContext, per_step_terms
+    from roundabout_env.features import FeatureContext, per_step_terms
     names = ("a_lon", "j_lon", "a_lat", "v_des")
     reward = Linear(names, [1.0, 1.0, 1.0, 1.0], [1.0, 1.0, 1.0, 10.0])
     env = LearnedRewardWrapper(make(), reward, v_des=8.0 if make is _roundabout_v0 else None)

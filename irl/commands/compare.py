@@ -5,10 +5,10 @@ import json
 import time
 from pathlib import Path
 
-from irl.reward import json_default
+from irl.model.reward import json_default
 from roundabout_env.errors import DataError
 
-from . import add_common, dataset_and_scenarios
+from irl.commands import add_common, dataset_and_scenarios
 
 REAL = {"NID": "DR_USA_Roundabout_SR", "ID": "DR_USA_Roundabout_FT"}
 
@@ -28,7 +28,7 @@ def register(sub) -> None:
 
 
 def argparse_methods_help() -> str:
-    from irl.experiments import METHODS
+    from irl.evaluation.experiments import METHODS
     return f"comma-separated methods (available: {', '.join(METHODS)}; default: all)"
 
 
@@ -44,9 +44,9 @@ def _options(p) -> None:
 
 
 def compare(args) -> dict:
-    from irl.demonstrations import load_demonstrations
-    from irl.experiments import METHODS, ExperimentConfig, run_study
-    from irl import figures, tables
+    from irl.data.demonstrations import load_demonstrations
+    from irl.evaluation.experiments import METHODS, ExperimentConfig, run_study
+    from irl.evaluation import figures, tables
     from roundabout_env.scenario import load_scenario
     from roundabout_env.synthetic import SYNTHETIC_SCENARIO
 

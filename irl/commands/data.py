@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import add_common, dataset_and_scenarios, one_scenario
+from irl.commands import add_common, dataset_and_scenarios, one_scenario
 
 
 def register(sub) -> None:
@@ -24,8 +24,8 @@ def register(sub) -> None:
 
 
 def summary(args) -> dict:
-    from irl.demonstrations import load_demonstrations
-    from irl.features import ID_FEATURES, NID_FEATURES, FeatureContext, feature_array
+    from irl.data.demonstrations import load_demonstrations
+    from roundabout_env.features import ID_FEATURES, NID_FEATURES, FeatureContext, feature_array
     from roundabout_env.scenario import load_scenario
 
     ds, names = dataset_and_scenarios(args)
@@ -108,7 +108,7 @@ def _print_summary(name: str, e: dict) -> None:
 
 
 def plot(args) -> dict:
-    from irl.demonstrations import load_demonstrations
+    from irl.data.demonstrations import load_demonstrations
     from roundabout_env.plotting import draw_map, figure
     from roundabout_env.scenario import load_scenario
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from roundabout_env.errors import DataError
 
-from . import add_common, one_scenario
+from irl.commands import add_common, one_scenario
 
 TOL_SPEED, TOL_ACC = 0.1, 0.3   # m/s, m/s^2: the smoothing filter's error on exact profiles is below these
 
@@ -40,9 +40,9 @@ def register(sub) -> None:
 
 
 def run(args) -> dict:
-    from irl.demonstrations import load_demonstrations
-    from irl.redistribution import DEFAULT_BINS, redistribute_sets
-    from irl.sample_features import set_features
+    from irl.data.demonstrations import load_demonstrations
+    from irl.learning.redistribution import DEFAULT_BINS, redistribute_sets
+    from irl.learning.sample_features import set_features
     from irl.sampler import SamplerConfig, sample_split
     from roundabout_env.scenario import load_scenario
 
@@ -200,7 +200,7 @@ def feasibility_figures(demos, sets, config) -> dict:
 
 
 def diversity_figures(demos, feats) -> dict:
-    from irl.features import ID_FEATURES, NID_FEATURES, FeatureContext, feature_array
+    from roundabout_env.features import ID_FEATURES, NID_FEATURES, FeatureContext, feature_array
     names = ID_FEATURES if demos[0].kind == "ID" else NID_FEATURES
     demo_f = np.stack([feature_array(d.xy, FeatureContext.of(d), names) for d in demos])     # (D, F)
     lo = np.stack([feats[d.key].min(0) for d in demos])
@@ -246,7 +246,7 @@ DECISION_COLORS = {"free": "tab:blue", "yield": "tab:orange", "pass": "tab:green
 
 def plot_demo(path: Path, roadmap, demo, ss, feats: np.ndarray, idx: np.ndarray, bins: int) -> None:
     """Fig. 1 and 2 of the paper for one demonstration: paths on the map, speed profiles, feature histograms."""
-    from irl.features import ID_FEATURES, NID_FEATURES, FeatureContext, feature_array
+    from roundabout_env.features import ID_FEATURES, NID_FEATURES, FeatureContext, feature_array
     from roundabout_env.kinematics import DT
     from roundabout_env.plotting import draw_map, figure, zoom_to
     import matplotlib.pyplot as plt

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from . import add_common, one_scenario
+from irl.commands import add_common, one_scenario
 
 
 def register(sub) -> None:
@@ -17,8 +17,8 @@ def register(sub) -> None:
 
 
 def train(args) -> dict:
-    from irl.demonstrations import load_demonstrations
-    from irl.smirl import learn_reward
+    from irl.data.demonstrations import load_demonstrations
+    from irl.learning.smirl import learn_reward
 
     ds, name = one_scenario(args)
     names = [name]

@@ -7,10 +7,10 @@ speed profiles around time-optimal suggestions with yield/pass decisions.
     ss = sample(demo, SamplerConfig(), rng=0)          # SampleSet, xy (K, N, 2)
     sets = sample_split(demos, SamplerConfig(), seed=0)  # {key: SampleSet}, parallel and cached
 """
-from .config import (CollisionConfig, InteractionConfig, PathConfig, SamplerConfig, SmoothingConfig,
+from irl.sampler.config import (CollisionConfig, InteractionConfig, PathConfig, SamplerConfig, SmoothingConfig,
                      SpeedConfig)
-from .sampleset import SampleSet, sample
-from .split import cache_dir, demo_digest, sample_split
+from irl.sampler.sampleset import SampleSet, sample
+from irl.sampler.split import cache_dir, demo_digest, sample_split
 
 __all__ = ["SamplerConfig", "PathConfig", "SmoothingConfig", "SpeedConfig", "InteractionConfig",
            "CollisionConfig", "SampleSet", "sample", "sample_split", "cache_dir", "demo_digest"]

@@ -23,7 +23,7 @@ import numpy as np
 
 from roundabout_env.reference import ReferencePath
 
-from .config import PathConfig
+from irl.sampler.config import PathConfig
 
 
 @dataclass(frozen=True, eq=False)

@@ -15,11 +15,11 @@ import numpy as np
 
 from roundabout_env.kinematics import DT
 
-from .collision import Obstacles, collides, disk_cover
-from .config import SamplerConfig
-from .paths import extend_reference, sample_paths
-from .smoothing import smooth_paths
-from .speed import (Leaders, braking_envelope, conflict_window, decisions, local_samples,
+from irl.sampler.collision import Obstacles, collides, disk_cover
+from irl.sampler.config import SamplerConfig
+from irl.sampler.paths import extend_reference, sample_paths
+from irl.sampler.smoothing import smooth_paths
+from irl.sampler.speed import (Leaders, braking_envelope, conflict_window, decisions, local_samples,
                     smoothed_suggestions, suggested_profiles, within_limits)
 
 FORMAT_VERSION = 1
@@ -54,7 +54,7 @@ class SampleSet:
         return self.xy.shape[1]
 
     def subset(self, idx: np.ndarray) -> "SampleSet":
-        """The samples ``idx`` (e.g. the indices of :func:`irl.redistribution.redistribute`)."""
+        """The samples ``idx`` (e.g. the indices of :func:`irl.learning.redistribution.redistribute`)."""
         idx = np.asarray(idx)
         return SampleSet(self.key, self.xy[idx], self.speed[idx], self.accel[idx], self.heading[idx],
                          self.decision[idx], self.path_index[idx], self.suggestion_index[idx],
@@ -220,7 +220,7 @@ def _obstacles(demo, ref, s0: float, reach: float, cfg: SamplerConfig):
     near = (obs.valid & (s_a > s0 - 15.0) & (s_a < s0 + reach + 15.0)
             & (d_a < left + cfg.collision.corridor) & (d_a > -right - cfg.collision.corridor))
     # an agent the recorded ego already overlaps at the first frame (recording noise) cannot be avoided
-    from .collision import rectangles_overlap
+    from irl.sampler.collision import rectangles_overlap
     init = demo.initial_state
     at0 = obs.valid[:, 0] & rectangles_overlap(np.broadcast_to(init["xy"], (len(obs), 2)), np.full(len(obs), init["heading"]),
                                                demo.length, demo.width, obs.xy[:, 0], obs.heading[:, 0],

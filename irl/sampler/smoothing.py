@@ -12,8 +12,8 @@ import numpy as np
 
 from roundabout_env.reference import ReferencePath
 
-from .config import SmoothingConfig
-from .paths import PathSet
+from irl.sampler.config import SmoothingConfig
+from irl.sampler.paths import PathSet
 
 
 @dataclass(frozen=True, eq=False)

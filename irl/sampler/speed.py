@@ -19,7 +19,7 @@ import numpy as np
 
 from roundabout_env.kinematics import DT
 
-from .config import InteractionConfig, SpeedConfig
+from irl.sampler.config import InteractionConfig, SpeedConfig
 
 
 def braking_envelope(curvature: np.ndarray, ds: float, v_cap: np.ndarray, a_lat: np.ndarray,

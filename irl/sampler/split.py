@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from .config import SamplerConfig
-from .sampleset import FORMAT_VERSION, SampleSet, sample
+from irl.sampler.config import SamplerConfig
+from irl.sampler.sampleset import FORMAT_VERSION, SampleSet, sample
 
 
 def cache_dir(path=None) -> Path:

@@ -41,7 +41,7 @@ class Proposer(Protocol):
 
 def sampler_proposer(request: ProposalRequest) -> np.ndarray:
     """The SMIRL sampler as a proposer (irl is imported lazily: roundabout_env does not depend on it)."""
-    from .proposals import SamplerProposer
+    from roundabout_env.env.proposals import SamplerProposer
     return SamplerProposer()(request)
 
 
@@ -73,7 +73,7 @@ class ProposalAction(ActionType):
 
     @property
     def vehicle_class(self):
-        from .vehicles import EgoVehicle
+        from roundabout_env.env.vehicles import EgoVehicle
         return EgoVehicle
 
     def reset(self) -> None:
@@ -120,7 +120,7 @@ class EgoContinuousAction(ContinuousAction):
 
     @property
     def vehicle_class(self):
-        from .vehicles import EgoVehicle
+        from roundabout_env.env.vehicles import EgoVehicle
         return EgoVehicle
 
     def to_normalized(self, physical: dict) -> np.ndarray:

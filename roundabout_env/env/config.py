@@ -86,7 +86,7 @@ class RewardConfig:
     progress: float = 1.0     # per metre of the route, divided by the route length (1 for a whole route)
     collision: float = -1.0
     offroad: float = -1.0
-    # feature names reported per step in info["features"] (irl.features); () to skip them
+    # feature names reported per step in info["features"] (roundabout_env.features); () to skip them
     features: tuple = ("v_des", "a_lon", "a_lat", "j_lon")
 
     def __post_init__(self):

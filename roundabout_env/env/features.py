@@ -1,9 +1,9 @@
-"""The non-interactive reward features of irl.features in numpy, for the env's per-step hot path.
+"""The non-interactive reward features of roundabout_env.features in numpy, for the env's per-step hot path.
 
-irl.features is the reference implementation (float64 torch, batched, differentiable); a torch call
+roundabout_env.features is the reference implementation (float64 torch, batched, differentiable); a torch call
 per 0.1 s step costs more than the rest of a step, and the env only needs the terms of the last
 frame. These are the same formulas on the same Savitzky-Golay operators (tests check equality with
-irl.features to 1e-9); the interaction features still go through irl.features.
+roundabout_env.features to 1e-9); the interaction features still go through roundabout_env.features.
 """
 from __future__ import annotations
 
@@ -11,10 +11,10 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..kinematics import DT, savgol_operators
+from roundabout_env.kinematics import DT, savgol_operators
 
 NUMPY_FEATURES = ("a_lon", "j_lon", "a_lat", "v_des")
-SPEED_EPS = 1e-3   # m/s, irl.features.FeatureConfig.speed_eps
+SPEED_EPS = 1e-3   # m/s, roundabout_env.features.FeatureConfig.speed_eps
 
 
 @lru_cache(maxsize=64)
@@ -31,7 +31,7 @@ def _kin(vel: np.ndarray, acc: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.n
 
 
 def last_step_terms(xy: np.ndarray, v_des: float, names: tuple[str, ...]) -> np.ndarray:
-    """(F,) per-step terms of the last frame of an (n, 2) window, as ``irl.features.per_step_terms(xy)[-1]``."""
+    """(F,) per-step terms of the last frame of an (n, 2) window, as ``roundabout_env.features.per_step_terms(xy)[-1]``."""
     n = len(xy)
     va = _last_rows(n) @ xy                                  # (4, 2): vel[-2], vel[-1], acc[-2], acc[-1]
     speed, a_lon, a_lat = _kin(va[:2], va[2:])
@@ -51,7 +51,7 @@ def last_step_terms(xy: np.ndarray, v_des: float, names: tuple[str, ...]) -> np.
 
 
 def batch_features(xy: np.ndarray, v_des: float, names: tuple[str, ...]) -> np.ndarray:
-    """(K, F) features (means of the per-step terms) of a (K, n, 2) batch, as ``irl.features.feature_array``."""
+    """(K, F) features (means of the per-step terms) of a (K, n, 2) batch, as ``roundabout_env.features.feature_array``."""
     k, n, _ = xy.shape
     _, s1, s2 = savgol_operators(n)
     vel = np.einsum("ij,kjd->kid", s1, xy)

@@ -109,7 +109,7 @@ class ProposalObservation(ObservationType):
 
     def space(self) -> spaces.Dict:
         if self._space is None:
-            from .actions import PROPOSAL_FEATURES
+            from roundabout_env.env.actions import PROPOSAL_FEATURES
             k = self.env.action_type.k
             self._space = spaces.Dict({
                 "kinematics": self.base.space(),
@@ -130,5 +130,5 @@ def make_observation(env, cfg):
     try:
         return observation_factory(env, options)
     except ValueError as e:
-        from .config import ConfigError
+        from roundabout_env.env.config import ConfigError
         raise ConfigError(f"config.observation.type: {cfg.type!r} is not a highway-env observation type ({e})") from None

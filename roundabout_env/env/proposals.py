@@ -14,7 +14,7 @@ from typing import Literal
 
 import numpy as np
 
-from .features import NUMPY_FEATURES, batch_features
+from roundabout_env.env.features import NUMPY_FEATURES, batch_features
 
 
 @dataclass(frozen=True, eq=False)
@@ -100,7 +100,7 @@ class SamplerProposer:
         if m <= k:
             return np.arange(m)
         if self.selection == "redistribute":
-            from irl.redistribution import redistribute
+            from irl.learning.redistribution import redistribute
             return np.unique(redistribute(batch_features(xy, problem.v_des, NUMPY_FEATURES), k, rng))
         if self.selection != "even":
             raise ValueError(f"selection must be 'even' or 'redistribute', got {self.selection!r}")

@@ -14,7 +14,7 @@ import shapely
 from highway_env.road.lane import LineType, PolyLaneFixedWidth
 from highway_env.road.road import LaneIndex, RoadNetwork
 
-from ..reference import arc_length
+from roundabout_env.reference import arc_length
 
 
 class MapLane(PolyLaneFixedWidth):

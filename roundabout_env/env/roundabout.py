@@ -9,7 +9,7 @@ agents cost nothing per step: the agents' logs are stacked into (A, N) arrays,
 the scene of a frame (who is present, positions, headings, speeds) is one gather
 from them, and observation and collision checks work on that scene; only
 IDM-driven agents are stepped one by one. Per-step reward features are computed
-in numpy (:mod:`.features`, equal to irl.features).
+in numpy (:mod:`.features`, equal to roundabout_env.features).
 
 ``roundabout_env`` does not import ``irl`` at module level: demonstrations
 (real data), the synthetic roundabout's demonstrations, the features and the
@@ -25,14 +25,14 @@ import numpy as np
 from highway_env.envs.common.abstract import AbstractEnv
 from highway_env.road.road import Road
 
-from ..kinematics import DT
-from .actions import ProposalAction, ProposalRequest, make_action
-from .config import ConfigError, EnvConfig, merge_config
-from .features import NUMPY_FEATURES, batch_features, last_step_terms
-from .observation import ProposalObservation, make_observation
-from .road import MapRoadNetwork
-from ..geometry import rectangles_overlap
-from .vehicles import EgoVehicle, IDMParams, RecordedAgent, route_path, tracking_action
+from roundabout_env.kinematics import DT
+from roundabout_env.env.actions import ProposalAction, ProposalRequest, make_action
+from roundabout_env.env.config import ConfigError, EnvConfig, merge_config
+from roundabout_env.env.features import NUMPY_FEATURES, batch_features, last_step_terms
+from roundabout_env.env.observation import ProposalObservation, make_observation
+from roundabout_env.env.road import MapRoadNetwork
+from roundabout_env.geometry import rectangles_overlap
+from roundabout_env.env.vehicles import EgoVehicle, IDMParams, RecordedAgent, route_path, tracking_action
 
 FEATURE_WINDOW = 21   # frames of driven history the per-step feature terms are computed on (2 s)
 _DATA_KEYS = ("data_root", "scenario", "episodes", "split")
@@ -104,15 +104,15 @@ class SMIRLRoundaboutEnv(AbstractEnv):
                 raise ConfigError("demonstrations= given without road_map=")
             self.road_map, self.demonstrations = road_map, list(demos)
         else:
-            from irl.demonstrations import load_demonstrations  # lazy: roundabout_env must not import irl
-            from ..dataset import InteractionDataset
+            from irl.data.demonstrations import load_demonstrations  # lazy: roundabout_env must not import irl
+            from roundabout_env.dataset import InteractionDataset
             if c.data_root is None:   # the embedded synthetic roundabout, generated and cached on demand
-                from ..synthetic import SYNTHETIC_SCENARIO, default_root
+                from roundabout_env.synthetic import SYNTHETIC_SCENARIO, default_root
                 root, scenario = default_root(), SYNTHETIC_SCENARIO
             else:
                 root, scenario = c.data_root, c.scenario
             import multiprocessing
-            from ..scenario import load_scenario
+            from roundabout_env.scenario import load_scenario
             ds = InteractionDataset(root)
             self.road_map = ds.load_map(scenario)
             # inside a daemonic worker (SB3's SubprocVecEnv) the track files cannot load in a process pool
@@ -351,7 +351,7 @@ class SMIRLRoundaboutEnv(AbstractEnv):
 
     # ------------------------------------------------------------------ features and metrics
     def _feature_context(self, lo: int, hi: int, xy: np.ndarray):
-        from irl.features import FeatureContext  # lazy: roundabout_env must not import irl
+        from roundabout_env.features import FeatureContext  # lazy: roundabout_env must not import irl
         demo = self.demonstration
         inter = demo.interaction
         if inter is None or not any(n in ("fut_dist", "fut_int_dist") for n in self._feature_names):
@@ -362,7 +362,7 @@ class SMIRLRoundaboutEnv(AbstractEnv):
         return FeatureContext(v_des=demo.v_des, other_xy=other, other_s=other_s, ego_s0=inter.ego_s0 - travelled)
 
     def step_features(self) -> dict[str, float] | None:
-        """Per-step feature terms (irl.features.per_step_terms) at the current frame, from the last
+        """Per-step feature terms (roundabout_env.features.per_step_terms) at the current frame, from the last
         ``FEATURE_WINDOW`` frames of the driven trajectory (causal: the end-of-window Savitzky-Golay fit)."""
         if not self._feature_names or not self._features_ok:
             return None
@@ -371,14 +371,14 @@ class SMIRLRoundaboutEnv(AbstractEnv):
             return None
         lo = max(0, hi - FEATURE_WINDOW)
         xy = np.asarray(self.ego_xy[lo:hi])
-        if self._numpy_features:   # the same terms as irl.features, without a torch call per step
+        if self._numpy_features:   # the same terms as roundabout_env.features, without a torch call per step
             row = last_step_terms(xy, self.demonstration.v_des, self._feature_names)
             return {n: float(v) for n, v in zip(self._feature_names, row)}
         try:
-            from irl.features import per_step_terms
+            from roundabout_env.features import per_step_terms
             terms = per_step_terms(xy, self._feature_context(lo, hi, xy), self._feature_names)
         except ImportError as e:
-            warnings.warn(f"info['features'] disabled: irl.features is not available ({e})")
+            warnings.warn(f"info['features'] disabled: roundabout_env.features is not available ({e})")
             self._features_ok = False
             return None
         row = terms.detach().numpy()[-1]
@@ -401,7 +401,7 @@ class SMIRLRoundaboutEnv(AbstractEnv):
                 if self._numpy_features:
                     f = batch_features(xy[None, :m], demo.v_des, names)[0]
                 else:
-                    from irl.features import feature_array
+                    from roundabout_env.features import feature_array
                     f = feature_array(xy[:m], self._feature_context(0, m, xy[:m]), names)
                 out["features"] = {n: float(v) for n, v in zip(names, f)}
             except ImportError:
@@ -472,7 +472,7 @@ class SMIRLRoundaboutEnv(AbstractEnv):
 
     def render(self):
         if self.render_mode is not None and self.viewer is None:
-            from .rendering import MapViewer
+            from roundabout_env.env.rendering import MapViewer
             self.viewer = MapViewer(self)
         return super().render()
 

@@ -13,8 +13,8 @@ from highway_env.road.road import Road
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
-from ..kinematics import DT
-from ..reference import ReferencePath, arc_length, resample_polyline
+from roundabout_env.kinematics import DT
+from roundabout_env.reference import ReferencePath, arc_length, resample_polyline
 
 
 def wrap(a):

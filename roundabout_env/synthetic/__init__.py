@@ -13,12 +13,12 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from .config import ARMS, SyntheticConfig
-from .geometry import RoundaboutGeometry
-from .map import write_map
-from .routes import RouteSet
-from ..cache import cache_dir
-from .traffic import Simulation, simulate, track_table, write_tracks_csv
+from roundabout_env.synthetic.config import ARMS, SyntheticConfig
+from roundabout_env.synthetic.geometry import RoundaboutGeometry
+from roundabout_env.synthetic.map import write_map
+from roundabout_env.synthetic.routes import RouteSet
+from roundabout_env.cache import cache_dir
+from roundabout_env.synthetic.traffic import Simulation, simulate, track_table, write_tracks_csv
 
 SYNTHETIC_SCENARIO = "SMIRL_Synthetic_Roundabout"
 # a second, smaller and busier roundabout in the same root: the "unseen" scenario of the

@@ -13,7 +13,7 @@ from functools import cached_property
 import numpy as np
 from scipy.optimize import brentq
 
-from .config import ARM_ANGLE, ARMS, SyntheticConfig
+from roundabout_env.synthetic.config import ARM_ANGLE, ARMS, SyntheticConfig
 
 # lanelet roles
 ENTRY, EXIT, RING = "entry", "exit", "ring"

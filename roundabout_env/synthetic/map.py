@@ -10,8 +10,8 @@ from lanelet2.core import (AttributeMap, Lanelet, LaneletMap, LineString3d, Poin
 from lanelet2.io import Origin
 from lanelet2.projection import UtmProjector
 
-from .config import ARMS
-from .geometry import RoundaboutGeometry
+from roundabout_env.synthetic.config import ARMS
+from roundabout_env.synthetic.geometry import RoundaboutGeometry
 
 LANELET_ID0, WAY_ID0, NODE_ID0, REGELEM_ID0 = 30000, 10000, 1000, 50000   # id ranges of the real maps
 SPEED_LIMIT_SIGN = "25mph"                                                 # 11.18 m/s, as in SR and FT

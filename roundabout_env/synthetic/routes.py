@@ -7,8 +7,8 @@ from functools import cached_property
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from .config import ARMS
-from .geometry import RoundaboutGeometry
+from roundabout_env.synthetic.config import ARMS
+from roundabout_env.synthetic.geometry import RoundaboutGeometry
 
 DS = 0.25   # metres between route grid points
 

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import ARMS, SyntheticConfig
-from .routes import DS, RouteSet
+from roundabout_env.synthetic.config import ARMS, SyntheticConfig
+from roundabout_env.synthetic.routes import DS, RouteSet
 
 MOVING_SPEED = 0.1   # m/s: below it the heading is held (mm rounding makes it noise)
 CSV_HEADER = "track_id,frame_id,timestamp_ms,agent_type,x,y,vx,vy,psi_rad,length,width"

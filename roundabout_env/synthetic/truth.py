@@ -10,8 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import ARMS
-from .traffic import Simulation
+from roundabout_env.synthetic.config import ARMS
+from roundabout_env.synthetic.traffic import Simulation
 
 
 @dataclass(frozen=True)

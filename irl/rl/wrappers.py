@@ -1,7 +1,7 @@
 """Learned rewards inside Gymnasium and stable-baselines3 environments.
 
 - :class:`LearnedRewardWrapper` replaces an env's reward by a learned linear reward
-  (e.g. :class:`irl.reward.LinearReward`) applied to the per-step feature terms,
+  (e.g. :class:`irl.model.reward.LinearReward`) applied to the per-step feature terms,
   on SMIRLRoundabout-v0 (which reports them in ``info["features"]``) or on any
   highway-env env (the wrapper computes them from the ego's positions), so a
   reward learned on recordings transfers to another simulator.
@@ -11,7 +11,7 @@
   spirit of imitation's: ``reward_fn(obs, act, next_obs, done) -> (n_envs,)``.
 
 All keep the environment's own reward in ``info["env_reward"]``. The per-step
-terms are those of :func:`irl.features.per_step_terms` on the last 2 s of the
+terms are those of :func:`roundabout_env.features.per_step_terms` on the last 2 s of the
 driven trajectory (causal); their mean over an episode is the trajectory's
 feature vector, so the summed per-step reward is N times R(xi) up to the
 smoothing at the window's edge.
@@ -60,7 +60,7 @@ class TrajectoryFeatures:
         self.xy = [np.array(_ego(env).position, float)]
 
     def __call__(self, env: gym.Env) -> np.ndarray:
-        from irl.features import FeatureContext, per_step_terms
+        from roundabout_env.features import FeatureContext, per_step_terms
         ego = _ego(env)
         self.xy.append(np.array(ego.position, float))
         v_des = self.v_des
@@ -80,7 +80,7 @@ class LearnedRewardWrapper(gym.Wrapper):
     ``reward`` is any callable on raw ``(..., F)`` feature arrays with ``.names`` (a LinearReward:
     ``-theta^T (f / scale)``). Features come from ``info["features"]`` when the env reports them
     (SMIRLRoundabout-v0), otherwise from ``features_fn(env) -> (F,)`` (default: the ego's trajectory
-    through :mod:`irl.features`). ``info["env_reward"]`` keeps the original, ``info["learned_features"]``
+    through :mod:`roundabout_env.features`). ``info["env_reward"]`` keeps the original, ``info["learned_features"]``
     the vector used.
     """
 

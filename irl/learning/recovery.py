@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .sample_features import SampleFeatures
-from .smirl import SMIRL, SMIRLConfig
+from irl.learning.sample_features import SampleFeatures
+from irl.learning.smirl import SMIRL, SMIRLConfig
 
 
 def recover(sf: SampleFeatures, theta_star: np.ndarray, n_demos: int = 100, seed: int = 0,

@@ -1,7 +1,7 @@
 """Markdown tables of a study beside the paper's figures."""
 from __future__ import annotations
 
-from . import paper
+from irl.evaluation import paper
 
 LABEL = {"a_lon": "a_lon", "j_lon": "j_lon", "a_lat": "a_lat", "v_des": "v_des", "fut_dist": "fut_dis",
          "fut_int_dist": "fut_int_dis"}

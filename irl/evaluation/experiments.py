@@ -3,7 +3,7 @@ test split and on unseen roundabouts with the same samples, with and without re-
 
 Methods are registered by name; a method is a factory ``(ExperimentConfig) -> trainer`` whose
 ``fit(demos, sample_sets, names, redistribution)`` returns ``(reward, history)``. A reward is a
-:class:`~irl.reward.LinearReward`, or any object with ``rewards(SampleFeatures) -> (r_demo (M,), r_samples (M, K))``
+:class:`~irl.model.reward.LinearReward`, or any object with ``rewards(SampleFeatures) -> (r_demo (M,), r_samples (M, K))``
 (for reward networks on trajectories).
 """
 from __future__ import annotations
@@ -12,11 +12,11 @@ import time
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
-from .metrics import Evaluation, evaluate, win_counts
-from .reward import LinearReward
-from .sample_features import RedistributionConfig, SampleFeatures, default_names, sample_features, set_features
-from .sampler import SamplerConfig, sample_split
-from .smirl import SMIRL, FitHistory, SMIRLConfig
+from irl.evaluation.metrics import Evaluation, evaluate, win_counts
+from irl.model.reward import LinearReward
+from irl.learning.sample_features import RedistributionConfig, SampleFeatures, default_names, sample_features, set_features
+from irl.sampler import SamplerConfig, sample_split
+from irl.learning.smirl import SMIRL, FitHistory, SMIRLConfig
 
 METHODS: dict[str, Callable[["ExperimentConfig"], Any]] = {}
 

@@ -1,7 +1,7 @@
 """Demonstrations and their sample sets as the (M, K, F) feature arrays every method trains and is scored on.
 
 One place computes the features of demonstrations and samples (through
-:mod:`irl.features`, so both go through the same code) and applies the
+:mod:`roundabout_env.features`, so both go through the same code) and applies the
 re-distribution, so that SMIRL, the baselines and the metrics all see the same
 samples.
 """
@@ -11,9 +11,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .features import ID_FEATURES, NID_FEATURES, FeatureConfig, FeatureContext, feature_array
-from .redistribution import DEFAULT_BINS, redistribute_sets
-from .sampler.split import demo_seed
+from roundabout_env.features import ID_FEATURES, NID_FEATURES, FeatureConfig, FeatureContext, feature_array
+from irl.learning.redistribution import DEFAULT_BINS, redistribute_sets
+from irl.sampler.split import demo_seed
 
 
 @dataclass(frozen=True)

@@ -112,7 +112,7 @@ def redistribute_sets(demos, features: dict[str, np.ndarray], n_out: int = 500,
 
     Bins are uniform over each demonstration's own sample range per feature (so ``bins`` is per
     demonstration, not global). ``features``: each demonstration's sample features (K, F) by key, from
-    :func:`irl.sample_features.set_features`.
+    :func:`irl.learning.sample_features.set_features`.
     The generator of a demonstration depends on (seed, key) only, so the result does not depend on
     which other demonstrations are passed. Use ``sample_sets[key].subset(idx)`` or index the features.
     """

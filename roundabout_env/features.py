@@ -39,7 +39,7 @@ import torch
 from roundabout_env.kinematics import DT, savgol_operators
 
 if TYPE_CHECKING:
-    from irl.demonstrations import Demonstration
+    from irl.data.demonstrations import Demonstration
 
 NID_FEATURES: tuple[str, ...] = ("a_lon", "j_lon", "a_lat", "v_des")
 ID_FEATURES: tuple[str, ...] = NID_FEATURES + ("fut_dist", "fut_int_dist")

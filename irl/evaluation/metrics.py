@@ -23,7 +23,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from irl.reward import LinearReward
+from irl.model.reward import LinearReward
 
 RewardFn = Callable[[np.ndarray], np.ndarray]
 

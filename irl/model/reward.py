@@ -20,7 +20,7 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from irl.features import ID_FEATURES
+from roundabout_env.features import ID_FEATURES
 
 from roundabout_env.errors import DataError
 

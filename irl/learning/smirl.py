@@ -1,6 +1,6 @@
 """SMIRL: sampling-based maximum-entropy IRL on precomputed feature arrays (paper section II-A, Algorithm 1).
 
-Convention (see irl.reward): features are costs, g = f / scale, R = -theta^T g with theta >= 0. The
+Convention (see irl.model.reward): features are costs, g = f / scale, R = -theta^T g with theta >= 0. The
 objective maximised is
 
     L(theta) = mean_i [ beta R(xi_i) - log( exp(beta R(xi_i)) + sum_m exp(beta R(tau_im)) ) ] - l1 ||theta||_1
@@ -27,7 +27,7 @@ from typing import Any, Literal, Sequence
 import numpy as np
 from scipy.optimize import minimize
 
-from irl.reward import LinearReward, make_metadata
+from irl.model.reward import LinearReward, make_metadata
 
 
 @dataclass(frozen=True)
@@ -335,7 +335,7 @@ def fit(self, demos, sample_sets, names=None, redistribution=None, metadata=None
     The normalizers are the maximum of each feature over the training demonstrations (paper, III-B).
     Returns (LinearReward, FitHistory).
     """
-    from .sample_features import RedistributionConfig, sample_features
+    from irl.learning.sample_features import RedistributionConfig, sample_features
     sf = sample_features(demos, sample_sets, names, redistribution or RedistributionConfig())
     scales = _demo_scales(sf.f_demo)
     meta = {"split_keys": sf.keys, **(metadata or {})}
@@ -357,8 +357,8 @@ def learn_reward(demos, names=None, sampler=None, smirl: SMIRLConfig | None = No
     Returns (LinearReward, FitHistory); the reward's metadata records the sampler and
     re-distribution settings and the sampling and fitting times.
     """
-    from .sample_features import RedistributionConfig
-    from .sampler import SamplerConfig, sample_split
+    from irl.learning.sample_features import RedistributionConfig
+    from irl.sampler import SamplerConfig, sample_split
     sampler = sampler or SamplerConfig()
     redistribution = redistribution or RedistributionConfig()
     t0 = time.perf_counter()

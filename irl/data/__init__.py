@@ -1,0 +1,1 @@
+"""Data: demonstrations (NID / ID rules, splits) extracted from scenarios."""

@@ -1,0 +1,1 @@
+"""Evaluation: metrics, the study runner, the paper's tables and figures."""

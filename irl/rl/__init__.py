@@ -1,0 +1,1 @@
+"""RL interface: learned rewards inside Gymnasium / stable-baselines3 environments."""
