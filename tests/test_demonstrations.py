@@ -3,7 +3,7 @@ from collections import Counter
 
 import numpy as np
 
-from irl.data.demonstrations import extract_id, load_demonstrations
+from irl.data.demonstrations import SplitSizes, extract_id, load_demonstrations
 from roundabout_env.features import NID_FEATURES, FeatureContext, feature_array
 
 
@@ -28,11 +28,27 @@ def test_splits_are_seeded_and_stable(sr_scenario):
     b = load_demonstrations(sr_scenario, sr_scenario.name, "NID")
     assert [d.key for d in a.split("train")] == [d.key for d in b.split("train")]
     assert not set(d.key for d in a.split("train")) & set(d.key for d in a.split("test"))
+    # the validation split: 20 % of the paper's training split, seeded, disjoint from test and from fit
+    val, fit, train = (set(d.key for d in a.split(s)) for s in ("val", "fit", "train"))
+    assert len(val) == 16 and val | fit == train and not val & fit
+    assert not val & set(d.key for d in a.split("test"))
+    assert [d.key for d in a.split("val")] == [d.key for d in b.split("val")]
+    c = load_demonstrations(sr_scenario, sr_scenario.name, "NID", sizes=SplitSizes(80, 33, seed=1))
+    assert set(d.key for d in c.split("val")) != val
+
+
+# FACTS.md: ID pairs by merge, keyed by the entry's yield lanelet (id - 30000); N and NE share one merge point
+FACTS_PER_MERGE = {(16,): 41, (22,): 18, (41,): 111, (27,): 11, (6, 34, 23, 45): 4, (44,): 67}
 
 
 def test_ft_id_pairs(ft_scenario):
     demos = extract_id(ft_scenario)
-    assert 200 <= len(demos) <= 700
+    # both vehicles pass within the merge radius: about 246 (FACTS 252, paper 233); the ego-only rule gave 400+
+    assert 230 <= len(demos) <= 260
+    entry = {mg.arm: mg.entry_lanelet - 30000 for mg in ft_scenario.map.merges}
+    per_merge = Counter(next(k for k in FACTS_PER_MERGE if entry[d.meta["merge"]] in k) for d in demos)
+    for lanelets, count in FACTS_PER_MERGE.items():
+        assert abs(per_merge[lanelets] - count) <= 4, (lanelets, per_merge[lanelets], count)
     for d in demos[:50]:
         it = d.interaction
         assert d.duration >= 2.0 - 1e-9

@@ -27,7 +27,8 @@ def register(sub) -> None:
     p = sub.add_parser("sample", help="sample alternatives for a split's demonstrations and report their quality")
     add_common(p)
     p.add_argument("--kind", choices=("NID", "ID"), default=None, help="demonstration kind (default: NID, ID on FT)")
-    p.add_argument("--split", choices=("train", "test", "reserve", "all"), default="train")
+    p.add_argument("--split", choices=("train", "fit", "val", "test", "reserve", "all"), default="train",
+                   help="train (the paper's), fit/val (its validation carve-out), test, reserve or all")
     p.add_argument("--samples", type=int, default=500, help="samples per demonstration after re-distribution")
     p.add_argument("--bins", type=int, default=None, help="re-distribution bins per feature (default 3)")
     p.add_argument("--seed", type=int, default=0)

@@ -10,7 +10,8 @@ def register(sub) -> None:
     p = sub.add_parser("train", help="learn a SMIRL reward from a split and save it (JSON)")
     add_common(p)
     p.add_argument("--kind", choices=("NID", "ID"), default="NID")
-    p.add_argument("--split", default="train", help="train (default), test, reserve or all")
+    p.add_argument("--split", choices=("train", "fit", "val", "test", "reserve", "all"), default="train",
+                   help="train (the paper's, default), fit/val (its validation carve-out), test, reserve or all")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("-o", "--output", type=Path, default=Path("reward.json"))
     p.set_defaults(func=train)

@@ -66,7 +66,8 @@ class Demonstration:
     v_des: float                  # the map's speed limit, m/s
     agents: Agents                # surrounding recorded agents during the horizon
     interaction: Interaction | None = None
-    split: str = ""               # "train", "test" or "reserve"
+    split: str = ""               # the paper's split: "train", "test" or "reserve"
+    fold: str = ""                # within "train": "fit" or "val" (the validation split); "" elsewhere
     meta: dict = field(default_factory=dict)
 
     @property
@@ -112,7 +113,7 @@ class NIDRules:
 class IDRules:
     """Interactive pairs: an ego merging into the ring and a vehicle already in it."""
 
-    merge_radius: float = 4.0       # m: the ego passes this close to the merge point
+    merge_radius: float = 4.0       # m: both vehicles pass this close to the merge point
     max_distance: float = 20.0      # m: the interaction window has 0 < d <= this for both
     min_window: float = 2.0         # s
     max_arrival_gap: float = 2.0    # s: between the two arrivals at the merge point
@@ -120,15 +121,26 @@ class IDRules:
 
 @dataclass(frozen=True)
 class SplitSizes:
-    """Paper sizes; smaller sets are split in the same proportion, the remainder is a reserve."""
+    """Paper sizes; smaller sets are split in the same proportion, the remainder is a reserve.
+
+    ``validation_fraction`` of the training split (seeded by ``seed`` too) is the validation split "val";
+    the rest of it is "fit". Defaults, ablations and sensitivity studies fit on "fit" and score on "val";
+    the final tables train on the paper's whole "train" split and score on "test".
+    """
 
     train: int
     test: int
     seed: int = 0
+    validation_fraction: float = 0.2
+
+    def __post_init__(self):
+        if not 0.0 <= self.validation_fraction < 1.0:
+            raise ValueError(f"validation_fraction must be in [0, 1), got {self.validation_fraction}")
 
 
 NID_SPLIT = SplitSizes(80, 33)
 ID_SPLIT = SplitSizes(150, 83)
+SPLITS = ("train", "fit", "val", "test", "reserve", "all")
 AGENT_RADIUS = 60.0  # m: recorded agents that never come this close to the ego are left out
 
 
@@ -140,10 +152,14 @@ class DemonstrationSet:
     sizes: SplitSizes
 
     def split(self, name: str) -> list[Demonstration]:
+        """The demonstrations of a split: "train" (the paper's whole training split), "fit" and "val" (its
+        seeded validation carve-out and the rest, see :class:`SplitSizes`), "test", "reserve" or "all"."""
         if name == "all":
             return list(self.demos)
-        if name not in ("train", "test", "reserve"):
-            raise ValueError(f"unknown split {name!r}: expected train, test, reserve or all")
+        if name in ("fit", "val"):
+            return [d for d in self.demos if d.fold == name]
+        if name not in SPLITS:
+            raise ValueError(f"unknown split {name!r}: expected {', '.join(SPLITS)}")
         return [d for d in self.demos if d.split == name]
 
     def __len__(self) -> int:
@@ -184,7 +200,8 @@ def extract_id(scenario, rules: IDRules = IDRules()) -> list[Demonstration]:
                     if _steps(mt.sequence, merge.entry_lanelet, merge.ring_lanelet)
                     and np.hypot(*(t.kin.xy - p).T).min() <= rules.merge_radius]
             others = [(t, mt) for t, mt in zip(rec.tracks, rec.matches)
-                      if _steps(mt.sequence, merge.ring_predecessor, merge.ring_lanelet)]
+                      if _steps(mt.sequence, merge.ring_predecessor, merge.ring_lanelet)
+                      and np.hypot(*(t.kin.xy - p).T).min() <= rules.merge_radius]
             for ego, em in egos:
                 d_e, arr_e = _distance_left(ego, p)
                 for oth, om in others:
@@ -235,7 +252,8 @@ def load_demonstrations(root, scenario: str, kind: str = "NID", sizes: SplitSize
 
 
 def assign_splits(demos: list[Demonstration], sizes: SplitSizes) -> list[Demonstration]:
-    """A seeded permutation of the set sorted by (file, track id): train, test, then reserve."""
+    """A seeded permutation of the set sorted by (file, track id): train, test, then reserve; then a
+    second seeded permutation of the training split marks its validation fold."""
     demos = sorted(demos, key=lambda d: (d.file_index, d.track_id, d.meta.get("other", -1)))
     n = len(demos)
     n_train, n_test = sizes.train, sizes.test
@@ -247,8 +265,14 @@ def assign_splits(demos: list[Demonstration], sizes: SplitSizes) -> list[Demonst
     label[perm[:n_train]] = "train"
     label[perm[n_train:n_train + n_test]] = "test"
     label[perm[n_train + n_test:]] = "reserve"
-    for d, lab in zip(demos, label):
+    train = perm[:n_train]
+    n_val = int(round(sizes.validation_fraction * n_train))
+    fold = np.full(n, "", dtype=object)
+    fold[train] = "fit"
+    fold[np.random.default_rng([sizes.seed, 1]).permutation(train)[:n_val]] = "val"
+    for d, lab, f in zip(demos, label, fold):
         object.__setattr__(d, "split", str(lab))
+        object.__setattr__(d, "fold", str(f))
     return demos
 
 

@@ -116,15 +116,35 @@ class CollisionConfig:
     corridor: float = 4.0              # m: agents farther than this beyond the road room are skipped
 
 
+GOALS = ("station", "free")
+
+
 @dataclass(frozen=True)
 class SamplerConfig:
-    """All sampler parameters."""
+    """All sampler parameters.
 
+    ``goal`` is the protocol. "station" is the paper's: eq. (4) defines a demonstration's sample set as the
+    trajectories sharing its initial *and goal* conditions, and the paper's goal is where the driver got to
+    over the horizon: its final station (arc length) along the route, within ``goal_tolerance`` (about a
+    vehicle length). The lateral offset and the final speed stay free (they are what the reward explains:
+    the path's shape and the speed profile). Profiles are generated towards the goal (a closed-form
+    speed shift per sample, :func:`irl.sampler.speed.steer_to_goal`), not filtered afterwards. "free" leaves the
+    end free (the forecasting question: where will the car be after the horizon?).
+    """
+
+    goal: str = "station"
+    goal_tolerance: float = 2.5        # m, half width of the band around the final station the samples end in
     paths: PathConfig = field(default_factory=PathConfig)
     smoothing: SmoothingConfig = field(default_factory=SmoothingConfig)
     speed: SpeedConfig = field(default_factory=SpeedConfig)
     interaction: InteractionConfig = field(default_factory=InteractionConfig)
     collision: CollisionConfig = field(default_factory=CollisionConfig)
+
+    def __post_init__(self):
+        if self.goal not in GOALS:
+            raise ValueError(f"sampler goal must be one of {', '.join(GOALS)}, got {self.goal!r}")
+        if not self.goal_tolerance > 0:
+            raise ValueError(f"goal_tolerance must be positive (m), got {self.goal_tolerance!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -101,6 +101,10 @@ def sample(demo, config: SamplerConfig | None = None, rng: np.random.Generator |
     horizon = (n - 1) * DT
     reach = min(v_hard * horizon, v0 * horizon + 0.5 * max(sc.a_acc_max, a0) * horizon ** 2) + 5.0
     s0, d0 = (float(x) for x in demo.reference.project(xy0))
+    s_goal = None
+    if cfg.goal == "station":   # the demonstration's final station along the route (see SamplerConfig)
+        s_goal = float(demo.reference.project(demo.kin.xy[-1:])[0][0])
+        reach = max(reach, s_goal - s0 + cfg.goal_tolerance + 5.0)
     look_max = cfg.smoothing.lookahead_min + cfg.smoothing.lookahead_gain * demo.v_des
     ref = extend_reference(demo.reference, s0 + reach + look_max + 2 * cfg.paths.knot_spacing + 5.0)
     e_off, e_r = disk_cover(demo.length, demo.width, cfg.collision.n_disks)
@@ -167,7 +171,11 @@ def sample(demo, config: SamplerConfig | None = None, rng: np.random.Generator |
         sug_s, sug_v, sug_path, sug_dec = sug_s[ok], sug_v[ok], sug_path[ok], sug_dec[ok]
 
     # --- local samples around each suggestion ---
-    s, v, a, sidx = local_samples(sug_v, v0, a0, sc, rng)
+    goal = None
+    if s_goal is not None:   # each sample ends at its own draw from the goal band, on its own path
+        band = rng.uniform(-cfg.goal_tolerance, cfg.goal_tolerance, size=(len(sug_v), sc.n_local))
+        goal = smooth.own_s(s_goal)[sug_path][:, None] + band
+    s, v, a, sidx = local_samples(sug_v, v0, a0, sc, rng, goal)
     p = sug_path[sidx]
     stats = {"paths": int(keep.sum()), "suggestions": int(len(sug_v)), "raw": int(len(s))}
     ok = s[:, -1] <= smooth.length

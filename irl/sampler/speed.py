@@ -106,10 +106,30 @@ def hermite_profiles(knot_t: np.ndarray, knot_v: np.ndarray, knot_a: np.ndarray,
     return v, a
 
 
-def local_samples(sugg_v: np.ndarray, v0: float, a0: float, cfg: SpeedConfig, rng: np.random.Generator
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def steer_to_goal(knot_t: np.ndarray, knot_v: np.ndarray, knot_a: np.ndarray, n: int, distance: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Knots (K, J) of the profiles that travel ``distance`` (K,) m over the horizon: each profile plus
+    c * smoothstep(t / T), the gentlest shape that leaves the initial speed and acceleration as they are.
+
+    The travelled distance is linear in the knots, so c is solved in closed form for all rows at once
+    (exactly for the trapezoidal arc length every sample uses)."""
+    T = (n - 1) * DT
+    u = knot_t / T
+    dv, da = 3 * u**2 - 2 * u**3, 6 * u * (1 - u) / T          # the smoothstep and its derivative at the knots
+    v, _ = hermite_profiles(knot_t, knot_v, knot_a, n)
+    w, _ = hermite_profiles(knot_t, dv[None], da[None], n)
+    travelled = lambda x: 0.5 * DT * (x[:, 1:] + x[:, :-1]).sum(1)
+    c = (np.asarray(distance, float) - travelled(v)) / travelled(w)
+    return knot_v + c[:, None] * dv, knot_a + c[:, None] * da
+
+
+def local_samples(sugg_v: np.ndarray, v0: float, a0: float, cfg: SpeedConfig, rng: np.random.Generator,
+                  goal: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``n_local`` Hermite samples around each suggestion (S, n): (own s, speed, acceleration) (S*n_local, n)
-    and the suggestion index (S*n_local,) of each. The first sample of each suggestion is unperturbed."""
+    and the suggestion index (S*n_local,) of each. The first sample of each suggestion is unperturbed.
+
+    ``goal`` (S, n_local): the distance each sample travels over the horizon (goal-conditioned sets); it
+    replaces the random common shift of the knots by the one that reaches it (:func:`steer_to_goal`)."""
     S, n = sugg_v.shape
     kt = knot_times(n, cfg.knot_interval)
     ki = np.clip(np.round(kt / DT).astype(int), 0, n - 1)
@@ -120,12 +140,16 @@ def local_samples(sugg_v: np.ndarray, v0: float, a0: float, cfg: SpeedConfig, rn
     scale = rng.choice(np.asarray(cfg.perturbation_scales, float), size=(S, cfg.n_local, 1))
     dv = rng.uniform(-cfg.dv_knot, cfg.dv_knot, size=(S, cfg.n_local, J)) * scale
     da = rng.uniform(-cfg.da_knot, cfg.da_knot, size=(S, cfg.n_local, J)) * scale
-    dv += rng.uniform(-cfg.dv_shift, cfg.dv_shift, size=(S, cfg.n_local, 1))
+    shift = rng.uniform(-cfg.dv_shift, cfg.dv_shift, size=(S, cfg.n_local, 1))
+    if goal is None:
+        dv += shift
     dv[:, 0], da[:, 0] = 0.0, 0.0
     kv = np.maximum(kv + dv.reshape(-1, J), 0.0)
     ka = ka + da.reshape(-1, J)
     ka = np.where(kv < 0.1, 0.0, ka)               # a stop is held, not passed through
     kv[:, 0], ka[:, 0] = v0, a0
+    if goal is not None:
+        kv, ka = steer_to_goal(kt, kv, ka, n, np.asarray(goal, float).reshape(-1))
     v, a = hermite_profiles(kt, kv, ka, n)
     s = np.zeros_like(v)
     s[:, 1:] = np.cumsum(0.5 * (v[:, 1:] + v[:, :-1]) * DT, axis=1)
