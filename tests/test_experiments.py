@@ -48,11 +48,24 @@ def test_study_on_synthetic(nid_set):
     s = ev.summary()
     assert s["n_demonstrations"] == len(nid_set.split("test"))
     # the prediction is one of the samples: its MED is at least the closest sample's, and finite
-    assert np.isfinite(ev.med).all() and (ev.med >= 0).all()
-    assert s["log_likelihood"] > len(ev.med) * -np.log(201) - 1e-6 or s["log_likelihood"] < 0
+    closest = np.array([np.sqrt(((x - xd[None]) ** 2).sum((1, 2))).min() / len(xd)   # the paper's MED
+                        for x, xd in zip(res.test.xy_samples, res.test.xy_demo)])
+    assert np.isfinite(ev.med).all() and (ev.med >= closest - 1e-9).all()
+    # log-likelihood of the demonstration within {demo} + its samples, recomputed from the rewards
+    from scipy.special import logsumexp
+    rd, rs = ev.rewards_demo, np.where(res.test.mask, ev.rewards_samples, -np.inf)
+    expected = rd - logsumexp(np.c_[rd, rs], axis=1)
+    assert np.allclose(ev.log_likelihood, expected) and (ev.log_likelihood < 0).all()
+    # the learned reward explains the unseen test demonstrations better than no preference (uniform)
+    assert ev.log_likelihood.mean() > -np.log(1 + res.test.mask.sum(1)).mean()
     assert set(res.redistribution) == {"with", "without"}
-    w = res.rewards["SMIRL"].normalized_weights()
-    assert w["a_lon"] == 1.0 or max(w.values()) == 1.0
+    reward = res.rewards["SMIRL"]
+    theta, names = reward.theta_array, reward.names
+    assert (theta >= 0).all() and theta.max() > 0
+    assert all(theta[names.index(n)] == 0 for n in reward.metadata["active_bounds"])
+    w = reward.normalized_weights()
+    ref = "a_lon" if theta[names.index("a_lon")] > 0 else names[int(theta.argmax())]
+    assert w[ref] == 1.0 and all(w[n] == pytest.approx(t / theta[names.index(ref)]) for n, t in zip(names, theta))
     d = res.to_dict()
     json.dumps(d, default=str)
     assert d["seen"]["SMIRL"]["summary"]["med"]["mean"] == pytest.approx(float(np.mean(ev.med)))

@@ -4,7 +4,8 @@ The paper's step: divide the normalised feature space into uniform bins and resa
 occupied bin to about the same count, so that the partition-function estimate is not dominated
 by the regions where the sampler happens to put many trajectories. The principled alternative is
 importance weighting by ``1 / rho(f)`` with ``rho`` a density estimate (the same histogram or a
-Gaussian kernel estimate), offered here; the trainer uses the resampled sets (weights are not wired into it yet).
+Gaussian kernel estimate). The trainer sees it as a resampled set too (:func:`density_resample`: draws with
+probability proportional to the weights), so that every method and metric keeps plain (M, K, F) arrays.
 
 Few bins per dimension: with F = 6 features, 4 bins already make 4096 cells, most of them empty.
 """
@@ -92,6 +93,16 @@ def density_weights(features: np.ndarray, method: str = "histogram", bins: int |
     return w * (len(w) / w.sum())
 
 
+def density_resample(features: np.ndarray, n_out: int, rng: np.random.Generator, method: str = "kernel",
+                     bins: int | tuple[int, ...] = 4) -> np.ndarray:
+    """Indices (n_out,) drawn with replacement with probability proportional to ``1 / rho(f)``: a sum
+    of exp(R) over them estimates the density-weighted partition sum (sorted, like :func:`redistribute`)."""
+    if n_out < 1:
+        raise ValueError(f"n_out must be positive, got {n_out}")
+    w = density_weights(features, method, bins)
+    return np.sort(rng.choice(len(w), n_out, replace=True, p=w / w.sum()))
+
+
 def _check(features) -> np.ndarray:
     f = np.asarray(features, float)
     if f.ndim != 2 or len(f) == 0:
@@ -107,7 +118,8 @@ DEFAULT_BINS = 3   # per feature: 3^4 = 81 cells for NID, 3^6 = 729 for ID (most
 
 
 def redistribute_sets(demos, features: dict[str, np.ndarray], n_out: int = 500,
-                      bins: int | tuple[int, ...] = DEFAULT_BINS, seed: int = 0) -> dict[str, np.ndarray]:
+                      bins: int | tuple[int, ...] = DEFAULT_BINS, seed: int = 0, mode: str = "bins"
+                      ) -> dict[str, np.ndarray]:
     """Re-distributed sample indices (n_out,) per demonstration key (paper, section II-C).
 
     Bins are uniform over each demonstration's own sample range per feature (so ``bins`` is per
@@ -115,14 +127,18 @@ def redistribute_sets(demos, features: dict[str, np.ndarray], n_out: int = 500,
     :func:`irl.learning.sample_features.set_features`.
     The generator of a demonstration depends on (seed, key) only, so the result does not depend on
     which other demonstrations are passed. Use ``sample_sets[key].subset(idx)`` or index the features.
+    ``mode`` "density" draws by kernel-density weights instead (:func:`density_resample`).
     """
     from irl.sampler.split import demo_seed
+    if mode not in ("bins", "density"):
+        raise ValueError(f"re-distribution mode must be 'bins' or 'density', got {mode!r}")
     out = {}
     for d in demos:
         if len(_features_of(features, d)) == 0:
             raise ValueError(f"demonstration {d.key}: no samples to re-distribute")
         rng = demo_seed(seed, d.key)
-        out[d.key] = redistribute(_features_of(features, d), n_out, rng, bins)
+        f = _features_of(features, d)
+        out[d.key] = redistribute(f, n_out, rng, bins) if mode == "bins" else density_resample(f, n_out, rng)
     return out
 
 

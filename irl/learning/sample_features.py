@@ -22,7 +22,8 @@ class RedistributionConfig:
 
     mode "bins": the paper's uniform bins in feature space, each occupied bin resampled to about the
     same count; "random": a uniform random subset of the same size (the paper's "without re-distribution",
-    at equal set size); "none": every sample kept (padded and masked).
+    at equal set size); "density": drawn with probability 1 / rho(f), rho a Gaussian kernel density of the
+    normalised features (the principled alternative to bins); "none": every sample kept (padded and masked).
     """
 
     mode: str = "bins"
@@ -31,8 +32,8 @@ class RedistributionConfig:
     seed: int = 0
 
     def __post_init__(self):
-        if self.mode not in ("bins", "random", "none"):
-            raise ValueError(f"re-distribution mode must be 'bins', 'random' or 'none', got {self.mode!r}")
+        if self.mode not in ("bins", "density", "random", "none"):
+            raise ValueError(f"re-distribution mode must be 'bins', 'density', 'random' or 'none', got {self.mode!r}")
         if self.n_samples < 1:
             raise ValueError(f"n_samples must be >= 1, got {self.n_samples}")
 
@@ -90,8 +91,9 @@ def sample_features(demos, sample_sets: dict, names=None, redistribution: Redist
     rc = redistribution
     feats = set_features(demos, sample_sets, names, feature_config)
     empty = [d for d in demos if len(feats[d.key]) == 0]   # the sampler found no feasible alternative
-    if rc.mode == "bins":
-        picks = redistribute_sets([d for d in demos if len(feats[d.key])], feats, rc.n_samples, rc.bins, rc.seed)
+    if rc.mode in ("bins", "density"):
+        picks = redistribute_sets([d for d in demos if len(feats[d.key])], feats, rc.n_samples, rc.bins, rc.seed,
+                                  rc.mode)
         picks.update({d.key: np.zeros(0, int) for d in empty})
     else:
         picks = {}

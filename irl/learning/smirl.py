@@ -219,6 +219,10 @@ class SMIRL:
         wall = time.perf_counter() - t0
 
         objective = np.array([c[0] for c in curve])
+        # theta >= 0: a weight held at 0 while the likelihood alone (l1 aside) still pulls it below 0 is
+        # at its bound (the unconstrained optimum is negative), not a finding that the feature is unused
+        _, grad, _, _ = problem.evaluate(np.maximum(theta, 0.0))
+        active = [n for n, t, g in zip(names, theta, grad + problem.l1) if t <= 0.0 and g < 0.0]
         history = FitHistory(
             objective=objective,
             gap=np.array([c[1] for c in curve]),
@@ -239,6 +243,7 @@ class SMIRL:
             feature_gap=float(history.gap[-1]),
             iterations=history.iterations,
             converged=converged,
+            active_bounds=active,
         )
         meta.update(metadata or {})
         reward = LinearReward(names=tuple(names), theta=np.maximum(theta, 0.0), scales=scales, metadata=meta)

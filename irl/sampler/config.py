@@ -117,6 +117,9 @@ class CollisionConfig:
 
 
 GOALS = ("station", "free")
+# Bumped whenever the sampler's code changes what it generates for the same parameters: it is part of the
+# config hash, hence of the sample cache key, so that no cache serves samples of an older sampler.
+ALGORITHM_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -161,7 +164,7 @@ class SamplerConfig:
     @property
     def hash(self) -> str:
         """A short stable digest of every parameter (part of the sample cache key)."""
-        blob = json.dumps(asdict(self), sort_keys=True, default=list).encode()
+        blob = json.dumps({"algorithm": ALGORITHM_VERSION, **asdict(self)}, sort_keys=True, default=list).encode()
         return hashlib.sha1(blob).hexdigest()[:16]
 
 

@@ -137,9 +137,12 @@ def local_samples(sugg_v: np.ndarray, v0: float, a0: float, cfg: SpeedConfig, rn
     kv = np.repeat(sugg_v[:, ki], cfg.n_local, axis=0)
     ka = np.repeat(sugg_a[:, ki], cfg.n_local, axis=0)
     J = len(kt)
-    scale = rng.choice(np.asarray(cfg.perturbation_scales, float), size=(S, cfg.n_local, 1))
-    dv = rng.uniform(-cfg.dv_knot, cfg.dv_knot, size=(S, cfg.n_local, J)) * scale
-    da = rng.uniform(-cfg.da_knot, cfg.da_knot, size=(S, cfg.n_local, J)) * scale
+    # independent scales for the knot speeds (mostly a_lon) and accelerations (mostly j_lon): one common
+    # scale made the two features move together across a set (within-set correlation 0.86 on synthetic NID),
+    # which leaves their weights poorly identified
+    scale = rng.choice(np.asarray(cfg.perturbation_scales, float), size=(2, S, cfg.n_local, 1))
+    dv = rng.uniform(-cfg.dv_knot, cfg.dv_knot, size=(S, cfg.n_local, J)) * scale[0]
+    da = rng.uniform(-cfg.da_knot, cfg.da_knot, size=(S, cfg.n_local, J)) * scale[1]
     shift = rng.uniform(-cfg.dv_shift, cfg.dv_shift, size=(S, cfg.n_local, 1))
     if goal is None:
         dv += shift
