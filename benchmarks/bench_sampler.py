@@ -55,7 +55,8 @@ def coverage(demo, ss) -> tuple[float, float]:
 
 def report(name: str, demos: list, cfg: SamplerConfig, workers: int) -> None:
     """The figures of ``smirl sample`` for one split, sampled uncached in a pool of ``workers``."""
-    from irl.commands.sample import coverage_figures, diversity_figures, feasibility_figures
+    from irl.commands.sample import coverage_figures, diversity_figures
+    from irl.sampler.feasibility import feasibility_figures
     from irl.learning.redistribution import DEFAULT_BINS, redistribute_sets
     from irl.learning.sample_features import set_features
     with tempfile.TemporaryDirectory() as tmp:

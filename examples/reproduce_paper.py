@@ -4,8 +4,8 @@
     python examples/reproduce_paper.py --data-root ../shared/interaction --out results/paper
 
 On a real INTERACTION root the defaults are the paper's: NID on DR_USA_Roundabout_SR, ID on
-DR_USA_Roundabout_FT, every other roundabout of the root as unseen. All methods registered in
-irl.evaluation.experiments.METHODS are compared on the same samples. Same as `smirl compare`.
+DR_USA_Roundabout_FT, every other roundabout of the root as unseen. Every registered method
+(irl.available_methods(), e.g. through --plugin MODULE) is compared on the same samples. Same as `smirl compare`.
 """
 import sys
 

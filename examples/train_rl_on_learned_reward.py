@@ -4,7 +4,7 @@
     PYTHONPATH=$PWD python examples/train_rl_on_learned_reward.py --data-root ../shared/interaction \\
         --scenario DR_USA_Roundabout_FT --episodes ID --timesteps 20000
 
-1. SMIRL weights from the training demonstrations (irl.learning.smirl.learn_reward: sampling, re-distribution, fit).
+1. SMIRL weights from the training demonstrations (irl.learning.pipeline.learn_reward: sampling, re-distribution, fit).
 2. PPO (stable-baselines3) on SMIRLRoundabout-v0 whose reward is the learned one (LearnedRewardWrapper),
    several environments in a SubprocVecEnv. Default action space: ``proposal``, Discrete(K) choices among
    the SMIRL sampler's feasible trajectories from the current state every second, with their features in
@@ -98,7 +98,7 @@ def learn(args):
     """SMIRL weights on the training demonstrations of the chosen data."""
     from irl.data.demonstrations import load_demonstrations
     from roundabout_env.features import ID_FEATURES, NID_FEATURES
-    from irl.learning.smirl import learn_reward
+    from irl.learning.pipeline import learn_reward
     from roundabout_env.dataset import InteractionDataset
     if args.data_root is None:
         from roundabout_env.synthetic import SYNTHETIC_SCENARIO, default_root

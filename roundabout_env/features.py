@@ -31,12 +31,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import TYPE_CHECKING, Callable, Iterable, Mapping, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 import torch
 
-from roundabout_env.kinematics import DT, savgol_operators
+from roundabout_env.kinematics import DT, along_across, savgol_operators
 
 if TYPE_CHECKING:
     from irl.data.demonstrations import Demonstration
@@ -157,8 +157,7 @@ def batch_kinematics(xy: np.ndarray | torch.Tensor, config: FeatureConfig = Feat
     sq = (vel * vel).sum(-1)
     root = torch.sqrt(sq + config.speed_eps ** 2)  # the guarded |v| that a_lon and a_lat divide by
     speed = sq / root
-    a_lon = (vel * acc).sum(-1) / root
-    a_lat = (vel[..., 0] * acc[..., 1] - vel[..., 1] * acc[..., 0]) / root
+    a_lon, a_lat = along_across(vel, acc, root)
     j_lon = torch.diff(a_lon, dim=-1) / DT
     return BatchKinematics(xy, vel, acc, speed, a_lon, a_lat, j_lon)
 
@@ -285,63 +284,19 @@ def feature_array(xy: np.ndarray | torch.Tensor, context: FeatureContext, names:
 
 # --- normalisation -------------------------------------------------------------------------------
 
-@dataclass(frozen=True)
-class Normalizer:
-    """Feature names and the scales they are divided by: the maximum on the training set (paper)."""
+def fit_scales(f_demo: np.ndarray | torch.Tensor, min_scale: float = 1e-12) -> np.ndarray:
+    """The normalizers every method divides its features by: each feature's maximum |f| over the training
+    demonstrations (paper, III-B), ``f_demo`` of shape (..., F).
 
-    names: tuple[str, ...]
-    scales: tuple[float, ...]
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "names", tuple(str(n) for n in self.names))
-        object.__setattr__(self, "scales", tuple(float(s) for s in self.scales))
-        if len(self.names) != len(self.scales):
-            raise ValueError(f"Normalizer has {len(self.names)} names but {len(self.scales)} scales")
-        if len(set(self.names)) != len(self.names):
-            raise ValueError(f"Normalizer has repeated feature names: {self.names}")
-        bad = [n for n, s in zip(self.names, self.scales) if not (np.isfinite(s) and s > 0)]
-        if bad:
-            raise ValueError(f"Normalizer scales must be positive and finite; bad for {bad}")
-
-    @classmethod
-    def fit(cls, names: Sequence[str], features: np.ndarray | torch.Tensor | Iterable[np.ndarray],
-            min_scale: float = 1e-12) -> "Normalizer":
-        """Scales = max over all trajectories of ``features`` ((M, F), (M, K, F), or a list of (K_i, F)).
-
-        A feature whose maximum is below ``min_scale`` (never active on the training set, e.g. an
-        interaction term that is always ~0) keeps scale 1 rather than dividing by ~0.
-        """
-        names = tuple(names)
-        parts = [features] if isinstance(features, (np.ndarray, torch.Tensor)) else list(features)
-        parts = [np.asarray(p.detach().numpy() if isinstance(p, torch.Tensor) else p, dtype=float) for p in parts]
-        for p in parts:
-            if p.ndim < 1 or p.shape[-1] != len(names):
-                raise ValueError(f"features of shape {p.shape} do not have {len(names)} columns, one per name")
-        rows = np.concatenate([p.reshape(-1, len(names)) for p in parts]) if parts else np.zeros((0, len(names)))
-        if len(rows) == 0:
-            raise ValueError("cannot fit a Normalizer on an empty feature set")
-        if not np.isfinite(rows).all():
-            raise ValueError("cannot fit a Normalizer on non-finite features")
-        top = np.abs(rows).max(axis=0)
-        return cls(names, tuple(np.where(top > min_scale, top, 1.0)))
-
-    def apply(self, features: np.ndarray | torch.Tensor) -> np.ndarray | torch.Tensor:
-        """Divide the last axis (F = len(names)) by the scales; torch in, torch out (graph kept)."""
-        if features.shape[-1] != len(self.names):
-            raise ValueError(f"features have {features.shape[-1]} columns, the Normalizer has {len(self.names)}")
-        if isinstance(features, torch.Tensor):
-            return features / torch.as_tensor(self.scales, dtype=features.dtype)
-        return np.asarray(features, dtype=float) / np.asarray(self.scales)
-
-    def to_dict(self) -> dict:
-        return {"names": list(self.names), "scales": list(self.scales)}
-
-    @classmethod
-    def from_dict(cls, data: Mapping) -> "Normalizer":
-        missing = [k for k in ("names", "scales") if k not in data]
-        if missing:
-            raise ValueError(f"normalizer entry lacks {missing}; got keys {sorted(data)}")
-        return cls(tuple(data["names"]), tuple(data["scales"]))
-
-
-FeatureSpec = Normalizer  # the name DESIGN.md uses for "feature names + normalizers"
+    A feature whose maximum is below ``min_scale`` (never active on the training set, e.g. an interaction
+    term that is always ~0) keeps scale 1 rather than dividing by ~0.
+    """
+    f = np.asarray(f_demo.detach().numpy() if isinstance(f_demo, torch.Tensor) else f_demo, dtype=np.float64)
+    if f.ndim < 1 or f.size == 0:
+        raise ValueError(f"cannot fit scales on an empty feature set (shape {f.shape})")
+    f = f.reshape(-1, f.shape[-1])
+    if not np.isfinite(f).all():
+        bad = np.flatnonzero(~np.isfinite(f).all(axis=1))
+        raise ValueError(f"cannot fit scales on non-finite features (rows {bad[:10].tolist()})")
+    top = np.abs(f).max(axis=0)
+    return np.where(top > min_scale, top, 1.0)

@@ -21,7 +21,14 @@ from scipy.signal import savgol_filter
 DT = 0.1  # s, the INTERACTION recording rate
 SG_WINDOW = 11
 SG_ORDER = 3
-_EPS_SPEED = 1e-3  # m/s, below which heading and a_lon/a_lat directions are undefined
+SPEED_FLOOR = 1e-3  # m/s, below which heading and a_lon/a_lat directions are undefined
+
+
+def along_across(vel, acc, norm):
+    """(a_lon, a_lat) = ((v . a) / norm, (v x a) / norm): the acceleration along and across the velocity,
+    with ``norm`` the caller's |v| guarded at standstill (numpy arrays or torch tensors, (..., 2) -> (...)).
+    The one formula of the project: kinematics, the features and the feasibility check use it."""
+    return (vel * acc).sum(-1) / norm, (vel[..., 0] * acc[..., 1] - vel[..., 1] * acc[..., 0]) / norm
 
 
 @lru_cache(maxsize=512)
@@ -99,9 +106,7 @@ def kinematics(xy: np.ndarray, dt: float = DT) -> Kinematics:
     xy = np.asarray(xy, dtype=float)
     pos, vel, acc = smooth(xy, dt)
     speed = np.hypot(vel[:, 0], vel[:, 1])
-    safe = np.maximum(speed, _EPS_SPEED)
-    a_lon = (vel * acc).sum(1) / safe
-    a_lat = (vel[:, 0] * acc[:, 1] - vel[:, 1] * acc[:, 0]) / safe
+    a_lon, a_lat = along_across(vel, acc, np.maximum(speed, SPEED_FLOOR))
     heading = _held_heading(vel, speed)
     return Kinematics(pos, vel, acc, speed, heading, a_lon, a_lat, np.diff(a_lon) / dt)
 

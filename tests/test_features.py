@@ -1,14 +1,13 @@
 """Tests of roundabout_env.features against hand-computed values, brute force, finite differences and the numpy kinematics."""
 from __future__ import annotations
 
-import json
 
 import numpy as np
 import pytest
 import torch
 
 from irl.data.demonstrations import Agents, Demonstration, Interaction
-from roundabout_env.features import (ID_FEATURES, NID_FEATURES, FeatureConfig, FeatureContext, FeatureSpec, Normalizer,
+from roundabout_env.features import (ID_FEATURES, NID_FEATURES, FeatureConfig, FeatureContext, fit_scales,
                           batch_kinematics, compute_features, feature_array, per_step_terms)
 from roundabout_env.kinematics import DT, kinematics
 from roundabout_env.reference import ReferencePath
@@ -333,28 +332,12 @@ def test_context_of_demonstration():
 
 # --- normalisation --------------------------------------------------------------------------------
 
-def test_normalizer_fit_apply_roundtrip():
-    names = ("a", "b", "c")
-    m = np.array([[1.0, 0.0, 2.0], [3.0, 0.0, 0.5]])
-    norm = Normalizer.fit(names, m)
-    assert norm.scales == (3.0, 1.0, 2.0)  # an all-zero column keeps scale 1
-    np.testing.assert_allclose(norm.apply(m), [[1 / 3, 0.0, 1.0], [1.0, 0.0, 0.25]])
-    # (M, K, F) and ragged lists of per-demonstration sample sets reduce the same way
-    mk = np.stack([m, m / 2])
-    assert Normalizer.fit(names, mk).scales == (3.0, 1.0, 2.0)
-    assert Normalizer.fit(names, [m[:1], m[1:], np.array([[0.1, 0.2, 4.0]])]).scales == (3.0, 0.2, 4.0)
-    t = torch.tensor(m, requires_grad=True)
-    out = norm.apply(t)
-    assert isinstance(out, torch.Tensor) and out.requires_grad
-    back = Normalizer.from_dict(json.loads(json.dumps(norm.to_dict())))
-    assert back == norm and FeatureSpec is Normalizer
-    with pytest.raises(ValueError, match="do not have 2 columns"):
-        Normalizer.fit(("a", "b"), m)
+def test_fit_scales_is_the_maximum_magnitude_over_demonstrations():
+    m = np.array([[1.0, 0.0, -2.0], [3.0, 0.0, 0.5]])
+    np.testing.assert_array_equal(fit_scales(m), [3.0, 1.0, 2.0])  # an all-zero column keeps scale 1
+    np.testing.assert_array_equal(fit_scales(np.stack([m, m / 2])), [3.0, 1.0, 2.0])   # (..., F) reduce alike
+    np.testing.assert_array_equal(fit_scales(torch.tensor(m)), [3.0, 1.0, 2.0])
     with pytest.raises(ValueError, match="empty"):
-        Normalizer.fit(names, np.zeros((0, 3)))
-    with pytest.raises(ValueError, match="columns"):
-        norm.apply(np.zeros((2, 4)))
-    with pytest.raises(ValueError, match="scales"):
-        Normalizer.from_dict({"names": ["a"]})
+        fit_scales(np.zeros((0, 3)))
     with pytest.raises(ValueError, match="non-finite"):
-        Normalizer.fit(names, np.full((2, 3), np.nan))
+        fit_scales(np.full((2, 3), np.nan))

@@ -44,7 +44,7 @@ def test_feasibility_check_catches_collisions_and_limits():
     sys.path.insert(0, str(Path(__file__).parent))
     from test_sampler import make_agents, make_demo
 
-    from irl.commands.sample import check_feasibility
+    from irl.sampler.feasibility import check_feasibility
     from irl.sampler import SamplerConfig, sample
     n = 80
     parked = np.tile([40.0, 0.0], (1, n, 1))

@@ -59,9 +59,9 @@ def test_recovery_with_gradient_optimizer_matches_lbfgs():
     lb, hl = SMIRL(SMIRLConfig(l1=1e-3)).fit_arrays(demo, samples, None, NAMES6[:4], scales)
     gd, hg = SMIRL(SMIRLConfig(l1=1e-3, optimizer="gradient", learning_rate=50.0, max_iter=20000,
                                tol=1e-7)).fit_arrays(demo, samples, None, NAMES6[:4], scales)
-    assert hg.optimizer == "gradient" and hg.converged
+    assert hg.info["optimizer"] == "gradient" and hg.converged
     np.testing.assert_allclose(gd.theta_array, lb.theta_array, rtol=1e-3, atol=1e-3)
-    assert hg.objective[-1] == pytest.approx(hl.objective[-1], abs=1e-7)
+    assert hg.curves["objective"][-1] == pytest.approx(hl.curves["objective"][-1], abs=1e-7)
     assert hg.iterations > hl.iterations  # the point of using a quasi-Newton method
 
 
@@ -71,7 +71,7 @@ def test_gradient_optimizer_stops_on_feature_gap():
     _, h = SMIRL(SMIRLConfig(l1=0.0, optimizer="gradient", epsilon=1e-3, learning_rate=50.0,
                              max_iter=5000)).fit_arrays(demo, samples, None, NAMES6[:4], scales)
     assert h.converged and "feature gap" in h.message
-    assert h.gap[-1] < 1e-3 <= h.gap[-2]
+    assert h.curves["gap"][-1] < 1e-3 <= h.curves["gap"][-2]
 
 
 def test_learning_curve_is_recorded_and_monotone():
@@ -79,14 +79,14 @@ def test_learning_curve_is_recorded_and_monotone():
     demo, samples, scales, _ = _boltzmann_problem(rng, 5, m=50, k=80)
     reward, h = SMIRL().fit_arrays(demo, samples, None, NAMES6[:5], scales)
     n = h.iterations + 1
-    assert h.objective.shape == (n,) and h.gap.shape == (n,) and h.theta.shape == (n, 5)
-    np.testing.assert_array_equal(h.theta[0], np.ones(5))
-    np.testing.assert_array_equal(h.theta[-1], reward.theta_array)
-    assert np.all(np.diff(h.objective) >= -1e-12)  # L-BFGS-B accepts only ascent steps
-    assert h.gap[-1] < 0.1 * h.gap[0]
+    assert h.curves["objective"].shape == (n,) and h.curves["gap"].shape == (n,) and h.curves["theta"].shape == (n, 5)
+    np.testing.assert_array_equal(h.curves["theta"][0], np.ones(5))
+    np.testing.assert_array_equal(h.curves["theta"][-1], reward.theta_array)
+    assert np.all(np.diff(h.curves["objective"]) >= -1e-12)  # L-BFGS-B accepts only ascent steps
+    assert h.curves["gap"][-1] < 0.1 * h.curves["gap"][0]
     assert h.wall_time > 0 and h.n_evaluations >= h.iterations
     d = h.to_dict()
-    assert len(d["objective"]) == n and isinstance(d["theta"][0], list)
+    assert len(d["curves"]["objective"]) == n and isinstance(d["curves"]["theta"][0], list)
     assert reward.metadata["method"] == "smirl" and reward.metadata["config"]["l1"] == 1e-3
     assert reward.metadata["iterations"] == h.iterations
 
@@ -99,8 +99,8 @@ def test_dominating_demonstrations_objective_bounded_with_demo_in_partition():
     scales = np.full(nf, 2.0)
     cfg = SMIRLConfig(l1=0.0, max_iter=200)
     reward, h = SMIRL(cfg).fit_arrays(demo, samples, None, NAMES6[:nf], scales)
-    assert np.all(np.isfinite(h.objective)) and np.all(h.objective <= 0.0)
-    assert h.objective[-1] > -1e-6                      # likelihood -> 1 from below
+    assert np.all(np.isfinite(h.curves["objective"])) and np.all(h.curves["objective"] <= 0.0)
+    assert h.curves["objective"][-1] > -1e-6                      # likelihood -> 1 from below
     assert reward.theta_array.min() > 10 * cfg.theta0   # pushed up
     # without the demonstration in Z the same data has an unbounded objective (it climbs above 0)
     obj_far, _, _ = objective(np.full(nf, 100.0), demo, samples, None, scales,
@@ -155,8 +155,8 @@ def test_same_input_same_output():
     a, ha = SMIRL().fit_arrays(demo, samples, None, NAMES6[:4], scales)
     b, hb = SMIRL().fit_arrays(demo, samples, None, NAMES6[:4], scales)
     assert a.theta == b.theta
-    np.testing.assert_array_equal(ha.objective, hb.objective)
-    np.testing.assert_array_equal(ha.theta, hb.theta)
+    np.testing.assert_array_equal(ha.curves["objective"], hb.curves["objective"])
+    np.testing.assert_array_equal(ha.curves["theta"], hb.curves["theta"])
 
 
 def test_fit_80x500x4_well_under_a_second():
@@ -167,14 +167,14 @@ def test_fit_80x500x4_well_under_a_second():
     assert h.wall_time < 0.5, f"fit took {h.wall_time:.3f} s"
 
 
-def test_default_scales_are_training_maxima():
+def test_default_scales_are_the_demonstrations_maxima():
     rng = np.random.default_rng(12)
     demo = rng.uniform(0, 3, size=(10, 4))
     samples = rng.uniform(0, 5, size=(10, 20, 4))
     samples[:, :, 2] = 0.0
     demo[:, 2] = 0.0  # an all-zero feature gets scale 1, not 0
     reward, _ = SMIRL().fit_arrays(demo, samples, None, NAMES6[:4], None)
-    expected = np.maximum(demo.max(0), samples.max((0, 1)))
+    expected = demo.max(0)   # fit_scales: the training demonstrations only, the rule of every method
     expected[2] = 1.0
     np.testing.assert_array_equal(reward.scales_array, expected)
     assert isinstance(reward, LinearReward)

@@ -8,7 +8,7 @@ from pathlib import Path
 from irl.model.reward import json_default
 from roundabout_env.errors import DataError
 
-from irl.commands import add_common, dataset_and_scenarios
+from irl.commands import add_common, add_config_options, config_overrides, dataset_and_scenarios, load_plugins
 
 REAL = {"NID": "DR_USA_Roundabout_SR", "ID": "DR_USA_Roundabout_FT"}
 
@@ -24,12 +24,13 @@ def register(sub) -> None:
     d.add_argument("--out", type=Path, default=Path("results/demo"), help="folder for tables, JSON and figures")
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--methods", default=None, help=argparse_methods_help())
+    add_config_options(d, plugins=True)
     d.set_defaults(func=demo, data_root=None, kinds="NID,ID", seen_nid=None, seen_id=None, unseen=None)
 
 
 def argparse_methods_help() -> str:
-    from irl.evaluation.experiments import METHODS
-    return f"comma-separated methods (available: {', '.join(METHODS)}; default: all)"
+    from irl.learning.trainer import available_methods
+    return f"comma-separated methods (available: {', '.join(available_methods())}; default: all)"
 
 
 def _options(p) -> None:
@@ -41,11 +42,13 @@ def _options(p) -> None:
     p.add_argument("--methods", default=None, help=argparse_methods_help())
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=Path("results/compare"), help="folder for tables, JSON and figures")
+    add_config_options(p, plugins=True)
 
 
 def compare(args) -> dict:
     from irl.data.demonstrations import load_demonstrations
-    from irl.evaluation.experiments import METHODS, ExperimentConfig, run_study
+    from irl.evaluation.experiments import ExperimentConfig, run_study
+    from irl.learning.trainer import available_methods
     from irl.evaluation import figures, tables
     from roundabout_env.scenario import load_scenario
     from roundabout_env.synthetic import SYNTHETIC_SCENARIO
@@ -56,8 +59,15 @@ def compare(args) -> dict:
     for k in kinds:
         if k not in ("NID", "ID"):
             raise ValueError(f"--kinds: unknown kind {k!r} (expected NID and/or ID)")
-    methods = tuple(m.strip() for m in args.methods.split(",")) if args.methods else tuple(METHODS)
-    cfg = ExperimentConfig(methods=methods, seed=args.seed)
+    load_plugins(args)
+    methods = (tuple(m.strip() for m in args.methods.split(",") if m.strip()) if args.methods
+               else available_methods())
+    unknown = [m for m in methods if m not in available_methods()]
+    if unknown:
+        raise ValueError(f"--methods: unknown {', '.join(unknown)}; available: {', '.join(available_methods())}")
+    over = config_overrides(args, methods)
+    cfg = ExperimentConfig(methods=methods, sampler=over["sampler"], method_configs=over["methods"],
+                           redistribution=over["redistribution"], seed=args.seed)
     synthetic = SYNTHETIC_SCENARIO in scenarios
 
     def seen_for(kind):
@@ -92,11 +102,15 @@ def compare(args) -> dict:
                 unseen[u] = demos
             else:
                 skipped[f"{kind}:{u}"] = f"no {kind} demonstrations under the Foundation rules"
+        maps = {name: scenario(name).map for name in (seen, *unseen)}
         res = run_study(kind, seen, dset.split("train"), dset.split("test"), unseen, cfg, progress=not args.quiet,
-                        log=(lambda s: None) if args.quiet else print)
+                        log=(lambda s: None) if args.quiet else print, road_maps=maps)
         studies.append(res)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    for s in studies:   # every reward saves itself (JSON; a network also its torch state beside it)
+        for m, r in s.rewards.items():
+            s.reward_files[m] = str(r.save(out / f"reward_{s.kind}_{m}.json"))
     md = tables.all_tables(studies)
     if skipped:
         md += "\n\nNot evaluated: " + "; ".join(f"{k} ({v})" for k, v in skipped.items())
@@ -105,11 +119,9 @@ def compare(args) -> dict:
             figures.med_per_demo(studies, out / "med_per_demo.png")]
     for s in studies:
         figs.append(figures.predictions_on_map(s, loaded[s.scenario].map, out / f"predictions_{s.kind}.png"))
-    for s in studies:
-        for m, r in s.rewards.items():
-            if hasattr(r, "save"):
-                r.save(out / f"reward_{s.kind}_{m}.json")
-    result = {"data_root": str(ds.root), "config": {"methods": list(methods), "seed": args.seed},
+    result = {"data_root": str(ds.root),
+              "config": {"methods": list(methods), "seed": args.seed, "set": list(args.set),
+                         "method_configs": over["methods"]},
               "studies": [s.to_dict() for s in studies], "skipped": skipped,
               "figures": [str(f) for f in figs], "seconds": time.perf_counter() - t_start}
     (out / "results.json").write_text(json.dumps(result, indent=2, default=json_default))

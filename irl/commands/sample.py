@@ -18,9 +18,9 @@ import numpy as np
 
 from roundabout_env.errors import DataError
 
-from irl.commands import add_common, one_scenario
+from irl.commands import add_common, add_config_options, config_overrides, one_scenario
+from irl.sampler.feasibility import feasibility_figures
 
-TOL_SPEED, TOL_ACC = 0.1, 0.3   # m/s, m/s^2: the smoothing filter's error on exact profiles is below these
 
 
 def register(sub) -> None:
@@ -36,6 +36,7 @@ def register(sub) -> None:
     p.add_argument("--workers", type=int, default=None, help="processes (default: the CPU count)")
     p.add_argument("--cache", action="store_true", help="read/write the sample cache (throughput is then not measured)")
     p.add_argument("--plot", type=Path, default=None, metavar="FILE.png", help="figures for one demonstration")
+    add_config_options(p)
     p.set_defaults(func=run)
 
 
@@ -43,7 +44,7 @@ def run(args) -> dict:
     from irl.data.demonstrations import load_demonstrations
     from irl.learning.redistribution import DEFAULT_BINS, redistribute_sets
     from irl.learning.sample_features import set_features
-    from irl.sampler import SamplerConfig, sample_split
+    from irl.sampler import sample_split
     from roundabout_env.scenario import load_scenario
 
     if args.samples < 1:
@@ -67,7 +68,7 @@ def run(args) -> dict:
     if not demos:
         raise DataError(ds.root, f"no {kind} demonstrations in split {args.split!r} of {name}")
 
-    cfg = SamplerConfig()
+    cfg = config_overrides(args)["sampler"]
     t0 = time.perf_counter()
     sets = sample_split(demos, cfg, seed=args.seed, workers=args.workers, cache=args.cache, progress=not args.quiet)
     wall = time.perf_counter() - t0
@@ -119,84 +120,6 @@ def coverage_figures(demos, sets) -> dict:
     worst = np.argsort(-med)[:3]
     return {"med": _dist(med), "ade_m": _dist(ade),
             "worst": [{"demo": demos[i].key, "med": float(med[i]), "ade_m": float(ade[i])} for i in worst]}
-
-
-def _rectangles(xy, heading, length, width):
-    import shapely
-    c, s = np.cos(heading)[..., None], np.sin(heading)[..., None]
-    corners = np.array([[1, 1], [1, -1], [-1, -1], [-1, 1]]) * [length / 2, width / 2]
-    pts = xy[..., None, :] + np.stack([corners[:, 0] * c - corners[:, 1] * s, corners[:, 0] * s + corners[:, 1] * c], -1)
-    return shapely.polygons(pts.reshape(-1, 4, 2))
-
-
-def check_feasibility(demo, ss, config) -> dict:
-    """Per-sample checks that do not use the sampler's code: (K,) bool arrays.
-
-    start: the sample starts at the demonstration's smoothed initial position. limits: the
-    Savitzky-Golay kinematics of the positions keep speed >= 0 and <= the hard limit, and the
-    longitudinal and lateral accelerations within theirs (limits widened to the initial state, as
-    the sampler does, plus the filter's tolerance). collision_free: shapely rectangles (from the
-    positions' heading) never intersect a recorded agent's rectangle, nor the ID's other vehicle.
-    """
-    import shapely
-    from roundabout_env.kinematics import smooth
-    K, N = ss.xy.shape[:2]
-    sc = config.speed
-    init = demo.initial_state
-    start = np.hypot(*(ss.xy[:, 0] - init["xy"]).T) < 1e-6
-    _, vel, acc = smooth(ss.xy.transpose(1, 0, 2).reshape(N, 2 * K))  # the project's filter, batched as (N, 2K)
-    vel, acc = (x.reshape(N, K, 2).transpose(1, 0, 2) for x in (vel, acc))
-    speed = np.hypot(vel[..., 0], vel[..., 1])
-    safe = np.maximum(speed, 1e-3)
-    a_lon = (vel * acc).sum(-1) / safe
-    a_lat = (vel[..., 0] * acc[..., 1] - vel[..., 1] * acc[..., 0]) / safe
-    v_max = max(sc.speed_limit_factor * demo.v_des, init["speed"] + sc.initial_speed_margin)
-    a_hi = max(sc.a_acc_max, init["a_lon"]) + TOL_ACC
-    a_lo = -max(sc.a_dec_max, -init["a_lon"]) - TOL_ACC
-    lat = max(sc.a_lat_max, abs(float(demo.kin.a_lat[0]))) + TOL_ACC
-    limits = ((speed <= v_max + TOL_SPEED).all(1) & (a_lon <= a_hi).all(1) & (a_lon >= a_lo).all(1)
-              & (np.abs(a_lat) <= lat).all(1))
-    heading = np.arctan2(vel[..., 1], vel[..., 0])
-    heading = np.where(speed > 0.2, heading, ss.heading)             # standing still: no direction in the positions
-    # agents: recorded ones and the ID's other vehicle (it may not be among them)
-    ag = demo.agents
-    a_xy, a_h, a_ok = [ag.xy.reshape(-1, N, 2)], [ag.heading.reshape(-1, N)], [ag.valid.reshape(-1, N)]
-    a_len, a_wid = list(ag.length), list(ag.width)
-    if demo.interaction is not None and demo.interaction.other_id not in set(np.asarray(ag.ids).tolist()):
-        it = demo.interaction
-        a_xy.append(it.other_xy[None])
-        a_h.append(it.other_kin.heading[None])
-        a_ok.append(np.isfinite(it.other_xy).all(-1)[None])
-        a_len.append(it.other_length)
-        a_wid.append(it.other_width)
-    a_xy, a_h, a_ok = np.concatenate(a_xy), np.concatenate(a_h), np.concatenate(a_ok)
-    a_ok = a_ok & np.isfinite(a_xy).all(-1) & np.isfinite(a_h)
-    # the sampler ignores agents the recorded ego already overlaps at frame 0 (recording noise): so does this
-    ego0 = _rectangles(np.asarray(init["xy"])[None], np.array([init["heading"]]), demo.length, demo.width)[0]
-    for a in range(len(a_xy)):
-        if a_ok[a, 0] and shapely.intersects(ego0, _rectangles(a_xy[a, :1], a_h[a, :1], a_len[a], a_wid[a])[0]):
-            a_ok[a] = False
-    hit = np.zeros(K, bool)
-    reach = np.hypot(demo.length, demo.width) / 2 + np.hypot(np.asarray(a_len), np.asarray(a_wid)) / 2   # (A,)
-    for a, t in zip(*np.nonzero(a_ok)):
-        near = np.nonzero(np.hypot(*(ss.xy[:, t] - a_xy[a, t]).T) < reach[a])[0]
-        if len(near):
-            ego = _rectangles(ss.xy[near, t], heading[near, t], demo.length, demo.width)
-            other = _rectangles(a_xy[a, t][None], a_h[a, t][None], a_len[a], a_wid[a])[0]
-            hit[near[shapely.intersects(ego, other)]] = True
-    return {"start": start, "limits": limits, "collision_free": ~hit}
-
-
-def feasibility_figures(demos, sets, config) -> dict:
-    n = {"start": 0, "limits": 0, "collision_free": 0, "all": 0}
-    total = 0
-    for d in demos:
-        c = check_feasibility(d, sets[d.key], config)
-        for k, v in c.items():
-            n[k] += int(v.sum())
-        n["all"] += int((c["start"] & c["limits"] & c["collision_free"]).sum())
-        total += len(sets[d.key])
-    return {"samples": total, **{f"share_{k}": n[k] / total for k in n}}
 
 
 def diversity_figures(demos, feats) -> dict:

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from irl.commands import add_common, one_scenario
+from irl.commands import add_common, add_config_options, config_overrides, one_scenario
 
 
 def register(sub) -> None:
@@ -13,12 +13,15 @@ def register(sub) -> None:
     p.add_argument("--split", default="train", help="train (default), test, reserve or all")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("-o", "--output", type=Path, default=Path("reward.json"))
+    add_config_options(p)
     p.set_defaults(func=train)
 
 
 def train(args) -> dict:
     from irl.data.demonstrations import load_demonstrations
-    from irl.learning.smirl import learn_reward
+    from irl.learning.pipeline import learn_reward
+    from irl.learning.smirl import SMIRLConfig
+    from roundabout_env.configs import merge_config
 
     ds, name = one_scenario(args)
     names = [name]
@@ -26,7 +29,10 @@ def train(args) -> dict:
     demos = dset.split(args.split)
     if not demos:
         raise ValueError(f"no {args.kind} demonstrations in split {args.split!r} of {names[0]}")
-    reward, history = learn_reward(demos, seed=args.seed, progress=not args.quiet,
+    over = config_overrides(args, ("SMIRL",))
+    smirl = merge_config(SMIRLConfig(), over["methods"].get("SMIRL"), "SMIRL")
+    reward, history = learn_reward(demos, sampler=over["sampler"], smirl=smirl, redistribution=over["redistribution"],
+                                   seed=args.seed, progress=not args.quiet, road_maps={name: ds.load_map(name)},
                                    metadata={"data_root": str(ds.root), "scenario": names[0], "kind": args.kind,
                                              "split": args.split})
     reward.save(args.output)

@@ -1,46 +1,54 @@
 """The paper's experiments: train every method on the seen scenario's training split, score it on the
-test split and on unseen roundabouts with the same samples, with and without re-distribution, timed.
+test split and on unseen roundabouts with the same samples, timed; SMIRL also without re-distribution.
 
-Methods are registered by name; a method is a factory ``(ExperimentConfig) -> trainer`` whose
-``fit(demos, sample_sets, names, redistribution)`` returns ``(reward, history)``. A reward is a
-:class:`~irl.model.reward.LinearReward`, or any object with ``rewards(SampleFeatures) -> (r_demo (M,), r_samples (M, K))``
-(for reward networks on trajectories).
+A method is anything registered with :func:`irl.learning.trainer.register_method` (or the ``smirl.methods``
+entry-point group): the runner builds one :class:`~irl.learning.trainer.TrainingData`, asks each trainer
+``fit(data) -> (reward, history)`` and scores every reward through the
+:class:`~irl.learning.trainer.Reward` protocol on the same test samples. The one special case is the
+ablation of Tables VI/VII (SMIRL without re-distribution), run only when SMIRL is among the methods.
 """
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, replace
-from typing import Any, Callable
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
 
 from irl.evaluation.metrics import Evaluation, evaluate, win_counts
-from irl.model.reward import LinearReward
 from irl.learning.sample_features import RedistributionConfig, SampleFeatures, default_names, sample_features, set_features
+from irl.learning.trainer import FitHistory, Reward, TrainingData, available_methods, make_trainer
 from irl.sampler import SamplerConfig, sample_split
-from irl.learning.smirl import SMIRL, FitHistory, SMIRLConfig
+from roundabout_env.features import FeatureContext
 
-METHODS: dict[str, Callable[["ExperimentConfig"], Any]] = {}
-
-
-def register_method(name: str, factory: Callable[["ExperimentConfig"], Any]) -> None:
-    METHODS[name] = factory
-
-
-register_method("SMIRL", lambda cfg: SMIRL(cfg.smirl))
+ABLATION_METHOD = "SMIRL"   # the method whose re-distribution ablation the paper reports
 
 
 @dataclass(frozen=True)
 class ExperimentConfig:
+    """What a study runs: the methods (registered names), each method's config overrides
+    (``{"SMIRL": {"l1": 0.01}}``), the sampler, the re-distribution, the seed and the worker count."""
+
     methods: tuple[str, ...] = ("SMIRL",)
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
-    smirl: SMIRLConfig = field(default_factory=SMIRLConfig)
+    method_configs: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     redistribution: RedistributionConfig = RedistributionConfig()
     seed: int = 0
     workers: int | None = None
 
     def __post_init__(self):
-        unknown = [m for m in self.methods if m not in METHODS]
+        object.__setattr__(self, "methods", tuple(self.methods))
+        known = available_methods()
+        unknown = [m for m in self.methods if m not in known]
         if unknown:
-            raise ValueError(f"unknown method(s) {', '.join(unknown)}; available: {', '.join(METHODS)}")
+            raise ValueError(f"unknown method(s) {', '.join(unknown)}; available: {', '.join(known)}")
+        stray = [m for m in self.method_configs if m not in self.methods]
+        if stray:
+            raise ValueError(f"method_configs for {', '.join(stray)}, which are not among the methods "
+                             f"{', '.join(self.methods)}")
+
+    def trainer(self, method: str):
+        return make_trainer(method, self.method_configs.get(method))
 
 
 @dataclass(eq=False)
@@ -51,54 +59,72 @@ class StudyResult:
     scenario: str
     names: tuple[str, ...]
     counts: dict[str, int]
-    rewards: dict[str, Any] = field(default_factory=dict)
+    rewards: dict[str, Reward] = field(default_factory=dict)
     histories: dict[str, FitHistory] = field(default_factory=dict)
     seen: dict[str, Evaluation] = field(default_factory=dict)
     unseen: dict[str, dict[str, Evaluation]] = field(default_factory=dict)
     redistribution: dict[str, Evaluation] = field(default_factory=dict)
-    reward_without: Any = None
+    reward_without: Reward | None = None
     times: dict[str, float] = field(default_factory=dict)
     test: SampleFeatures | None = None
     test_demos: list = field(default_factory=list)
+    reward_files: dict[str, str] = field(default_factory=dict)   # method -> saved file (by the command)
 
     def wins(self, evals: dict[str, Evaluation]) -> dict:
         return win_counts(evals) if len(evals) > 1 else {"wins": {k: None for k in evals}, "ties": 0,
                                                          "n_demonstrations": next(iter(evals.values())).n_demonstrations}
 
     def to_dict(self) -> dict:
-        def ev(e: Evaluation) -> dict:
-            return e.to_dict()
         out = {
             "kind": self.kind, "scenario": self.scenario, "features": list(self.names), "counts": self.counts,
-            "rewards": {m: (r.to_dict() if isinstance(r, LinearReward) else repr(r)) for m, r in self.rewards.items()},
-            "normalized_weights": {m: r.normalized_weights() for m, r in self.rewards.items() if isinstance(r, LinearReward)},
+            "rewards": {m: reward_summary(r) for m, r in self.rewards.items()},
+            "reward_files": dict(self.reward_files),
+            "normalized_weights": {m: r.normalized_weights() for m, r in self.rewards.items()
+                                   if hasattr(r, "normalized_weights")},
             "fits": {m: h.to_dict() for m, h in self.histories.items()},
-            "seen": {m: ev(e) for m, e in self.seen.items()},
+            "seen": {m: e.to_dict() for m, e in self.seen.items()},
             "seen_wins": self.wins(self.seen),
-            "unseen": {s: {m: ev(e) for m, e in d.items()} for s, d in self.unseen.items()},
+            "unseen": {s: {m: e.to_dict() for m, e in d.items()} for s, d in self.unseen.items()},
             "unseen_wins": {s: self.wins(d) for s, d in self.unseen.items() if d},
-            "redistribution": {k: ev(e) for k, e in self.redistribution.items()},
+            "redistribution": {k: e.to_dict() for k, e in self.redistribution.items()},
             "redistribution_wins": self.wins(self.redistribution) if self.redistribution else None,
             "times_seconds": self.times,
         }
-        if isinstance(self.reward_without, LinearReward):
-            out["reward_without_redistribution"] = self.reward_without.to_dict()
+        if self.reward_without is not None:
+            out["reward_without_redistribution"] = reward_summary(self.reward_without)
         return out
 
 
-def score(reward, sf: SampleFeatures, method: str) -> Evaluation:
-    """Evaluate a reward on a test set's samples (the same for every method)."""
-    if isinstance(reward, LinearReward):
-        return evaluate(reward, sf.f_demo, sf.f_samples, sf.mask, sf.xy_demo, sf.xy_samples, method=method)
-    r_demo, r_samples = reward.rewards(sf)
+def reward_summary(reward: Reward) -> dict:
+    """JSON-ready description of a reward: its own ``to_dict`` if it has one, else names and metadata
+    (a network's weights are in the file its ``save`` writes, not in results.json)."""
+    if hasattr(reward, "to_dict"):
+        return reward.to_dict()
+    return {"type": type(reward).__name__, "features": list(reward.names), "metadata": dict(reward.metadata)}
+
+
+def score(reward: Reward, sf: SampleFeatures, demos: Sequence, method: str) -> Evaluation:
+    """Evaluate a reward on a test set's samples (the same for every method), through ``reward.score``
+    with the precomputed features (a linear reward uses them, a network scores the positions)."""
+    if [d.key for d in demos] != list(sf.keys):
+        raise ValueError("the demonstrations do not match the sample features' keys")
+    r_demo = np.empty(len(sf))
+    r_samples = np.zeros(sf.mask.shape)
+    for i, d in enumerate(demos):
+        ctx = FeatureContext.of(d)
+        k = int(sf.mask[i].sum())
+        r_demo[i] = reward.score(sf.xy_demo[i][None], ctx, sf.f_demo[i][None])[0]
+        if k:
+            r_samples[i, :k] = reward.score(sf.xy_samples[i], ctx, sf.f_samples[i, :k])
     return evaluate(None, sf.f_demo, sf.f_samples, sf.mask, sf.xy_demo, sf.xy_samples, names=sf.names,
                     rewards_demo=r_demo, rewards_samples=r_samples, method=method)
 
 
 def run_study(kind: str, scenario: str, train: list, test: list, unseen: dict[str, list],
               config: ExperimentConfig = ExperimentConfig(), progress: bool = True,
-              log: Callable[[str], None] = print) -> StudyResult:
-    """Train on ``train``, score on ``test`` and on each unseen set; also SMIRL without re-distribution."""
+              log: Callable[[str], None] = print, road_maps: Mapping | None = None) -> StudyResult:
+    """Train every method on ``train``, score on ``test`` and on each unseen set (``road_maps``: the maps by
+    scenario name, handed to the methods in TrainingData)."""
     if not train or not test:
         raise ValueError(f"{kind} on {scenario}: need training and test demonstrations, got {len(train)} and {len(test)}")
     names = default_names(train)
@@ -117,22 +143,24 @@ def run_study(kind: str, scenario: str, train: list, test: list, unseen: dict[st
     res.test_demos = test
     unseen_sf = {k: sample_features(v, sets[f"unseen:{k}"], names, cfg.redistribution)
                  for k, v in unseen.items() if v}
+    data = TrainingData.of(train, sets["train"], names, cfg.redistribution, road_maps, seed=cfg.seed)
     res.times["features_and_redistribution"] = time.perf_counter() - t0
     for method in cfg.methods:
         log(f"[{kind}] training {method}")
         t0 = time.perf_counter()
-        reward, history = METHODS[method](cfg).fit(train, sets["train"], names, cfg.redistribution)
+        reward, history = cfg.trainer(method).fit(data)
         res.times[f"training_{method}"] = time.perf_counter() - t0
         res.rewards[method], res.histories[method] = reward, history
-        res.seen[method] = score(reward, res.test, method)
+        res.seen[method] = score(reward, res.test, test, method)
         for k, sf in unseen_sf.items():
-            res.unseen.setdefault(k, {})[method] = score(reward, sf, method)
-    if "SMIRL" in cfg.methods:
-        log(f"[{kind}] training SMIRL without re-distribution")
-        without = replace(cfg.redistribution, mode="random")
+            res.unseen.setdefault(k, {})[method] = score(reward, sf, unseen[k], method)
+    if ABLATION_METHOD in cfg.methods:
+        log(f"[{kind}] training {ABLATION_METHOD} without re-distribution")
+        without = replace(data, redistribution=replace(cfg.redistribution, mode="random"))
         t0 = time.perf_counter()
-        res.reward_without, _ = SMIRL(cfg.smirl).fit(train, sets["train"], names, without)
-        res.times["training_SMIRL_without_redistribution"] = time.perf_counter() - t0
-        res.redistribution = {"with": res.seen["SMIRL"],
-                              "without": score(res.reward_without, res.test, "SMIRL w/o re-distribution")}
+        res.reward_without, _ = cfg.trainer(ABLATION_METHOD).fit(without)
+        res.times[f"training_{ABLATION_METHOD}_without_redistribution"] = time.perf_counter() - t0
+        res.redistribution = {"with": res.seen[ABLATION_METHOD],
+                              "without": score(res.reward_without, res.test, test,
+                                               f"{ABLATION_METHOD} w/o re-distribution")}
     return res

@@ -1,4 +1,6 @@
-"""Pictures of a study: learning curves, per-demonstration MED, ground truth against prediction on the map."""
+"""Pictures of a study: every method's learning curves, per-demonstration MED, ground truth against every
+method's prediction on the map. Each PNG records its legend entries in its ``Legend`` metadata text, so a
+reader (or a test) can tell which methods a figure shows without looking."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -8,21 +10,50 @@ import numpy as np
 from roundabout_env.plotting import draw_map, figure, zoom_to
 
 
-def learning_curves(studies, path: Path) -> Path:
-    fig, axes = figure(1, 2, figsize=(11, 4))
-    for s in studies:
-        for m, h in s.histories.items():
-            it = np.arange(len(h.objective))
-            axes[0].plot(it, h.objective, marker=".", label=f"{s.kind} {m}")
-            axes[1].semilogy(it, np.maximum(h.gap, 1e-12), marker=".", label=f"{s.kind} {m}")
-    axes[0].set(xlabel="iteration", ylabel="objective (mean log-likelihood - l1)", title="SMIRL learning curve")
-    axes[1].set(xlabel="iteration", ylabel="||f_demo - E[f]||_2 (normalised)", title="feature-matching gap")
-    for a in axes:
-        a.legend(fontsize=8)
-        a.grid(alpha=0.3)
+def _save(fig, axes, path: Path, dpi: int) -> Path:
+    labels = []
+    for ax in np.ravel(axes):
+        for label in ax.get_legend_handles_labels()[1]:
+            if label not in labels:
+                labels.append(label)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=dpi, metadata={"Legend": "\n".join(labels)})
+    import matplotlib.pyplot as plt
+    plt.close(fig)
     return path
+
+
+def _curve_names(studies) -> list[str]:
+    names: list[str] = []
+    for s in studies:
+        for h in s.histories.values():
+            names += [c for c in h.curves if c not in names]
+    return names
+
+
+def learning_curves(studies, path: Path) -> Path:
+    """One panel per curve name over all methods' histories (SMIRL: objective, gap, theta; a baseline its
+    own); a 2-D curve (one column per feature, e.g. theta) draws every column."""
+    names = _curve_names(studies) or ["(no curves)"]
+    fig, axes = figure(1, len(names), figsize=(5.5 * len(names), 4), squeeze=False)
+    for ax, name in zip(axes[0], names):
+        for s in studies:
+            for m, h in s.histories.items():
+                c = h.curve(name)
+                if c is None or len(c) == 0:
+                    continue
+                c = np.asarray(c, dtype=float).reshape(len(c), -1)
+                cols = s.names if c.shape[1] == len(s.names) and c.shape[1] > 1 else [""] * c.shape[1]
+                for j in range(c.shape[1]):
+                    label = f"{s.kind} {m}" + (f" {cols[j]}" if cols[j] else "")
+                    ax.plot(np.arange(len(c)), c[:, j], marker=".", ms=3, label=label)
+                if (c > 0).all() and c.max() > 100 * c.min():
+                    ax.set_yscale("log")
+        ax.set(xlabel="iteration", ylabel=name, title=name)
+        ax.grid(alpha=0.3)
+        if ax.get_legend_handles_labels()[1]:
+            ax.legend(fontsize=7)
+    return _save(fig, axes, path, 110)
 
 
 def med_per_demo(studies, path: Path) -> Path:
@@ -31,44 +62,50 @@ def med_per_demo(studies, path: Path) -> Path:
         for m, ev in s.seen.items():
             ax.plot(np.sort(ev.med)[::-1], marker=".", lw=1, label=f"{m} (mean {np.mean(ev.med):.3f})")
         if "without" in s.redistribution:
-            ax.plot(np.sort(s.redistribution["without"].med)[::-1], ls="--", lw=1, label="SMIRL w/o re-distribution")
+            ax.plot(np.sort(s.redistribution["without"].med)[::-1], ls="--", lw=1,
+                    label=s.redistribution["without"].method)
         ax.set(title=f"{s.kind} test ({s.scenario})", xlabel="test demonstrations (sorted)", ylabel="MED [m] (paper's)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    return path
+    return _save(fig, axes, path, 110)
 
 
-def predictions_on_map(study, roadmap, path: Path, n: int = 4, method: str = "SMIRL") -> Path:
-    """Best to worst test demonstrations: paths on the map (top) and speed over time (bottom)."""
+def predictions_on_map(study, roadmap, path: Path, n: int = 4) -> Path:
+    """Best to worst test demonstrations (by the first method's MED): paths on the map (top) and speed
+    over time (bottom), the human's and every method's prediction."""
     from roundabout_env.kinematics import DT, kinematics
-    ev, sf = study.seen[method], study.test
-    order = np.argsort(ev.med)
+    methods = list(study.seen)
+    sf = study.test
+    order = np.argsort(study.seen[methods[0]].med)
     picks = order[np.linspace(0, len(order) - 1, min(n, len(order))).astype(int)]
     fig, axes = figure(2, len(picks), figsize=(4.5 * len(picks), 7.5), squeeze=False,
                        gridspec_kw={"height_ratios": [1.4, 1]})
+    colours = ["tab:red", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan"]
     for col, i in enumerate(picks):
         ax, sp = axes[0][col], axes[1][col]
         draw_map(ax, roadmap, labels=False)
-        xy_s, pred = sf.xy_samples[i], ev.pred_index[i]
+        xy_s = sf.xy_samples[i]
         t = np.arange(sf.xy_demo[i].shape[0]) * DT
         for k in range(0, len(xy_s), max(1, len(xy_s) // 60)):
             ax.plot(*xy_s[k].T, color="0.6", lw=0.4, alpha=0.5)
             sp.plot(t, kinematics(xy_s[k]).speed, color="0.7", lw=0.4, alpha=0.5)
         ax.plot(*sf.xy_demo[i].T, color="k", lw=2, label="human (ground truth)")
-        ax.plot(*xy_s[pred].T, color="tab:red", lw=1.5, ls="--", label=f"{method} prediction")
         sp.plot(t, kinematics(sf.xy_demo[i]).speed, color="k", lw=2)
-        sp.plot(t, kinematics(xy_s[pred]).speed, color="tab:red", lw=1.5, ls="--")
+        shown = [sf.xy_demo[i]]
+        for j, m in enumerate(methods):
+            pred = xy_s[study.seen[m].pred_index[i]]
+            c = colours[j % len(colours)]
+            ax.plot(*pred.T, color=c, lw=1.5, ls="--", label=f"{m} prediction")
+            sp.plot(t, kinematics(pred).speed, color=c, lw=1.5, ls="--")
+            shown.append(pred)
         demo = study.test_demos[i]
         if demo.interaction is not None:
             ax.plot(*demo.interaction.other_xy.T, color="tab:blue", lw=1.5, label="other vehicle")
             ax.scatter(*demo.interaction.conflict_xy, marker="o", s=50, facecolor="none", edgecolor="tab:orange")
-        zoom_to(ax, np.r_[sf.xy_demo[i], xy_s[pred]], margin=8)
-        ax.set_title(f"{demo.key}\nMED {ev.med[i]:.3f} m, ADE {ev.ade[i]:.2f} m", fontsize=8)
+        zoom_to(ax, np.concatenate(shown), margin=8)
+        meds = ", ".join(f"{m} {study.seen[m].med[i]:.3f}" for m in methods)
+        ax.set_title(f"{demo.key}\nMED {meds} m", fontsize=8)
         sp.set(xlabel="t [s]", ylabel="speed [m/s]")
         sp.grid(alpha=0.3)
     axes[0][0].legend(fontsize=7, loc="lower left")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    return path
+    return _save(fig, axes, path, 100)

@@ -10,13 +10,15 @@ import numpy as np
 
 from irl.learning.sample_features import SampleFeatures
 from irl.learning.smirl import SMIRL, SMIRLConfig
+from roundabout_env.features import fit_scales
 
 
 def recover(sf: SampleFeatures, theta_star: np.ndarray, n_demos: int = 100, seed: int = 0,
             config: SMIRLConfig = SMIRLConfig(l1=0.0)) -> dict:
     """Draw ``n_demos`` demonstrations (cycling over the sample sets), fit, compare with theta*."""
     rng = np.random.default_rng(seed)
-    scales = np.nanmax(sf.f_samples.reshape(-1, sf.f_samples.shape[-1]), axis=0)
+    # the demonstrations are drawn from the samples, so the samples are the training set of the scale rule
+    scales = fit_scales(sf.f_samples[sf.mask])
     theta_star = np.asarray(theta_star, float)
     sets = np.arange(n_demos) % len(sf)
     f_demo = np.empty((n_demos, len(sf.names)))

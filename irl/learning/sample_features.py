@@ -83,6 +83,11 @@ def set_features(demos, sample_sets: dict, names=None, feature_config: FeatureCo
     return out
 
 
+def demo_features(demos, names, feature_config: FeatureConfig = FeatureConfig()) -> np.ndarray:
+    """(M, F) features of the demonstrations themselves."""
+    return np.stack([feature_array(d.xy, FeatureContext.of(d), tuple(names), feature_config) for d in demos])
+
+
 def sample_features(demos, sample_sets: dict, names=None, redistribution: RedistributionConfig = RedistributionConfig(),
                     feature_config: FeatureConfig = FeatureConfig()) -> SampleFeatures:
     """Compute features of ``demos`` and their sample sets (``{key: SampleSet}``), then re-distribute."""
@@ -107,7 +112,7 @@ def sample_features(demos, sample_sets: dict, names=None, redistribution: Redist
     for i, f in enumerate(f_s):
         f_samples[i, :len(f)] = f
         mask[i, :len(f)] = True
-    f_demo = np.stack([feature_array(d.xy, FeatureContext.of(d), names, feature_config) for d in demos])
+    f_demo = demo_features(demos, names, feature_config)
     return SampleFeatures([d.key for d in demos], names, f_demo, f_samples, mask,
                           [np.asarray(d.xy) for d in demos],
                           [sample_sets[d.key].xy[picks[d.key]] for d in demos],

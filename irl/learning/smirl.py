@@ -22,12 +22,15 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import asdict, dataclass
-from typing import Any, Literal, Sequence
+from typing import Any, Literal, Mapping, Sequence
 
 import numpy as np
 from scipy.optimize import minimize
 
+from irl.learning.trainer import FitHistory, TrainingData, register_method
 from irl.model.reward import LinearReward, make_metadata
+from roundabout_env.configs import merge_config
+from roundabout_env.features import fit_scales
 
 
 @dataclass(frozen=True)
@@ -56,34 +59,6 @@ class SMIRLConfig:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         if self.max_iter < 1:
             raise ValueError(f"max_iter must be >= 1, got {self.max_iter!r}")
-
-
-@dataclass(frozen=True, eq=False)
-class FitHistory:
-    """Learning curve of a fit: one row per iteration, the initial point first."""
-
-    objective: np.ndarray     # (T+1,) L(theta_k), including the l1 term
-    gap: np.ndarray           # (T+1,) ||f_bar - f_tilde(theta_k)||_2, normalised units
-    theta: np.ndarray         # (T+1, F)
-    iterations: int
-    n_evaluations: int        # objective/gradient evaluations (line searches included)
-    wall_time: float          # seconds, the optimisation only
-    converged: bool
-    message: str
-    optimizer: str
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "objective": self.objective.tolist(),
-            "gap": self.gap.tolist(),
-            "theta": self.theta.tolist(),
-            "iterations": self.iterations,
-            "n_evaluations": self.n_evaluations,
-            "wall_time": self.wall_time,
-            "converged": self.converged,
-            "message": self.message,
-            "optimizer": self.optimizer,
-        }
 
 
 @dataclass(frozen=True, eq=False)
@@ -155,9 +130,7 @@ def _prepare(
             raise ValueError(f"demonstration(s) {empty[:10].tolist()} have no valid sample and the "
                              "demonstration is not in its partition sum")
     if scales is None:
-        # The project's rule: each feature's maximum on the training set (demonstrations and samples).
-        s = np.maximum(f_demo.max(axis=0), np.where(valid[..., None], f_samples, -np.inf).max(axis=(0, 1)))
-        scales = np.where(s > 0, s, 1.0)
+        scales = fit_scales(f_demo)
     scales = np.asarray(scales, dtype=np.float64)
     if scales.shape != (nf,) or not (np.isfinite(scales).all() and (scales > 0).all()):
         raise ValueError(f"scales must be {nf} finite positive numbers, got {scales}")
@@ -177,10 +150,17 @@ def _prepare(
 
 
 class SMIRL:
-    """Sampling-based maximum-entropy IRL with a linear reward over cost features."""
+    """Sampling-based maximum-entropy IRL with a linear reward over cost features (a
+    :class:`~irl.learning.trainer.Trainer`)."""
 
     def __init__(self, config: SMIRLConfig | None = None):
         self.config = config if config is not None else SMIRLConfig()
+
+    def fit(self, data: TrainingData, metadata: dict[str, Any] | None = None) -> tuple[LinearReward, FitHistory]:
+        """Fit on the training data's (re-distributed) feature arrays with its scales."""
+        sf = data.arrays()
+        meta = {"split_keys": sf.keys, **(metadata or {})}
+        return self.fit_arrays(sf.f_demo, sf.f_samples, sf.mask, sf.names, data.scales, metadata=meta)
 
     def fit_arrays(
         self,
@@ -197,8 +177,8 @@ class SMIRL:
 
         f_demo (M, F) demonstration features; f_samples (M, K, F) the sample set of each demonstration;
         mask (M, K) bool, True for a real sample (None: all real); names the F feature names; scales the
-        per-feature normalizers (None: the maximum over demonstrations and valid samples). Returns the
-        reward (theta in normalised units, the scales inside) and the learning curve.
+        per-feature normalizers (None: ``fit_scales(f_demo)``). Returns the reward (theta in normalised
+        units, the scales inside) and the learning curves "objective", "gap" and "theta".
         """
         cfg = self.config
         problem, scales = _prepare(f_demo, f_samples, mask, names, scales, cfg)
@@ -220,15 +200,14 @@ class SMIRL:
 
         objective = np.array([c[0] for c in curve])
         history = FitHistory(
-            objective=objective,
-            gap=np.array([c[1] for c in curve]),
-            theta=np.array([c[2] for c in curve]),
+            curves={"objective": objective, "gap": np.array([c[1] for c in curve]),
+                    "theta": np.array([c[2] for c in curve])},
             iterations=len(curve) - 1,
-            n_evaluations=n_eval,
             wall_time=wall,
             converged=converged,
             message=message,
-            optimizer=cfg.optimizer,
+            n_evaluations=n_eval,
+            info={"optimizer": cfg.optimizer},
         )
         meta = make_metadata(
             "smirl",
@@ -236,7 +215,7 @@ class SMIRL:
             n_demonstrations=int(problem.g_demo.shape[0]),
             n_samples=int(problem.valid.sum() - (problem.g_demo.shape[0] if cfg.include_demo_in_partition else 0)),
             objective=float(objective[-1]),
-            feature_gap=float(history.gap[-1]),
+            feature_gap=float(history.curves["gap"][-1]),
             iterations=history.iterations,
             converged=converged,
         )
@@ -328,43 +307,9 @@ def objective(
     return obj, grad, gap
 
 
-# --------------------------------------------------------------------------- on demonstrations
-def fit(self, demos, sample_sets, names=None, redistribution=None, metadata=None):
-    """Fit on demonstrations and their sample sets (``{key: SampleSet}``): features, re-distribution, L-BFGS.
-
-    The normalizers are the maximum of each feature over the training demonstrations (paper, III-B).
-    Returns (LinearReward, FitHistory).
-    """
-    from irl.learning.sample_features import RedistributionConfig, sample_features
-    sf = sample_features(demos, sample_sets, names, redistribution or RedistributionConfig())
-    scales = _demo_scales(sf.f_demo)
-    meta = {"split_keys": sf.keys, **(metadata or {})}
-    return self.fit_arrays(sf.f_demo, sf.f_samples, sf.mask, sf.names, scales, metadata=meta)
+def make_smirl(overrides: Mapping[str, Any] | None = None) -> SMIRL:
+    """The registered factory: SMIRL with ``overrides`` of :class:`SMIRLConfig` fields (typed, validated)."""
+    return SMIRL(merge_config(SMIRLConfig(), overrides, "SMIRL"))
 
 
-SMIRL.fit = fit  # defined here, after the array core, to keep that part readable on its own
-
-
-def _demo_scales(f_demo: np.ndarray) -> np.ndarray:
-    m = np.nanmax(np.abs(f_demo), axis=0)
-    return np.where(m > 1e-12, m, 1.0)
-
-
-def learn_reward(demos, names=None, sampler=None, smirl: SMIRLConfig | None = None, redistribution=None,
-                 seed: int = 0, progress: bool = True, metadata: dict | None = None):
-    """Sample (cached, in parallel), re-distribute and fit SMIRL on a list of demonstrations.
-
-    Returns (LinearReward, FitHistory); the reward's metadata records the sampler and
-    re-distribution settings and the sampling and fitting times.
-    """
-    from irl.learning.sample_features import RedistributionConfig
-    from irl.sampler import SamplerConfig, sample_split
-    sampler = sampler or SamplerConfig()
-    redistribution = redistribution or RedistributionConfig()
-    t0 = time.perf_counter()
-    sets = sample_split(demos, sampler, seed=seed, progress=progress)
-    t_sample = time.perf_counter() - t0
-    meta = {"sampler_config_hash": sampler.hash, "seed": seed, "sampling_seconds": t_sample,
-            "redistribution": asdict(redistribution), **(metadata or {})}
-    reward, history = SMIRL(smirl).fit(demos, sets, names, redistribution, metadata=meta)
-    return reward, history
+register_method("SMIRL", make_smirl)

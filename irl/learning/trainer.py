@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any, Callable, Mapping, Protocol, Sequence, ru
 
 import numpy as np
 
-from roundabout_env.features import FeatureConfig, FeatureContext
+from roundabout_env.features import FeatureConfig, FeatureContext, fit_scales
 
 if TYPE_CHECKING:
     from irl.data.demonstrations import Demonstration
@@ -49,6 +49,19 @@ class TrainingData:
         if scales.shape != (len(self.names),) or not (np.isfinite(scales).all() and (scales > 0).all()):
             raise ValueError(f"scales must be {len(self.names)} finite positive numbers, got {self.scales!r}")
         object.__setattr__(self, "scales", scales)
+
+    @classmethod
+    def of(cls, demonstrations: Sequence["Demonstration"], sample_sets: Mapping[str, "SampleSet"],
+           names: Sequence[str] | None = None, redistribution: "RedistributionConfig | None" = None,
+           road_maps: Mapping[str, "RoadMap"] | None = None, feature_config: FeatureConfig = FeatureConfig(),
+           seed: int = 0) -> "TrainingData":
+        """The training data of ``demonstrations``: names default to the paper's set for the kind, scales are
+        :func:`~roundabout_env.features.fit_scales` of the demonstrations' features."""
+        from irl.learning.sample_features import RedistributionConfig, default_names, demo_features
+        names = tuple(names or default_names(demonstrations))
+        scales = fit_scales(demo_features(demonstrations, names, feature_config))
+        return cls(list(demonstrations), sample_sets, names, scales, dict(road_maps or {}),
+                   redistribution or RedistributionConfig(), feature_config, seed)
 
     def context(self, demo: "Demonstration") -> FeatureContext:
         return FeatureContext.of(demo)

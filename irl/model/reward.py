@@ -20,9 +20,8 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from roundabout_env.features import ID_FEATURES
-
 from roundabout_env.errors import DataError
+from roundabout_env.features import ID_FEATURES, FeatureContext, feature_array
 
 FORMAT_VERSION = 1
 
@@ -30,6 +29,7 @@ FORMAT_VERSION = 1
 PAPER_FEATURES: tuple[str, ...] = ID_FEATURES  # the six features of the paper
 
 _REQUIRED_KEYS = ("format_version", "features", "theta", "scales", "metadata")
+LINEAR_TYPE = "irl.model.reward:LinearReward"
 
 
 def make_metadata(method: str, **fields: Any) -> dict[str, Any]:
@@ -116,6 +116,13 @@ class LinearReward:
             return -(features @ torch.as_tensor(w, dtype=features.dtype, device=features.device))
         return -(features @ w)
 
+    def score(self, xy: np.ndarray, context: FeatureContext, features: np.ndarray | None = None) -> np.ndarray:
+        """(K,) rewards of (K, N, 2) trajectories of one scene (the :class:`~irl.learning.trainer.Reward`
+        protocol); ``features`` (K, F), the raw features of the same trajectories, skip their computation."""
+        if features is None:
+            features = feature_array(np.asarray(xy, dtype=np.float64), context, self.names)
+        return np.asarray(self(np.asarray(features, dtype=np.float64)), dtype=np.float64)
+
     def normalized_weights(self) -> dict[str, float]:
         """Weights relative to a_lon (= 1), as the paper prints them; relative to the largest weight when
         a_lon is absent or zero. All zeros stay zeros."""
@@ -135,6 +142,7 @@ class LinearReward:
             "theta": list(self.theta),
             "scales": list(self.scales),
             "normalized_weights": self.normalized_weights(),  # informative only; ignored on load
+            "reward_type": LINEAR_TYPE,
             "metadata": dict(self.metadata),
         }
 
@@ -187,3 +195,28 @@ class LinearReward:
             return cls(names=names, theta=data["theta"], scales=data["scales"], metadata=data["metadata"])
         except (ValueError, TypeError) as exc:
             raise DataError(path, str(exc)) from None
+
+
+def load_reward(path: str | Path):
+    """Any reward saved by its own ``save(path)``: the JSON file names its class (``"reward_type":
+    "module:QualName"``, a LinearReward when absent), whose ``load(path)`` reads it (a network reads its
+    torch state from the file the JSON names)."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise DataError(path, "reward file not found") from None
+    except (OSError, json.JSONDecodeError) as exc:
+        raise DataError(path, f"cannot read reward file: {exc}") from None
+    kind = data.get("reward_type", LINEAR_TYPE) if isinstance(data, dict) else LINEAR_TYPE
+    if kind == LINEAR_TYPE:
+        return LinearReward.load(path)
+    module, _, name = str(kind).partition(":")
+    try:
+        import importlib
+        cls = importlib.import_module(module)
+        for part in name.split("."):
+            cls = getattr(cls, part)
+    except (ImportError, AttributeError) as exc:
+        raise DataError(path, f"reward_type {kind!r} cannot be imported: {exc}") from None
+    return cls.load(path)

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import asdict, dataclass, field, fields, is_dataclass
+from dataclasses import asdict, dataclass, field
+
+from roundabout_env.configs import merge_config
 
 
 @dataclass(frozen=True)
@@ -132,31 +134,14 @@ class SamplerConfig:
     @classmethod
     def from_dict(cls, d: dict) -> "SamplerConfig":
         """Defaults updated recursively by ``d`` (unknown keys raise)."""
-        return _merge(cls(), d)
+        return merge_config(cls(), d, "sampler")
 
     def replace(self, **overrides) -> "SamplerConfig":
         """A copy with nested overrides, e.g. ``cfg.replace(speed={"n_local": 4})``."""
-        return _merge(self, overrides)
+        return merge_config(self, overrides, "sampler")
 
     @property
     def hash(self) -> str:
         """A short stable digest of every parameter (part of the sample cache key)."""
         blob = json.dumps(asdict(self), sort_keys=True, default=list).encode()
         return hashlib.sha1(blob).hexdigest()[:16]
-
-
-def _merge(obj, overrides: dict):
-    names = {f.name: f for f in fields(obj)}
-    kwargs = {}
-    for k, v in overrides.items():
-        if k not in names:
-            raise ValueError(f"unknown sampler config key {k!r} in {type(obj).__name__} "
-                             f"(known: {', '.join(names)})")
-        cur = getattr(obj, k)
-        if is_dataclass(cur) and isinstance(v, dict):
-            kwargs[k] = _merge(cur, v)
-        elif isinstance(cur, tuple) and isinstance(v, list):
-            kwargs[k] = tuple(v)
-        else:
-            kwargs[k] = v
-    return type(obj)(**{**{n: getattr(obj, n) for n in names}, **kwargs})

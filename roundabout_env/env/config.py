@@ -2,21 +2,20 @@
 
 highway-env's ``configure()`` does a shallow ``dict.update``, so overriding one
 key of a nested dict silently drops the nested defaults; here a nested dict
-updates only the keys it names, and an unknown key or a bad value raises a
-:class:`ConfigError` naming it.
+updates only the keys it names (:func:`roundabout_env.configs.merge_config`), and
+an unknown key or a bad value raises a :class:`ConfigError` naming it.
 """
 from __future__ import annotations
 
 import dataclasses
 import math
-import types
-import typing
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from roundabout_env.configs import ConfigError, merge_config  # the project's one typed merge
 
-class ConfigError(ValueError):
-    """A bad ``config=`` value for SMIRLRoundabout-v0: names the key path and what is wrong."""
+__all__ = ["ConfigError", "merge_config", "EnvConfig", "AgentsConfig", "ObservationConfig", "ActionConfig",
+           "RewardConfig", "RenderConfig"]
 
 
 AGENT_MODES = ("log", "idm", "log_then_idm")
@@ -132,81 +131,6 @@ class EnvConfig:
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
-
-
-def merge_config(base: Any, overrides: dict | None, path: str = "config") -> Any:
-    """``base`` (a config dataclass) with ``overrides`` applied recursively; validated."""
-    if overrides is None:
-        return base
-    if dataclasses.is_dataclass(overrides):
-        overrides = dataclasses.asdict(overrides)
-    if not isinstance(overrides, dict):
-        raise ConfigError(f"{path}: expected a dict, got {type(overrides).__name__}")
-    fields = {f.name: f for f in dataclasses.fields(base)}
-    hints = typing.get_type_hints(type(base))
-    changes = {}
-    for key, value in overrides.items():
-        if key not in fields:
-            raise ConfigError(f"{path}: unknown key {key!r}; known keys: {', '.join(fields)}")
-        current = getattr(base, key)
-        where = f"{path}.{key}"
-        if dataclasses.is_dataclass(current):
-            changes[key] = merge_config(current, value, where)
-        elif isinstance(current, dict) and isinstance(value, dict):
-            changes[key] = {**current, **value}
-        else:
-            changes[key] = _coerce(value, hints[key], where)
-    try:
-        return dataclasses.replace(base, **changes)
-    except ConfigError as e:
-        raise ConfigError(f"{path}: {e}") from None
-
-
-def _coerce(value: Any, hint: Any, where: str) -> Any:
-    """Check ``value`` against a field's type hint (lists become tuples for tuple fields)."""
-    origin = typing.get_origin(hint)
-    if origin is Literal:
-        if value not in typing.get_args(hint):
-            raise ConfigError(f"{where}: {value!r} is not one of {', '.join(map(repr, typing.get_args(hint)))}")
-        return value
-    if origin in (typing.Union, types.UnionType):
-        args = typing.get_args(hint)
-        if value is None and type(None) in args:
-            return None
-        for a in args:
-            if a is type(None):
-                continue
-            try:
-                return _coerce(value, a, where)
-            except ConfigError:
-                pass
-        raise ConfigError(f"{where}: {value!r} has the wrong type (expected {hint})")
-    if hint is bool:
-        if not isinstance(value, (bool,)):
-            raise ConfigError(f"{where}: expected true/false, got {value!r}")
-        return value
-    if hint is int:
-        if isinstance(value, bool) or not isinstance(value, (int,)) and not (
-                isinstance(value, float) and value.is_integer()):
-            raise ConfigError(f"{where}: expected an integer, got {value!r}")
-        return int(value)
-    if hint is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{where}: expected a number, got {value!r}")
-        return float(value)
-    if hint is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{where}: expected a string, got {value!r}")
-        return value
-    if hint is tuple or origin is tuple:
-        if not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{where}: expected a list, got {value!r}")
-        return tuple(value)
-    if hint is dict or origin is dict:
-        if not isinstance(value, dict):
-            raise ConfigError(f"{where}: expected a dict, got {value!r}")
-        return dict(value)
-    return value
 
 
 def _check(cond: bool, message: str) -> None:
