@@ -18,6 +18,7 @@ from irl.data.demonstrations import load_demonstrations
 from irl.evaluation.metrics import evaluate
 from irl.learning.sample_features import RedistributionConfig, default_names, sample_features
 from irl.learning.smirl import SMIRL
+from irl.learning.trainer import TrainingData
 from irl.sampler import SamplerConfig, sample_split
 from roundabout_env.scenario import load_scenario
 
@@ -54,7 +55,7 @@ def validation_row(fit: list, val: list, sampler: SamplerConfig, mode: str, seed
     t0 = time.perf_counter()
     sets = sample_split(fit + val, sampler, seed=seed, workers=workers, progress=False)
     t_sample = time.perf_counter() - t0
-    reward, history = SMIRL().fit(fit, sets, names, rc)
+    reward, history = SMIRL().fit(TrainingData.of(fit, sets, names, rc, seed=seed))
     sf = sample_features(val, sets, names, rc)
     ev = evaluate(reward, sf.f_demo, sf.f_samples, sf.mask, sf.xy_demo, sf.xy_samples, method="SMIRL")
     distinct = [len(np.unique(sf.f_samples[i][sf.mask[i]], axis=0)) for i in range(len(val))]

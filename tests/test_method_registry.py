@@ -67,7 +67,7 @@ def test_a_run_with_only_another_method_works_and_takes_its_overrides(tmp_path):
     md = (out / "tables.md").read_text()
     assert "SMIRL (ours)" not in md and "Table VI" not in md
     assert result["config"]["method_configs"] == {"Toy": {"shift": 3}}
-    theta = load_reward(out / "reward_NID_Toy.json").theta_array
+    theta = load_reward(out / "reward_NID_station_Toy.json").theta_array
     np.testing.assert_array_equal(theta, np.random.default_rng(3).uniform(0.1, 1.0, 4))   # seed 0 + shift 3
 
 

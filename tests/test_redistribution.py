@@ -85,3 +85,13 @@ def test_redistribute_sets_on_real_features():
     assert all(np.isclose(w[d.key].mean(), 1.0) for d in demos)
     with pytest.raises(ValueError, match="no sample features"):
         redistribute_sets(demos, {})
+
+
+def test_density_resampling_flattens_a_dense_cluster():
+    from irl.learning.redistribution import density_resample
+    rng = np.random.default_rng(0)
+    f = np.r_[rng.normal(0.1, 0.01, (900, 2)), rng.uniform(0, 1, (100, 2))]   # 90 % in one corner
+    idx = density_resample(f, 500, np.random.default_rng(1))
+    assert idx.shape == (500,) and (np.diff(idx) >= 0).all()
+    assert (idx < 900).mean() < 0.6       # the cluster no longer dominates the partition sum
+    assert np.array_equal(idx, density_resample(f, 500, np.random.default_rng(1)))

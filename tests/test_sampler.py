@@ -87,8 +87,9 @@ def test_samples_start_at_initial_state_and_respect_limits(free_road):
     assert np.abs(step - 0.5 * (ss.speed[:, 1:] + ss.speed[:, :-1])).max() < 0.05
     # inside the road
     assert (np.abs(ss.xy[..., 1]) <= 1.75 - EGO_W / 2 + 0.25).all()
-    # diverse: several paths and a spread of end points
-    assert len(np.unique(ss.path_index)) >= 5 and np.ptp(ss.xy[:, -1, 0]) > 20
+    # diverse: several paths, end points spread over the goal band (paper protocol) and different speed profiles
+    assert len(np.unique(ss.path_index)) >= 5 and np.ptp(ss.xy[:, -1, 0]) > SamplerConfig().goal_tolerance
+    assert np.ptp(ss.speed[:, -1]) > 3.0
     assert set(ss.decision) == {"free"}
 
 
@@ -141,7 +142,8 @@ def test_blocked_lane_stops_before_the_obstacle():
     n = 150
     parked = np.tile([60.0, 0.0], (1, n, 1))
     demo = make_demo(n=n, v=5.0, agents=make_agents(parked, n=n))
-    ss = sample(demo, SamplerConfig(), rng=0)
+    # this demonstration drives through the parked car, so its goal is out of reach: free end
+    ss = sample(demo, SamplerConfig(goal="free"), rng=0)
     assert len(ss) > 50
     assert not any_overlap(ss, parked[0], np.zeros(n), 4.5, 1.8).any()
     assert (ss.xy[..., 0] < 60.0 - 4.5).all()
@@ -225,3 +227,33 @@ def test_exact_rectangle_test_after_the_disks():
     ours = rectangles_overlap(c1, h1, 4.5, 1.8, c2, h2, 4.0, 2.0)
     ref = shapely.intersects(rectangles(c1, h1, 4.5, 1.8), rectangles(c2, h2, 4.0, 2.0))
     assert np.array_equal(ours, ref) and 0.1 < ours.mean() < 0.9
+
+
+def test_steer_to_goal_reaches_the_distance_and_keeps_the_initial_state():
+    from irl.sampler.speed import hermite_profiles, knot_times, steer_to_goal
+    n = 121
+    kt = knot_times(n, 2.5)
+    rng = np.random.default_rng(0)
+    kv = np.c_[np.full(6, 5.0), rng.uniform(2, 9, (6, len(kt) - 1))]
+    ka = np.c_[np.full(6, 0.3), rng.uniform(-1, 1, (6, len(kt) - 1))]
+    goal = rng.uniform(40, 90, 6)
+    kv2, ka2 = steer_to_goal(kt, kv, ka, n, goal)
+    v, a = hermite_profiles(kt, kv2, ka2, n)
+    travelled = 0.5 * DT * (v[:, 1:] + v[:, :-1]).sum(1)
+    assert np.allclose(travelled, goal, atol=1e-9)
+    assert np.allclose(v[:, 0], 5.0) and np.allclose(a[:, 0], 0.3)
+
+
+@pytest.mark.parametrize("tolerance", [1.0, 2.5])
+def test_goal_conditioned_samples_end_at_the_demonstrations_station(free_road, tolerance):
+    demo, _ = free_road
+    goal = demo.reference.project(demo.kin.xy[-1:])[0][0]
+    ss = sample(demo, SamplerConfig(goal="station", goal_tolerance=tolerance), rng=0)
+    end = demo.reference.project(ss.xy[:, -1])[0]
+    assert len(ss) >= 300 and np.abs(end - goal).max() <= tolerance + 0.05
+    assert np.ptp(end) > tolerance   # spread over the band, not all on one point
+    free = sample(demo, SamplerConfig(goal="free"), rng=0)
+    assert np.abs(demo.reference.project(free.xy[:, -1])[0] - goal).max() > 5 * tolerance
+    assert SamplerConfig(goal="free").hash != SamplerConfig().hash   # the protocol is part of the cache key
+    with pytest.raises(ValueError, match="goal"):
+        SamplerConfig(goal="somewhere")

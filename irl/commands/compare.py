@@ -47,7 +47,7 @@ def _options(p) -> None:
 
 def compare(args) -> dict:
     from irl.data.demonstrations import load_demonstrations
-    from irl.evaluation.experiments import ExperimentConfig, run_study
+    from irl.evaluation.experiments import ExperimentConfig, run_protocols
     from irl.learning.trainer import available_methods
     from irl.evaluation import figures, tables
     from roundabout_env.scenario import load_scenario
@@ -103,14 +103,13 @@ def compare(args) -> dict:
             else:
                 skipped[f"{kind}:{u}"] = f"no {kind} demonstrations under the Foundation rules"
         maps = {name: scenario(name).map for name in (seen, *unseen)}
-        res = run_study(kind, seen, dset.split("train"), dset.split("test"), unseen, cfg, progress=not args.quiet,
-                        log=(lambda s: None) if args.quiet else print, road_maps=maps)
-        studies.append(res)
+        studies += run_protocols(kind, seen, dset.split("train"), dset.split("test"), unseen, cfg,
+                                 progress=not args.quiet, log=(lambda s: None) if args.quiet else print, road_maps=maps)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     for s in studies:   # every reward saves itself (JSON; a network also its torch state beside it)
         for m, r in s.rewards.items():
-            s.reward_files[m] = str(r.save(out / f"reward_{s.kind}_{m}.json"))
+            s.reward_files[m] = str(r.save(out / f"reward_{s.kind}_{s.protocol}_{m}.json"))
     md = tables.all_tables(studies)
     if skipped:
         md += "\n\nNot evaluated: " + "; ".join(f"{k} ({v})" for k, v in skipped.items())
@@ -118,7 +117,7 @@ def compare(args) -> dict:
     figs = [figures.learning_curves(studies, out / "learning_curves.png"),
             figures.med_per_demo(studies, out / "med_per_demo.png")]
     for s in studies:
-        figs.append(figures.predictions_on_map(s, loaded[s.scenario].map, out / f"predictions_{s.kind}.png"))
+        figs.append(figures.predictions_on_map(s, loaded[s.scenario].map, out / f"predictions_{s.kind}_{s.protocol}.png"))
     result = {"data_root": str(ds.root),
               "config": {"methods": list(methods), "seed": args.seed, "set": list(args.set),
                          "method_configs": over["methods"]},

@@ -19,6 +19,7 @@ from irl.evaluation.metrics import Evaluation, evaluate, win_counts
 from irl.learning.sample_features import RedistributionConfig, SampleFeatures, default_names, sample_features, set_features
 from irl.learning.trainer import FitHistory, Reward, TrainingData, available_methods, make_trainer
 from irl.sampler import SamplerConfig, sample_split
+from irl.sampler.config import GOALS, PROTOCOL_LABELS
 from roundabout_env.features import FeatureContext
 
 ABLATION_METHOD = "SMIRL"   # the method whose re-distribution ablation the paper reports
@@ -31,6 +32,8 @@ class ExperimentConfig:
 
     methods: tuple[str, ...] = ("SMIRL",)
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
+    # every study runs once per sampler protocol (SamplerConfig.goal), the paper's first
+    protocols: tuple[str, ...] = ("station", "free")
     method_configs: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     redistribution: RedistributionConfig = RedistributionConfig()
     seed: int = 0
@@ -38,6 +41,10 @@ class ExperimentConfig:
 
     def __post_init__(self):
         object.__setattr__(self, "methods", tuple(self.methods))
+        object.__setattr__(self, "protocols", tuple(self.protocols))
+        bad = [p for p in self.protocols if p not in GOALS]
+        if bad or not self.protocols:
+            raise ValueError(f"protocols must be a non-empty subset of {', '.join(GOALS)}, got {self.protocols}")
         known = available_methods()
         unknown = [m for m in self.methods if m not in known]
         if unknown:
@@ -69,6 +76,12 @@ class StudyResult:
     test: SampleFeatures | None = None
     test_demos: list = field(default_factory=list)
     reward_files: dict[str, str] = field(default_factory=dict)   # method -> saved file (by the command)
+    protocol: str = "station"     # the sampler's goal protocol of this study (SamplerConfig.goal)
+
+    @property
+    def label(self) -> str:
+        """"NID, paper protocol" / "ID, free-end protocol": how tables and figures name the study."""
+        return f"{self.kind}, {PROTOCOL_LABELS[self.protocol].split(':')[0]}"
 
     def wins(self, evals: dict[str, Evaluation]) -> dict:
         return win_counts(evals) if len(evals) > 1 else {"wins": {k: None for k in evals}, "ties": 0,
@@ -76,7 +89,8 @@ class StudyResult:
 
     def to_dict(self) -> dict:
         out = {
-            "kind": self.kind, "scenario": self.scenario, "features": list(self.names), "counts": self.counts,
+            "kind": self.kind, "protocol": self.protocol, "scenario": self.scenario, "features": list(self.names),
+            "counts": self.counts,
             "rewards": {m: reward_summary(r) for m, r in self.rewards.items()},
             "reward_files": dict(self.reward_files),
             "normalized_weights": {m: r.normalized_weights() for m, r in self.rewards.items()
@@ -130,11 +144,13 @@ def run_study(kind: str, scenario: str, train: list, test: list, unseen: dict[st
     names = default_names(train)
     cfg = config
     res = StudyResult(kind, scenario, names, {"train": len(train), "test": len(test),
-                                             **{f"unseen:{k}": len(v) for k, v in unseen.items()}})
+                                             **{f"unseen:{k}": len(v) for k, v in unseen.items()}},
+                      protocol=cfg.sampler.goal)
+    tag = f"{kind}, {cfg.sampler.goal}"   # of the log lines
     sets: dict[str, dict] = {}
     for split, demos in (("train", train), ("test", test), *((f"unseen:{k}", v) for k, v in unseen.items() if v)):
         t0 = time.perf_counter()
-        log(f"[{kind}] sampling {split} ({len(demos)} demonstrations)")
+        log(f"[{tag}] sampling {split} ({len(demos)} demonstrations)")
         sets[split] = sample_split(demos, cfg.sampler, seed=cfg.seed, workers=cfg.workers, progress=progress)
         res.times[f"sampling_{split}"] = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -146,7 +162,7 @@ def run_study(kind: str, scenario: str, train: list, test: list, unseen: dict[st
     data = TrainingData.of(train, sets["train"], names, cfg.redistribution, road_maps, seed=cfg.seed)
     res.times["features_and_redistribution"] = time.perf_counter() - t0
     for method in cfg.methods:
-        log(f"[{kind}] training {method}")
+        log(f"[{tag}] training {method}")
         t0 = time.perf_counter()
         reward, history = cfg.trainer(method).fit(data)
         res.times[f"training_{method}"] = time.perf_counter() - t0
@@ -155,7 +171,7 @@ def run_study(kind: str, scenario: str, train: list, test: list, unseen: dict[st
         for k, sf in unseen_sf.items():
             res.unseen.setdefault(k, {})[method] = score(reward, sf, unseen[k], method)
     if ABLATION_METHOD in cfg.methods:
-        log(f"[{kind}] training {ABLATION_METHOD} without re-distribution")
+        log(f"[{tag}] training {ABLATION_METHOD} without re-distribution")
         without = replace(data, redistribution=replace(cfg.redistribution, mode="random"))
         t0 = time.perf_counter()
         res.reward_without, _ = cfg.trainer(ABLATION_METHOD).fit(without)
@@ -164,3 +180,11 @@ def run_study(kind: str, scenario: str, train: list, test: list, unseen: dict[st
                               "without": score(res.reward_without, res.test, test,
                                                f"{ABLATION_METHOD} w/o re-distribution")}
     return res
+
+
+def run_protocols(kind: str, scenario: str, train: list, test: list, unseen: dict[str, list],
+                  config: ExperimentConfig = ExperimentConfig(), **kwargs) -> list[StudyResult]:
+    """:func:`run_study` once per protocol of ``config.protocols`` (the sampler's goal), in that order."""
+    return [run_study(kind, scenario, train, test, unseen, replace(config, sampler=config.sampler.replace(goal=p)),
+                      **kwargs) for p in config.protocols]
+

@@ -45,7 +45,7 @@ def learning_curves(studies, path: Path) -> Path:
                 c = np.asarray(c, dtype=float).reshape(len(c), -1)
                 cols = s.names if c.shape[1] == len(s.names) and c.shape[1] > 1 else [""] * c.shape[1]
                 for j in range(c.shape[1]):
-                    label = f"{s.kind} {m}" + (f" {cols[j]}" if cols[j] else "")
+                    label = f"{s.label} {m}" + (f" {cols[j]}" if cols[j] else "")
                     ax.plot(np.arange(len(c)), c[:, j], marker=".", ms=3, label=label)
                 if (c > 0).all() and c.max() > 100 * c.min():
                     ax.set_yscale("log")
@@ -64,7 +64,7 @@ def med_per_demo(studies, path: Path) -> Path:
         if "without" in s.redistribution:
             ax.plot(np.sort(s.redistribution["without"].med)[::-1], ls="--", lw=1,
                     label=s.redistribution["without"].method)
-        ax.set(title=f"{s.kind} test ({s.scenario})", xlabel="test demonstrations (sorted)", ylabel="MED [m] (paper's)")
+        ax.set(title=f"{s.label} test ({s.scenario})", xlabel="test demonstrations (sorted)", ylabel="MED [m] (paper's)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     return _save(fig, axes, path, 110)

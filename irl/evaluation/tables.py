@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from irl.evaluation import paper
+from irl.sampler.config import PROTOCOL_LABELS
 
 LABEL = {"a_lon": "a_lon", "j_lon": "j_lon", "a_lat": "a_lat", "v_des": "v_des", "fut_dist": "fut_dis",
          "fut_int_dist": "fut_int_dis"}
@@ -40,7 +41,8 @@ def main_table(res) -> str:
         rows.append([f"{m} (paper)", *(_pm(p.get(f)) for f in res.names), _pm(p["med"]), "-", "-",
                      p["wins"], f"{p['log_likelihood']:.2f}"])
     title = "Table I (NID)" if res.kind == "NID" else "Table II (ID)"
-    return (f"**{title}: {res.scenario}, {res.counts['train']} train / {n} test.** Prediction = the "
+    return (f"**{title}, {PROTOCOL_LABELS[res.protocol]}: {res.scenario}, {res.counts['train']} train / {n} test.** "
+            "Prediction = the "
             "highest-reward sample of each test demonstration; feature deviation |f_gt - f_pred| / f_gt; MED as the "
             "paper writes it, ||P_gt - P_pred||_2 / N (about ADE / sqrt(N)); log-likelihood summed over the test set.\n\n"
             + _table(header, rows))
@@ -55,13 +57,17 @@ def weights_table(studies) -> str:
         for m, r in s.rewards.items():
             if hasattr(r, "normalized_weights"):
                 w = r.normalized_weights()
-                rows.append([f"{s.kind} {m} (ours, normalised)", *(f"{w[f]:.3g}" if f in w else "-" for f in names)])
+                bound = set(getattr(r, "metadata", {}).get("active_bounds", ()))
+                mark = lambda f, v: f"{v:.3g}" + (" (bound)" if f in bound else "")
+                rows.append([f"{s.label}, {m} (ours, normalised)", *(mark(f, w[f]) if f in w else "-" for f in names)])
                 raw = dict(zip(r.names, r.theta_array))
-                rows.append([f"{s.kind} {m} (ours, raw θ)", *(f"{raw[f]:.3g}" if f in raw else "-" for f in names)])
-        p = paper.WEIGHTS[s.kind]
-        rows.append([f"{s.kind} (paper)", *(p.get(f, "-") for f in names)])
+                rows.append([f"{s.label}, {m} (ours, raw θ)", *(mark(f, raw[f]) if f in raw else "-" for f in names)])
+        if s.protocol == "station":
+            p = paper.WEIGHTS[s.kind]
+            rows.append([f"{s.kind} (paper)", *(p.get(f, "-") for f in names)])
     return ("**Table III: learned weights** (reward R = -θᵀ f/scale, θ ≥ 0; normalised: a_lon = 1 as the paper prints "
-            "them, or the largest weight = 1 where a_lon is 0).\n\n" + _table(header, rows))
+            "them, or the largest weight = 1 where a_lon is 0; \"(bound)\": held at θ = 0 by the bound while the "
+            "likelihood alone would make it negative).\n\n" + _table(header, rows))
 
 
 def generalization_table(studies) -> str:
@@ -73,15 +79,15 @@ def generalization_table(studies) -> str:
         for m, ev in s.seen.items():
             ss = ev.summary()
             if not s.unseen:
-                rows.append([m, s.kind, s.scenario, _pm(ss["med"]), "(none)", "-", f"{ss['log_likelihood']:.2f}", "-", "-"])
+                rows.append([m, s.label, s.scenario, _pm(ss["med"]), "(none)", "-", f"{ss['log_likelihood']:.2f}", "-", "-"])
             for u, evs in s.unseen.items():
                 us = evs[m].summary()
-                rows.append([m, s.kind, f"{s.scenario} ({s.counts['test']})", _pm(ss["med"]),
+                rows.append([m, s.label, f"{s.scenario} ({s.counts['test']})", _pm(ss["med"]),
                              f"{u} ({evs[m].n_demonstrations})", _pm(us["med"]), f"{ss['log_likelihood']:.2f}",
                              f"{us['log_likelihood']:.2f}",
                              f"{ss['log_likelihood'] / s.counts['test']:.2f} / "
                              f"{us['log_likelihood'] / evs[m].n_demonstrations:.2f}"])
-        for m, p in paper.GENERALIZATION.items():
+        for m, p in paper.GENERALIZATION.items() if s.protocol == "station" else ():
             v = p[s.kind]
             rows.append([f"{m} (paper)", s.kind, "", v[0], "", v[1], v[2], v[3], "-"])
     return ("**Tables IV and V: generalization.** Trained on the seen scenario, tested on its test split and on "
@@ -103,7 +109,8 @@ def redistribution_table(res) -> str:
     for k, v in paper.REDISTRIBUTION[res.kind].items():
         rows.append([f"{k} re-distribution (paper)", *("" for _ in res.names), v[0], "-", v[1], v[2]])
     title = "Table VI (NID)" if res.kind == "NID" else "Table VII (ID)"
-    return (f"**{title}: with and without sample re-distribution** (without: a uniform random subset of the "
+    return (f"**{title}, {PROTOCOL_LABELS[res.protocol]}: with and without sample re-distribution** (without: a "
+            "uniform random subset of the "
             "same size; both scored on the same re-distributed test samples).\n\n" + _table(header, rows))
 
 
@@ -114,13 +121,15 @@ def time_table(studies) -> str:
     for s in studies:
         t = s.times
         unseen = sum(v for k, v in t.items() if k.startswith("sampling_unseen"))
-        rows.append([s.kind, f"{t['sampling_train']:.1f}", f"{t['sampling_test']:.1f}", f"{unseen:.1f}",
+        rows.append([s.label, f"{t['sampling_train']:.1f}", f"{t['sampling_test']:.1f}", f"{unseen:.1f}",
                      f"{t['features_and_redistribution']:.1f}",
                      *(f"{t[f'training_{m}']:.2f}" for m in s.rewards), paper.MINUTES[s.kind]["SMIRL"]])
     return "**Time** (sampling is cached on disk: a rerun reuses the samples).\n\n" + _table(header, rows)
 
 
 def all_tables(studies) -> str:
+    """Every table; studies ordered by protocol (the paper's first), then as given."""
+    studies = sorted(studies, key=lambda s: list(PROTOCOL_LABELS).index(s.protocol))
     parts = []
     for s in studies:
         parts += [main_table(s), redistribution_table(s)]

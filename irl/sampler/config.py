@@ -119,9 +119,11 @@ class CollisionConfig:
 
 
 GOALS = ("station", "free")
+PROTOCOL_LABELS = {"station": "paper protocol: goal-conditioned sample sets",
+                   "free": "free-end protocol: forecasting"}
 # Bumped whenever the sampler's code changes what it generates for the same parameters: it is part of the
 # config hash, hence of the sample cache key, so that no cache serves samples of an older sampler.
-ALGORITHM_VERSION = 2
+ALGORITHM_VERSION = 3
 
 
 @dataclass(frozen=True)

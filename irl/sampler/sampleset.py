@@ -103,7 +103,7 @@ def sample(demo, config: SamplerConfig | None = None, rng: np.random.Generator |
     s0, d0 = (float(x) for x in demo.reference.project(xy0))
     s_goal = None
     if cfg.goal == "station":   # the demonstration's final station along the route (see SamplerConfig)
-        s_goal = float(demo.reference.project(demo.kin.xy[-1:])[0][0])
+        s_goal = goal_station(demo, s0)
         reach = max(reach, s_goal - s0 + cfg.goal_tolerance + 5.0)
     look_max = cfg.smoothing.lookahead_min + cfg.smoothing.lookahead_gain * demo.v_des
     ref = extend_reference(demo.reference, s0 + reach + look_max + 2 * cfg.paths.knot_spacing + 5.0)
@@ -174,6 +174,7 @@ def sample(demo, config: SamplerConfig | None = None, rng: np.random.Generator |
     goal = None
     if s_goal is not None:   # each sample ends at its own draw from the goal band, on its own path
         band = rng.uniform(-cfg.goal_tolerance, cfg.goal_tolerance, size=(len(sug_v), sc.n_local))
+        band[:, 0] = 0.0     # the unperturbed sample of each suggestion ends on the goal itself
         goal = smooth.own_s(s_goal)[sug_path][:, None] + band
     s, v, a, sidx = local_samples(sug_v, v0, a0, sc, rng, goal)
     p = sug_path[sidx]
@@ -201,6 +202,20 @@ def sample(demo, config: SamplerConfig | None = None, rng: np.random.Generator |
     sug_xy = smooth.at(sug_path[:, None], sug_s)[0]
     return SampleSet(demo.key, xy[free], v[free], a[free], hd[free], dec[free], p[free], sidx[free],
                      sug_v, sug_xy, sug_path, sug_dec, smooth.xy, seed, cfg.hash, stats)
+
+
+def goal_station(demo, s0: float) -> float:
+    """The demonstration's final station (reference arc length), from start station ``s0``: the final
+    position projected on the stretch of reference it can have reached (a route that passes near itself,
+    a loop, would otherwise give the wrong lap)."""
+    from roundabout_env.geometry import project_to_polyline
+    xy, ref = demo.kin.xy, demo.reference
+    travelled = float(np.hypot(*np.diff(xy, axis=0).T).sum())
+    near = (ref.s >= s0 + 0.5 * travelled - 5.0) & (ref.s <= s0 + 1.5 * travelled + 5.0)
+    if near.sum() < 2:
+        return float(ref.project(xy[-1:])[0][0])
+    first = int(np.argmax(near))
+    return float(ref.s[first] + project_to_polyline(xy[-1:], ref.xy[near])[1][0])
 
 
 def _obstacles(demo, ref, s0: float, reach: float, cfg: SamplerConfig):
