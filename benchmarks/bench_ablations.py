@@ -31,6 +31,7 @@ ROWS = {
     "tolerance 10 m": ({"goal_tolerance": 10.0}, "bins"),
     "no racing lines": ({"paths": {"racing_fractions": []}}, "bins"),
     "full racing lines": ({"paths": {"racing_fractions": [0.25, 1.0]}}, "bins"),
+    "knot acceleration 0.4": ({"speed": {"da_knot": 0.4}}, "bins"),
     "re-distribution density": ({}, "density"),
     "re-distribution random": ({}, "random"),
     "re-distribution none": ({}, "none"),

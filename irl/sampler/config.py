@@ -86,7 +86,10 @@ class SpeedConfig:
     dv_knot: float = 1.5               # m/s, half range of the knot speed perturbation
     dv_shift: float = 1.0              # m/s, half range of a shift common to all knots of a sample (after t=0):
                                        # a driver a little faster or slower all along
-    da_knot: float = 0.4               # m/s^2, half range of the knot acceleration perturbation
+    # m/s^2, half range of the knot acceleration perturbation: wide enough that j_lon varies apart from a_lon
+    # across a set (at 0.4, known-reward recovery on synthetic NID under the paper protocol fell to cosine 0.91
+    # on one of 10 seeds; at 0.8 0.97: benchmarks/bench_known_reward.py)
+    da_knot: float = 0.8
     # Each sample's perturbations are scaled by one of these: humans change speed gently, so a share of
     # the samples must be as smooth as they are (SMIRL needs samples on both sides of a demonstration).
     perturbation_scales: tuple[float, ...] = (0.25, 1.0)

@@ -66,8 +66,8 @@ class PlanningProblem:
 class SamplerProposer:
     """``proposer=`` callable: one ``irl.sampler.sample`` call per decision, K of its samples returned.
 
-    ``config``: an ``irl.sampler.SamplerConfig`` (default: the paper's with fewer local speed samples, as
-    K proposals need far fewer than a partition-function estimate). ``selection``: ``"even"`` spreads
+    ``config``: an ``irl.sampler.SamplerConfig`` (default: the free-end protocol with fewer local speed
+    samples, as K proposals need far fewer than a partition-function estimate). ``selection``: ``"even"`` spreads
     the K over the samples sorted by progress along the route, ``"redistribute"`` draws them uniformly
     over occupied bins of the NID feature space.
     """
@@ -79,7 +79,9 @@ class SamplerProposer:
     @cached_property
     def _config(self):
         from irl.sampler import SamplerConfig
-        return self.config if self.config is not None else SamplerConfig().replace(speed={"n_local": 2})
+        # free end: a policy's proposals cannot know where the recorded driver got to (the goal of the
+        # paper's protocol is the demonstration's future)
+        return self.config if self.config is not None else SamplerConfig().replace(goal="free", speed={"n_local": 2})
 
     def __call__(self, request) -> np.ndarray:
         from irl.sampler import sample
