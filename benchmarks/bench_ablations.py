@@ -36,8 +36,8 @@ ROWS = {
     "re-distribution random": ({}, "random"),
     "re-distribution none": ({}, "none"),
     "free end": ({"goal": "free"}, "bins"),
-    "free end, density": ({"goal": "free"}, "density"),
-    "free end, random": ({"goal": "free"}, "random"),
+    "free end + density": ({"goal": "free"}, "density"),
+    "free end + random": ({"goal": "free"}, "random"),
 }
 
 

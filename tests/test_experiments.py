@@ -33,8 +33,8 @@ def test_redistributed_sets_have_equal_size_and_the_demo_is_covered(nid_features
     assert inside > 0.8
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_known_reward_is_recovered(nid_features, seed):
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_known_reward_is_recovered(nid_features, seed):   # the paper protocol (goal-conditioned sets)
     out = recover(nid_features, [40.0, 10.0, 30.0, 60.0], n_demos=100, seed=seed)
     assert out["cosine"] >= 0.95
     assert 0.8 <= out["scale_ratio"] <= 1.2
