@@ -32,7 +32,8 @@ def raw_episodes(root: Path, files: int = 1, min_frames: int = 100, max_episodes
     ``files`` > 1 overlays the first files on one clock (frames counted from each file's start) to reach
     the density of the 30-agent target (overlapping agents are replayed all the same)."""
     import dataclasses
-    from irl.data.demonstrations import Agents, Demonstration
+    from irl.data.demonstrations import Demonstration
+    from roundabout_env.episode import Agents
     from roundabout_env.dataset import InteractionDataset, read_tracks
     from roundabout_env.reference import ReferencePath, resample_polyline
 

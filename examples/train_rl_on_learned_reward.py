@@ -33,7 +33,7 @@ import gymnasium
 import numpy as np
 
 import roundabout_env  # noqa: F401  (registers SMIRLRoundabout-v0)
-from roundabout_env.env.features import batch_features
+from roundabout_env.features import NID_FEATURES, FeatureContext, feature_array
 
 ENV_ID = "SMIRLRoundabout-v0"
 
@@ -97,7 +97,7 @@ def make_env_fn(args, reward, split: str, data, render_mode=None):
 def learn(args):
     """SMIRL weights on the training demonstrations of the chosen data."""
     from irl.data.demonstrations import load_demonstrations
-    from roundabout_env.features import ID_FEATURES, NID_FEATURES
+    from roundabout_env.features import ID_FEATURES
     from irl.learning.pipeline import learn_reward
     from roundabout_env.dataset import InteractionDataset
     if args.data_root is None:
@@ -133,7 +133,8 @@ def evaluate(env, policy, n_episodes: int, reward, seed: int) -> dict:
             done = term or trunc
         m = info["metrics"]
         demo = u.demonstration
-        human = batch_features(demo.xy[None], demo.v_des, tuple(m.get("features", {})))[0]
+        names = tuple(m.get("features", {}))
+        human = feature_array(demo.xy, FeatureContext.of(demo), names) if names else np.zeros(0)
         rows.append({"episode": ep, "demonstration": demo.key, "learned_return": ret,
                      "learned_per_step": ret / max(m["steps"], 1), **{k: m[k] for k in (
             "collision", "offroad", "reached_goal", "progress", "ade", "fde", "steps")},
@@ -149,9 +150,8 @@ def evaluate(env, policy, n_episodes: int, reward, seed: int) -> dict:
 def greedy_policy(reward):
     """Without RL: the proposal whose own features score best under the learned reward (one-step look-ahead)."""
     from roundabout_env.env.actions import PROPOSAL_FEATURES
-    from roundabout_env.env.features import NUMPY_FEATURES
-    cols = [PROPOSAL_FEATURES.index(n) for n in reward.names if n in NUMPY_FEATURES]
-    names = [n for n in reward.names if n in NUMPY_FEATURES]
+    cols = [PROPOSAL_FEATURES.index(n) for n in reward.names if n in NID_FEATURES]
+    names = [n for n in reward.names if n in NID_FEATURES]
     sub = type(reward)(names=names, theta=[reward.theta[reward.names.index(n)] for n in names],
                        scales=[reward.scales[reward.names.index(n)] for n in names])
 

@@ -2,9 +2,11 @@
 
 Every consumer (demonstrations, sampler proposals, SMIRL, CIOC, Opt-IRL, GCL and
 the Gymnasium environment) evaluates features here, on a ``(K, N, 2)`` batch of
-position series on the 0.1 s grid. The computation is float64 torch and keeps the
-autograd graph, so CIOC and Opt-IRL can take gradients and Hessians with respect
-to positions through it.
+position series on the 0.1 s grid. The same code runs on torch float64 tensors, keeping the
+autograd graph (:func:`compute_features`, :func:`per_step_terms`: CIOC and Opt-IRL take gradients
+and Hessians with respect to positions through it), and on numpy arrays (:func:`feature_array` of
+numpy positions, and :func:`step_terms` / :func:`window_step_terms`, the environment's per-step
+hot path, which computes only the rows of the last frame).
 
 Kinematics are the project's Savitzky-Golay operators
 (:func:`roundabout_env.kinematics.savgol_operators`) applied as matrices, i.e.
@@ -39,10 +41,13 @@ import torch
 from roundabout_env.kinematics import DT, along_across, savgol_operators
 
 if TYPE_CHECKING:
-    from irl.data.demonstrations import Demonstration
+    from roundabout_env.episode import Episode
 
+# The one table of feature names: the non-interactive ones, the interaction ones, and ID = both.
 NID_FEATURES: tuple[str, ...] = ("a_lon", "j_lon", "a_lat", "v_des")
-ID_FEATURES: tuple[str, ...] = NID_FEATURES + ("fut_dist", "fut_int_dist")
+INTERACTION_FEATURES: tuple[str, ...] = ("fut_dist", "fut_int_dist")
+ID_FEATURES: tuple[str, ...] = NID_FEATURES + INTERACTION_FEATURES
+FEATURE_WINDOW = 21   # frames (2 s) of driven history the per-step terms of a live trajectory are computed on
 
 _DTYPE = torch.float64
 # Guards that keep square roots differentiable (twice) where a length vanishes.
@@ -103,8 +108,15 @@ class FeatureContext:
                 raise ValueError(f"FeatureContext.ego_s0 must be finite, got {self.ego_s0!r}")
             object.__setattr__(self, "ego_s0", float(self.ego_s0))
 
+    def window(self, lo: int, hi: int, driven: float = 0.0) -> "FeatureContext":
+        """The context of frames lo..hi-1, the ego having driven ``driven`` metres before frame lo."""
+        return FeatureContext(
+            v_des=self.v_des, other_xy=None if self.other_xy is None else self.other_xy[lo:hi],
+            other_s=None if self.other_s is None else self.other_s[lo:hi],
+            ego_s0=None if self.ego_s0 is None else self.ego_s0 - driven)
+
     @classmethod
-    def of(cls, demo: "Demonstration") -> "FeatureContext":
+    def of(cls, demo: "Episode") -> "FeatureContext":
         """The context of a demonstration: its speed limit and, for an ID pair, the other vehicle."""
         inter = demo.interaction
         if inter is None:
@@ -112,34 +124,61 @@ class FeatureContext:
         return cls(v_des=demo.v_des, other_xy=inter.other_xy, other_s=inter.other_s, ego_s0=inter.ego_s0)
 
 
+Array = "np.ndarray | torch.Tensor"
+
+
+def _xp(x):
+    """The array module of ``x``: the same code below runs on numpy (the env's step) and torch (learners)."""
+    return torch if isinstance(x, torch.Tensor) else np
+
+
+def _cat(parts, axis: int):
+    return torch.cat(parts, dim=axis) if isinstance(parts[0], torch.Tensor) else np.concatenate(parts, axis=axis)
+
+
 @dataclass(frozen=True, eq=False)
 class BatchKinematics:
-    """Savitzky-Golay kinematics of a (K, N, 2) batch as torch tensors (graph kept)."""
+    """Savitzky-Golay kinematics of a (K, N, 2) batch, at frames ``lo``..N-1 (numpy arrays or torch
+    tensors with the graph kept)."""
 
-    xy: torch.Tensor      # (K, N, 2) the positions given (not smoothed)
-    vel: torch.Tensor     # (K, N, 2)
-    acc: torch.Tensor     # (K, N, 2)
-    speed: torch.Tensor   # (K, N) |v|^2 / sqrt(|v|^2 + eps^2): |v| while moving, smooth at standstill
-    a_lon: torch.Tensor   # (K, N)
-    a_lat: torch.Tensor   # (K, N)
-    j_lon: torch.Tensor   # (K, N-1)
+    xy: Array             # (K, N, 2) the positions given (not smoothed), all frames
+    vel: Array            # (K, N-lo, 2)
+    acc: Array            # (K, N-lo, 2)
+    speed: Array          # (K, N-lo) |v|^2 / sqrt(|v|^2 + eps^2): |v| while moving, smooth at standstill
+    a_lon: Array          # (K, N-lo)
+    a_lat: Array          # (K, N-lo)
+    j_lon: Array          # (K, N-lo-1)
+    lo: int = 0           # first frame the rows above describe
+
+    @property
+    def n(self) -> int:
+        return self.xy.shape[1]
 
 
-@lru_cache(maxsize=512)
-def _torch_operators(n: int) -> torch.Tensor:
-    """[S1; S2] of savgol_operators(n) stacked as one (2n, n) float64 tensor, cached like the numpy ones."""
+@lru_cache(maxsize=1024)
+def _operators(n: int, lo: int, backend: str):
+    """[S1[lo:]; S2[lo:]] of savgol_operators(n) as one (2(n-lo), n) float64 array (numpy or torch), cached."""
     _, s1, s2 = savgol_operators(n)
-    return torch.as_tensor(np.concatenate([s1, s2]), dtype=_DTYPE)
+    both = np.ascontiguousarray(np.concatenate([s1[lo:], s2[lo:]]))
+    both.setflags(write=False)
+    return torch.as_tensor(both.copy(), dtype=_DTYPE) if backend == "torch" else both
 
 
-def _as_batch(xy: np.ndarray | torch.Tensor) -> tuple[torch.Tensor, bool]:
-    """(K, N, 2) float64 tensor and whether the input was a single (N, 2) series."""
-    # numpy input is copied: torch cannot wrap read-only arrays, and the caller's array stays untouched
-    t = xy.to(_DTYPE) if isinstance(xy, torch.Tensor) else torch.as_tensor(np.array(xy, dtype=float))
-    if t.ndim == 2:
-        t, single = t.unsqueeze(0), True
+def _ops_for(x, n: int, lo: int = 0):
+    return _operators(n, lo, "torch" if isinstance(x, torch.Tensor) else "numpy")
+
+
+def _as_batch(xy: Array, backend: str = "torch") -> tuple[Array, bool]:
+    """(K, N, 2) float64 array (torch tensor for ``backend="torch"``) and whether the input was one (N, 2)
+    series."""
+    if backend == "torch":
+        # numpy input is copied: torch cannot wrap read-only arrays, and the caller's array stays untouched
+        t = xy.to(_DTYPE) if isinstance(xy, torch.Tensor) else torch.as_tensor(np.array(xy, dtype=float))
     else:
-        single = False
+        t = np.asarray(xy, dtype=np.float64)
+    single = t.ndim == 2
+    if single:
+        t = t[None]
     if t.ndim != 3 or t.shape[-1] != 2:
         raise ValueError(f"positions must have shape (K, N, 2) or (N, 2), got {tuple(t.shape)}")
     if t.shape[1] < 2:
@@ -147,93 +186,107 @@ def _as_batch(xy: np.ndarray | torch.Tensor) -> tuple[torch.Tensor, bool]:
     return t, single
 
 
-def batch_kinematics(xy: np.ndarray | torch.Tensor, config: FeatureConfig = FeatureConfig()) -> BatchKinematics:
-    """Kinematics of a (K, N, 2) (or (N, 2), then K = 1) batch; differentiable in ``xy``."""
-    xy, _ = _as_batch(xy)
+def _kinematics(xy: Array, config: FeatureConfig, lo: int = 0) -> BatchKinematics:
+    xp = _xp(xy)
     k, n, _ = xy.shape
-    # one (2n, n) @ (n, 2K) product is ~4x faster than K batched (n, n) @ (n, 2) ones
-    both = (_torch_operators(n) @ xy.transpose(0, 1).reshape(n, 2 * k)).reshape(2, n, k, 2).transpose(1, 2)
-    vel, acc = both[0], both[1]
+    m = n - lo
+    ops = _ops_for(xy, n, lo)
+    if k == 1:   # the env's step: one small product, no reshapes
+        both = ops @ xy[0]
+        vel, acc = both[None, :m], both[None, m:]
+    else:        # one (2m, n) @ (n, 2K) product is ~4x faster than K batched (n, n) @ (n, 2) ones
+        flat = xy.transpose(0, 1).reshape(n, 2 * k) if xp is torch else xy.transpose(1, 0, 2).reshape(n, 2 * k)
+        both = (ops @ flat).reshape(2, m, k, 2)
+        both = both.transpose(1, 2) if xp is torch else both.transpose(0, 2, 1, 3)
+        vel, acc = both[0], both[1]
     sq = (vel * vel).sum(-1)
-    root = torch.sqrt(sq + config.speed_eps ** 2)  # the guarded |v| that a_lon and a_lat divide by
+    root = xp.sqrt(sq + config.speed_eps ** 2)  # the guarded |v| that a_lon and a_lat divide by
     speed = sq / root
     a_lon, a_lat = along_across(vel, acc, root)
-    j_lon = torch.diff(a_lon, dim=-1) / DT
-    return BatchKinematics(xy, vel, acc, speed, a_lon, a_lat, j_lon)
+    j_lon = (a_lon[..., 1:] - a_lon[..., :-1]) / DT
+    return BatchKinematics(xy, vel, acc, speed, a_lon, a_lat, j_lon, lo)
 
 
-def _smooth_length(v: torch.Tensor, eps: float) -> torch.Tensor:
+def batch_kinematics(xy: Array, config: FeatureConfig = FeatureConfig()) -> BatchKinematics:
+    """Kinematics of a (K, N, 2) (or (N, 2), then K = 1) batch as torch tensors; differentiable in ``xy``."""
+    return _kinematics(_as_batch(xy)[0], config)
+
+
+def _smooth_length(v: Array, eps: float) -> Array:
     """|v|^2 / sqrt(|v|^2 + eps^2) over the last axis: smooth, exactly 0 at v = 0 and within
     eps^2 / (2|v|) of |v| elsewhere (no offset, unlike sqrt(|v|^2 + eps^2))."""
     sq = (v * v).sum(-1)
-    return sq / torch.sqrt(sq + eps * eps)
+    return sq / _xp(v).sqrt(sq + eps * eps)
 
 
-# --- per-step terms: each returns (K, N), the feature is their mean over N -----------------------
+# --- per-step terms: each returns (K, N-lo) at frames lo..N-1; the feature is their mean over N -----
 
-def _term_a_lon(kin: BatchKinematics, ctx: FeatureContext, cfg: FeatureConfig) -> torch.Tensor:
+def _term_a_lon(kin: BatchKinematics, ctx: FeatureContext, cfg: FeatureConfig) -> Array:
     return kin.a_lon ** 2
 
 
-def _term_a_lat(kin: BatchKinematics, ctx: FeatureContext, cfg: FeatureConfig) -> torch.Tensor:
+def _term_a_lat(kin: BatchKinematics, ctx: FeatureContext, cfg: FeatureConfig) -> Array:
     return kin.a_lat ** 2
 
 
-def _term_j_lon(kin: BatchKinematics, ctx: FeatureContext, cfg: FeatureConfig) -> torch.Tensor:
+def _term_j_lon(kin: BatchKinematics, ctx: FeatureContext, cfg: FeatureConfig) -> Array:
     # N-1 jerks spread over N steps: none at step 0 (no previous a_lon), the others scaled by
-    # N/(N-1) so that the mean over N steps is the mean over the N-1 differences.
-    n = kin.a_lon.shape[-1]
+    # N/(N-1) so that the mean over N steps is the mean over the N-1 differences. (For lo > 0 the
+    # leading 0 is the row at frame lo, which the caller drops.)
+    n = kin.n
     j2 = kin.j_lon ** 2 * (n / (n - 1))
-    return torch.cat([torch.zeros_like(j2[..., :1]), j2], dim=-1)
+    return _cat([_xp(j2).zeros_like(kin.a_lon[..., :1]), j2], -1)
 
 
-def _term_v_des(kin: BatchKinematics, ctx: FeatureContext, cfg: FeatureConfig) -> torch.Tensor:
+def _term_v_des(kin: BatchKinematics, ctx: FeatureContext, cfg: FeatureConfig) -> Array:
     return (kin.speed - ctx.v_des) ** 2
 
 
-def _other_kinematics(ctx: FeatureContext, n: int, cfg: FeatureConfig) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """(positions (N, 2), velocity (N, 2), speed (N,)) of the other vehicle, constants of the graph."""
+def _other_kinematics(ctx: FeatureContext, kin: BatchKinematics, cfg: FeatureConfig) -> tuple[Array, Array, Array]:
+    """(positions (N-lo, 2), velocity (N-lo, 2), speed (N-lo,)) of the other vehicle, constants of the graph."""
+    n, lo = kin.n, kin.lo
     if len(ctx.other_xy) != n:
         raise ValueError(f"FeatureContext.other_xy has {len(ctx.other_xy)} frames but the trajectories have N = {n}")
-    p = torch.as_tensor(ctx.other_xy, dtype=_DTYPE)
-    v = _torch_operators(n)[:n] @ p
-    return p, v, _smooth_length(v, cfg.speed_eps)
+    p = torch.as_tensor(ctx.other_xy, dtype=_DTYPE) if isinstance(kin.xy, torch.Tensor) else ctx.other_xy
+    v = _ops_for(kin.xy, n, lo)[: n - lo] @ p
+    return p[lo:], v, _smooth_length(v, cfg.speed_eps)
 
 
-def _term_fut_dist(kin: BatchKinematics, ctx: FeatureContext, cfg: FeatureConfig) -> torch.Tensor:
-    p_o, v_o, _ = _other_kinematics(ctx, kin.xy.shape[1], cfg)
-    dp = kin.xy - p_o                     # (K, N, 2)
+def _term_fut_dist(kin: BatchKinematics, ctx: FeatureContext, cfg: FeatureConfig) -> Array:
+    xp = _xp(kin.xy)
+    p_o, v_o, _ = _other_kinematics(ctx, kin, cfg)
+    dp = kin.xy[:, kin.lo:] - p_o                     # (K, N-lo, 2)
     dv = kin.vel - v_o
     # |dp + dv tau| is minimal at tau* = -dp.dv / |dv|^2, clamped to the horizon; dv = 0 gives tau* = 0.
     dv2 = (dv * dv).sum(-1)
-    tau = torch.clamp(-(dp * dv).sum(-1) / (dv2 + 1e-12), 0.0, cfg.tau_predict)
-    d = _smooth_length(dp + dv * tau.unsqueeze(-1), _EPS_DIST)
-    return torch.exp(-d / cfg.dist_scale)
+    tau = xp.clip(-(dp * dv).sum(-1) / (dv2 + 1e-12), 0.0, cfg.tau_predict)
+    d = _smooth_length(dp + dv * tau[..., None], _EPS_DIST)
+    return xp.exp(-d / cfg.dist_scale)
 
 
-def _ego_remaining(kin: BatchKinematics, ego_s0: float) -> torch.Tensor:
-    """(K, N) ego arc length left to the conflict point: ego_s0 minus the distance driven since frame 0."""
-    step = torch.diff(kin.xy, dim=1)
-    seg = _smooth_length(step, _EPS_LENGTH)  # a standing vehicle adds exactly nothing
-    driven = torch.cat([torch.zeros_like(seg[:, :1]), torch.cumsum(seg, dim=1)], dim=1)
-    return ego_s0 - driven
+def _ego_remaining(kin: BatchKinematics, ego_s0: float) -> Array:
+    """(K, N-lo) ego arc length left to the conflict point: ego_s0 minus the distance driven since frame 0."""
+    xp = _xp(kin.xy)
+    seg = _smooth_length(kin.xy[:, 1:] - kin.xy[:, :-1], _EPS_LENGTH)  # a standing vehicle adds exactly nothing
+    driven = _cat([xp.zeros_like(seg[:, :1]), xp.cumsum(seg, 1)], 1)
+    return ego_s0 - driven[:, kin.lo:]
 
 
-def _term_fut_int_dist(kin: BatchKinematics, ctx: FeatureContext, cfg: FeatureConfig) -> torch.Tensor:
-    n = kin.xy.shape[1]
-    _, _, speed_o = _other_kinematics(ctx, n, cfg)
-    if len(ctx.other_s) != n:
-        raise ValueError(f"FeatureContext.other_s has {len(ctx.other_s)} frames but the trajectories have N = {n}")
-    s_o = torch.as_tensor(ctx.other_s, dtype=_DTYPE)
+def _term_fut_int_dist(kin: BatchKinematics, ctx: FeatureContext, cfg: FeatureConfig) -> Array:
+    xp = _xp(kin.xy)
+    _, _, speed_o = _other_kinematics(ctx, kin, cfg)
+    if len(ctx.other_s) != kin.n:
+        raise ValueError(f"FeatureContext.other_s has {len(ctx.other_s)} frames but the trajectories have N = {kin.n}")
+    s_o = torch.as_tensor(ctx.other_s, dtype=_DTYPE) if xp is torch else ctx.other_s
     # g(tau) = (s_e - s_o) - (speed_e - speed_o) tau is linear: min |g| over [0, tau_p] is 0 if g changes
     # sign on the horizon, else the smaller end value.
-    g0 = _ego_remaining(kin, ctx.ego_s0) - s_o
+    g0 = _ego_remaining(kin, ctx.ego_s0) - s_o[kin.lo:]
     g1 = g0 - (kin.speed - speed_o) * cfg.tau_predict
-    gap = torch.where(g0 * g1 <= 0, torch.zeros_like(g0), torch.minimum(g0.abs(), g1.abs()))
-    return torch.exp(-gap / cfg.int_dist_scale)
+    gap = xp.where(g0 * g1 <= 0, xp.zeros_like(g0), xp.minimum(xp.abs(g0), xp.abs(g1)))
+    return xp.exp(-gap / cfg.int_dist_scale)
 
 
-_TERMS: dict[str, Callable[[BatchKinematics, FeatureContext, FeatureConfig], torch.Tensor]] = {
+_TERMS: dict[str, Callable[[BatchKinematics, FeatureContext, FeatureConfig], Array]] = {
     "a_lon": _term_a_lon, "j_lon": _term_j_lon, "a_lat": _term_a_lat, "v_des": _term_v_des,
     "fut_dist": _term_fut_dist, "fut_int_dist": _term_fut_int_dist,
 }
@@ -256,30 +309,66 @@ def _check(names: Sequence[str], context: FeatureContext) -> tuple[str, ...]:
     return names
 
 
-def per_step_terms(xy: np.ndarray | torch.Tensor, context: FeatureContext, names: Sequence[str],
-                   config: FeatureConfig = FeatureConfig()) -> torch.Tensor:
-    """Per-step terms, (K, N, F) (or (N, F) for one (N, 2) series), whose mean over N is the features.
+def _terms(batch: Array, context: FeatureContext, names: tuple[str, ...], config: FeatureConfig,
+           first: int = 0) -> Array:
+    """(K, N-first, F) per-step terms at frames first..N-1 of a (K, N, 2) batch (numpy or torch)."""
+    lo = max(first - 1, 0)   # j_lon at ``first`` needs a_lon one frame earlier
+    kin = _kinematics(batch, config, lo)
+    out = [_TERMS[name](kin, context, config)[:, first - lo:] for name in names]
+    return torch.stack(out, dim=-1) if isinstance(batch, torch.Tensor) else np.stack(out, axis=-1)
 
-    The j_lon column is 0 at step 0 and j_lon^2 * N/(N-1) after it (see ``_term_j_lon``).
-    """
+
+def per_step_terms(xy: Array, context: FeatureContext, names: Sequence[str],
+                   config: FeatureConfig = FeatureConfig()) -> torch.Tensor:
+    """Per-step terms as a torch tensor, (K, N, F) (or (N, F) for one (N, 2) series), whose mean over N is
+    the features. The j_lon column is 0 at step 0 and j_lon^2 * N/(N-1) after it (see ``_term_j_lon``)."""
     names = _check(names, context)
     batch, single = _as_batch(xy)
-    kin = batch_kinematics(batch, config)
-    terms = torch.stack([_TERMS[name](kin, context, config) for name in names], dim=-1)
+    terms = _terms(batch, context, names, config)
     return terms[0] if single else terms
 
 
-def compute_features(xy: np.ndarray | torch.Tensor, context: FeatureContext, names: Sequence[str],
+def compute_features(xy: Array, context: FeatureContext, names: Sequence[str],
                      config: FeatureConfig = FeatureConfig()) -> torch.Tensor:
-    """Features (K, F) of a (K, N, 2) batch, or (F,) of one (N, 2) series; differentiable in ``xy``."""
+    """Features (K, F) of a (K, N, 2) batch, or (F,) of one (N, 2) series; torch, differentiable in ``xy``."""
     return per_step_terms(xy, context, names, config).mean(dim=-2)
 
 
-def feature_array(xy: np.ndarray | torch.Tensor, context: FeatureContext, names: Sequence[str],
+def feature_array(xy: Array, context: FeatureContext, names: Sequence[str],
                   config: FeatureConfig = FeatureConfig()) -> np.ndarray:
-    """:func:`compute_features` as a numpy array, without building a graph."""
-    with torch.no_grad():
-        return compute_features(xy, context, names, config).numpy().copy()
+    """:func:`compute_features` as a numpy array: numpy positions are computed in numpy (no graph), torch
+    ones in torch without a graph."""
+    names = _check(names, context)
+    if isinstance(xy, torch.Tensor):
+        with torch.no_grad():
+            return compute_features(xy, context, names, config).numpy().copy()
+    batch, single = _as_batch(xy, "numpy")
+    f = _terms(batch, context, names, config).mean(axis=-2)
+    return f[0] if single else f
+
+
+def step_terms(xy: np.ndarray, context: FeatureContext, names: Sequence[str],
+               config: FeatureConfig = FeatureConfig()) -> np.ndarray:
+    """(F,) per-step terms at the last frame of an (n, 2) series (``per_step_terms(xy)[-1]``), in numpy and
+    computing only the rows that frame needs (the env's per-step hot path)."""
+    names = _check(names, context)
+    batch, _ = _as_batch(xy, "numpy")
+    return _terms(batch, context, names, config, batch.shape[1] - 1)[0, -1]
+
+
+def window_step_terms(driven_xy: Sequence[np.ndarray] | np.ndarray, context: FeatureContext, names: Sequence[str],
+                      config: FeatureConfig = FeatureConfig(), window: int = FEATURE_WINDOW) -> np.ndarray:
+    """(F,) per-step terms at the current (last) frame of a driven history (frames 0..t), from its last
+    ``window`` frames (causal: the end-of-window Savitzky-Golay fit). ``context`` is the episode's (the
+    other vehicle from frame 0 on); its window is cut here, the ego's arc length to the conflict point
+    reduced by what was driven before it."""
+    hi = len(driven_xy)
+    lo = max(0, hi - window)
+    xy = np.asarray(driven_xy[lo:hi], dtype=np.float64)
+    if context.other_xy is not None or context.other_s is not None:
+        done = np.asarray(driven_xy[: lo + 1], dtype=np.float64)
+        context = context.window(lo, hi, float(np.hypot(*np.diff(done, axis=0).T).sum()) if lo else 0.0)
+    return step_terms(xy, context, names, config)
 
 
 # --- normalisation -------------------------------------------------------------------------------

@@ -12,8 +12,10 @@ import gymnasium
 import numpy as np
 import pytest
 
-from irl.data.demonstrations import Agents, Demonstration
-from roundabout_env.env import ConfigError, SMIRLRoundaboutEnv, rectangles_overlap
+from irl.data.demonstrations import Demonstration
+from roundabout_env.episode import Agents
+from roundabout_env.env import ConfigError, SMIRLRoundaboutEnv
+from roundabout_env.geometry import rectangles_overlap
 from roundabout_env.reference import ReferencePath, resample_polyline
 from roundabout_env.registration import ENV_ID, register_envs
 
@@ -344,19 +346,47 @@ def test_make_by_module_path_registers_without_import(tmp_path):
     assert out.stdout.split()[-2:] == ["SMIRLRoundaboutEnv", "True"]
 
 
-def test_numpy_features_match_irl_features():
-    from roundabout_env.features import FeatureContext, feature_array, per_step_terms
-    from roundabout_env.env.features import batch_features, last_step_terms
-    names = ("a_lon", "j_lon", "a_lat", "v_des")
+def test_the_step_features_are_the_learners_features_in_numpy():
+    """One implementation on two backends: the env's numpy per-step rows equal the torch per-step terms."""
+    from roundabout_env.features import (ID_FEATURES, NID_FEATURES, FeatureContext, feature_array, per_step_terms,
+                                         step_terms, window_step_terms)
     rng = np.random.default_rng(1)
     for n in (2, 4, 11, 21, 40):
         xy = np.cumsum(rng.normal(0.6, 0.3, (3, n, 2)), 1)
-        ref = per_step_terms(xy[0], FeatureContext(v_des=11.18), names).numpy()[-1]
-        np.testing.assert_allclose(last_step_terms(xy[0], 11.18, names), ref, rtol=1e-9, atol=1e-12)
-        np.testing.assert_allclose(batch_features(xy, 11.18, names),
-                                   feature_array(xy, FeatureContext(v_des=11.18), names), rtol=1e-9, atol=1e-12)
+        ctx = FeatureContext(v_des=11.18, other_xy=xy[1] + 3.0, other_s=np.linspace(15, -5, n), ego_s0=10.0)
+        for names in (NID_FEATURES, ID_FEATURES):
+            ref = per_step_terms(xy[0], ctx, names).numpy()
+            np.testing.assert_allclose(step_terms(xy[0], ctx, names), ref[-1], rtol=1e-9, atol=1e-12)
+            np.testing.assert_allclose(feature_array(xy, ctx, names), per_step_terms(xy, ctx, names).numpy().mean(1),
+                                       rtol=1e-9, atol=1e-12)
+        # the window: the last 21 frames, the other vehicle's frames and the ego's arc length cut alike
+        lo = max(0, n - 21)
+        driven = np.hypot(*np.diff(xy[0, :lo + 1], axis=0).T).sum()
+        win = FeatureContext(v_des=11.18, other_xy=ctx.other_xy[lo:], other_s=ctx.other_s[lo:], ego_s0=10.0 - driven)
+        np.testing.assert_allclose(window_step_terms(list(xy[0]), ctx, ID_FEATURES),
+                                   per_step_terms(xy[0, lo:], win, ID_FEATURES).numpy()[-1], rtol=1e-9, atol=1e-12)
     with pytest.raises(ValueError, match="fut_dist"):
-        last_step_terms(xy[0], 11.18, ("fut_dist",))
+        step_terms(xy[0], FeatureContext(v_des=11.18), ("fut_dist",))
+
+
+def test_roundabout_env_does_not_import_irl(tmp_path):
+    import subprocess
+    import sys
+    code = ("import sys, roundabout_env, roundabout_env.env, roundabout_env.features\n"
+            "print(sorted(m for m in sys.modules if m == 'irl' or m.startswith('irl.')))\n")
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=tmp_path,
+                         env={**os.environ, "PYTHONPATH": str(root)})
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == "[]"
+
+
+def test_direct_construction_names_what_is_missing():
+    with pytest.raises(ConfigError, match="episode_loader"):
+        SMIRLRoundaboutEnv()
+    m = toy_map()
+    with pytest.raises(ConfigError, match="proposer"):
+        SMIRLRoundaboutEnv(config={"action": {"type": "proposal"}}, demonstrations=toy_demos(m), road_map=m)
 
 
 def test_proposal_mode_with_the_smirl_sampler_on_the_synthetic_roundabout():
@@ -388,7 +418,8 @@ def test_proposal_mode_with_the_smirl_sampler_on_the_synthetic_roundabout():
     assert u.action_type.decisions == 3 and not info["crashed"] and not info["offroad"]
     env.close()
     from gymnasium.utils.env_checker import check_env
-    check_env(SMIRLRoundaboutEnv(config={"action": {"type": "proposal", "n_proposals": 4}}), skip_render_check=True)
+    check_env(gymnasium.make(ENV_ID, config={"action": {"type": "proposal", "n_proposals": 4}}).unwrapped,
+              skip_render_check=True)
 
 
 def test_rendered_frame_shows_map_ego_and_agents():

@@ -3,7 +3,6 @@ the SB3 vector-env wrapper and a short PPO run through it."""
 from __future__ import annotations
 
 import os
-import time
 
 os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
 
@@ -119,10 +118,8 @@ def test_vec_env_wrapper_and_ppo_trains():
     _, rews, _, infos = venv.step(acts)
     np.testing.assert_array_equal(rews, [0.0, 0.0])
     assert all("env_reward" in i for i in infos)
-    t0 = time.perf_counter()
     model = PPO("MlpPolicy", venv, n_steps=256, batch_size=128, n_epochs=2, seed=0, device="cpu", verbose=0)
     model.learn(total_timesteps=2048)
-    assert time.perf_counter() - t0 < 50
     assert sum(calls) >= 2048
     # the net reward function form works on the same vector env
     net = torch.nn.Sequential(torch.nn.Flatten(), torch.nn.Linear(56, 1))

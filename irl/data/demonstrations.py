@@ -9,24 +9,9 @@ from functools import cached_property
 
 import numpy as np
 
+from roundabout_env.episode import Agents  # the agent arrays of every episode, below irl and the env
 from roundabout_env.kinematics import DT, Kinematics, kinematics
 from roundabout_env.reference import ReferencePath
-
-
-@dataclass(frozen=True, eq=False)
-class Agents:
-    """The recorded agents around a demonstration, on its N frames (NaN / invalid where absent)."""
-
-    ids: np.ndarray        # (A,) track ids
-    xy: np.ndarray         # (A, N, 2)
-    heading: np.ndarray    # (A, N)
-    speed: np.ndarray      # (A, N)
-    length: np.ndarray     # (A,)
-    width: np.ndarray      # (A,)
-    valid: np.ndarray      # (A, N) bool
-
-    def __len__(self) -> int:
-        return len(self.ids)
 
 
 @dataclass(frozen=True, eq=False)
@@ -327,8 +312,7 @@ def _agents(rec, ego_id: int, frames: np.ndarray, ego_xy: np.ndarray) -> Agents:
                      np.where(valid, t.kin.speed[idx], np.nan), t.length, t.width, valid))
     n = len(frames)
     if not rows:
-        return Agents(np.zeros(0, int), np.zeros((0, n, 2)), np.zeros((0, n)), np.zeros((0, n)),
-                      np.zeros(0), np.zeros(0), np.zeros((0, n), bool))
+        return Agents.empty(n)
     ids, xy, hd, sp, ln, wd, va = zip(*rows)
     return Agents(np.array(ids), np.stack(xy), np.stack(hd), np.stack(sp), np.array(ln), np.array(wd),
                   np.stack(va))

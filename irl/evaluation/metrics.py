@@ -25,7 +25,7 @@ import numpy as np
 
 from irl.model.reward import LinearReward
 
-RewardFn = Callable[[np.ndarray], np.ndarray]
+FeatureRewardFn = Callable[[np.ndarray], np.ndarray]   # raw features (..., F) -> rewards (...)
 
 
 def pad_ragged(arrays: Sequence[np.ndarray], fill: float = np.nan) -> tuple[np.ndarray, np.ndarray]:
@@ -124,7 +124,7 @@ def _as_samples(f_samples, mask) -> tuple[np.ndarray, np.ndarray]:
 
 
 def evaluate(
-    reward: LinearReward | RewardFn | None = None,
+    reward: LinearReward | FeatureRewardFn | None = None,
     f_demo: np.ndarray | Sequence[np.ndarray] | None = None,
     f_samples: np.ndarray | Sequence[np.ndarray] | None = None,
     mask: np.ndarray | None = None,

@@ -11,8 +11,8 @@
   spirit of imitation's: ``reward_fn(obs, act, next_obs, done) -> (n_envs,)``.
 
 All keep the environment's own reward in ``info["env_reward"]``. The per-step
-terms are those of :func:`roundabout_env.features.per_step_terms` on the last 2 s of the
-driven trajectory (causal); their mean over an episode is the trajectory's
+terms are those of :func:`roundabout_env.features.window_step_terms` (the last 2 s of the
+driven trajectory, causal), the same function the environment reports in ``info["features"]``; their mean over an episode is the trajectory's
 feature vector, so the summed per-step reward is N times R(xi) up to the
 smoothing at the window's edge.
 """
@@ -23,11 +23,10 @@ from typing import Callable, Sequence
 import gymnasium as gym
 import numpy as np
 
-from roundabout_env.env.features import NUMPY_FEATURES, last_step_terms
+from roundabout_env.features import FEATURE_WINDOW, INTERACTION_FEATURES, FeatureContext, window_step_terms
 
-FEATURE_WINDOW = 21     # frames (2 s) of ego history the per-step terms are computed on
-INTERACTION_FEATURES = ("fut_dist", "fut_int_dist")
-RewardFn = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+# reward of a batch of transitions: (obs, act, next_obs, done) -> (n,), imitation's interface
+TransitionRewardFn = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 
 def _ego(env: gym.Env):
@@ -60,18 +59,13 @@ class TrajectoryFeatures:
         self.xy = [np.array(_ego(env).position, float)]
 
     def __call__(self, env: gym.Env) -> np.ndarray:
-        from roundabout_env.features import FeatureContext, per_step_terms
         ego = _ego(env)
         self.xy.append(np.array(ego.position, float))
         v_des = self.v_des
         if v_des is None:
             lane = getattr(ego, "lane", None)
             v_des = getattr(lane, "speed_limit", None) or getattr(env.unwrapped, "demonstration", None).v_des
-        xy = np.asarray(self.xy[-self.window:])
-        if all(n in NUMPY_FEATURES for n in self.names):   # the same terms without a torch call per step
-            return last_step_terms(xy, float(v_des), self.names)
-        terms = per_step_terms(xy, FeatureContext(v_des=float(v_des)), self.names)
-        return terms.detach().numpy()[-1].astype(float)
+        return window_step_terms(self.xy, FeatureContext(v_des=float(v_des)), self.names, window=self.window)
 
 
 class LearnedRewardWrapper(gym.Wrapper):
@@ -134,7 +128,7 @@ class RewardNetWrapper(gym.Wrapper):
         return obs, float(r[0]), terminated, truncated, dict(info, env_reward=env_reward)
 
 
-def reward_net_fn(net, device: str = "cpu") -> RewardFn:
+def reward_net_fn(net, device: str = "cpu") -> TransitionRewardFn:
     """A ``reward_fn(obs, act, next_obs, done)`` from a torch module taking float tensors of the same order."""
     import torch
 
@@ -155,7 +149,7 @@ class RewardVecEnvWrapper(_vec_env_wrapper_base()):
     interface). ``next_obs`` of an env that just finished is its terminal observation (SB3 already reset it);
     the original rewards are in ``info["env_reward"]``."""
 
-    def __init__(self, venv, reward_fn: RewardFn):
+    def __init__(self, venv, reward_fn: TransitionRewardFn):
         super().__init__(venv)
         self.reward_fn = reward_fn
         self._obs = None

@@ -39,12 +39,6 @@ class Proposer(Protocol):
         of NaN mark missing proposals (the env substitutes braking along the route)."""
 
 
-def sampler_proposer(request: ProposalRequest) -> np.ndarray:
-    """The SMIRL sampler as a proposer (irl is imported lazily: roundabout_env does not depend on it)."""
-    from roundabout_env.env.proposals import SamplerProposer
-    return SamplerProposer()(request)
-
-
 PROPOSAL_FEATURES = ("valid", "progress", "a_lon", "j_lon", "a_lat", "v_des", "clearance")
 
 
@@ -60,7 +54,11 @@ class ProposalAction(ActionType):
         self.k = n_proposals
         self.decision_period = decision_period
         self.horizon = proposal_horizon
-        self.proposer = proposer or sampler_proposer
+        if proposer is None:
+            from roundabout_env.env.config import ConfigError
+            raise ConfigError("action.type='proposal' needs a proposer= (gymnasium.make('SMIRLRoundabout-v0') "
+                              "wires the SMIRL sampler, irl.rl.proposals.SamplerProposer)")
+        self.proposer = proposer
         self.proposals: np.ndarray | None = None   # (K, H, 2) offered for the next decision
         self.valid = np.zeros(n_proposals, bool)
         self.features = np.zeros((n_proposals, len(PROPOSAL_FEATURES)), np.float32)

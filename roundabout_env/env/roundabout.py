@@ -1,60 +1,60 @@
-"""SMIRLRoundabout-v0: an ego vehicle among recorded roundabout traffic, on highway-env.
+"""SMIRLRoundabout-v0: an ego vehicle among recorded roundabout traffic, on highway-env (the core env).
 
-One episode per demonstration: the ego starts at the demonstration's initial
-state, every other recorded agent is replayed from the log (or IDM-driven, per
-agent), one log frame per 0.1 s simulation step. The template methods follow
-highway-env (``_reset``, ``_reward``, ``_rewards``, ``_is_terminated``,
-``_is_truncated``, ``_info``); the simulation loop is our own so that replayed
-agents cost nothing per step: the agents' logs are stacked into (A, N) arrays,
-the scene of a frame (who is present, positions, headings, speeds) is one gather
-from them, and observation and collision checks work on that scene; only
-IDM-driven agents are stepped one by one. Per-step reward features are computed
-in numpy (:mod:`.features`, equal to roundabout_env.features).
+One episode per demonstration: the ego starts at the episode's initial state, every other recorded
+agent is replayed from the log (or IDM-driven, per agent), one log frame per 0.1 s simulation step. The
+template methods follow highway-env (``_reset``, ``_reward``, ``_rewards``, ``_is_terminated``,
+``_is_truncated``, ``_info``); the simulation loop is our own so that replayed agents cost nothing per
+step: the agents' logs are stacked into (A, N) arrays, the scene of a frame (who is present, positions,
+headings, speeds) is one gather from them, and observation and collision checks work on that scene; only
+IDM-driven agents are stepped one by one.
 
-``roundabout_env`` does not import ``irl`` at module level: demonstrations
-(real data), the synthetic roundabout's demonstrations, the features and the
-sampler are imported inside the functions that need them, and episodes can be
-injected instead (``demonstrations=``, ``road_map=``, ``proposer=``).
+The other concepts have their own modules: where episodes come from (:mod:`.episodes`: injected, or
+loaded by an injected loader), the per-step reward, features and metrics (:mod:`.rewards`), the proposal
+action's requests, fallback and observation rows (:mod:`.planning`). This package never imports ``irl``:
+the registered ``gymnasium.make`` factory (:mod:`irl.rl.environment`) injects the demonstrations loader
+and the SMIRL sampler as proposer.
 """
 from __future__ import annotations
 
-import warnings
 from typing import Callable, Sequence
 
 import numpy as np
 from highway_env.envs.common.abstract import AbstractEnv
 from highway_env.road.road import Road
 
-from roundabout_env.kinematics import DT
 from roundabout_env.env.actions import ProposalAction, ProposalRequest, make_action
 from roundabout_env.env.config import ConfigError, EnvConfig, merge_config
-from roundabout_env.env.features import NUMPY_FEATURES, batch_features, last_step_terms
+from roundabout_env.env.episodes import DATA_KEYS, EpisodeLoader, episodes_for
 from roundabout_env.env.observation import ProposalObservation, make_observation
+from roundabout_env.env.planning import ProposalSupport
+from roundabout_env.env.rewards import RewardsAndMetrics
 from roundabout_env.env.road import MapRoadNetwork
+from roundabout_env.episode import Episode
 from roundabout_env.geometry import rectangles_overlap
 from roundabout_env.env.vehicles import EgoVehicle, IDMParams, RecordedAgent, route_path, tracking_action
 
-FEATURE_WINDOW = 21   # frames of driven history the per-step feature terms are computed on (2 s)
-_DATA_KEYS = ("data_root", "scenario", "episodes", "split")
 
-
-class SMIRLRoundaboutEnv(AbstractEnv):
+class SMIRLRoundaboutEnv(RewardsAndMetrics, ProposalSupport, AbstractEnv):
     """Gymnasium env ``SMIRLRoundabout-v0``; see :class:`~roundabout_env.env.config.EnvConfig` for options.
 
-    ``demonstrations`` / ``road_map`` inject the episodes (any objects with the
-    Demonstration / RoadMap attributes); ``proposer`` supplies the trajectories of
-    ``action.type="proposal"`` (default: the SMIRL sampler).
+    ``demonstrations`` / ``road_map`` inject the episodes (any :class:`~roundabout_env.episode.Episode` and
+    their RoadMap); otherwise ``episode_loader(config) -> (road_map, episodes)`` loads them for the
+    configured data. ``proposer`` supplies the trajectories of ``action.type="proposal"``.
+    ``gymnasium.make("SMIRLRoundabout-v0")`` wires both defaults (the demonstrations of the configured
+    data, the SMIRL sampler).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
 
     def __init__(self, config: dict | None = None, render_mode: str | None = None, *,
-                 demonstrations: Sequence | None = None, road_map=None,
+                 demonstrations: Sequence[Episode] | None = None, road_map=None,
+                 episode_loader: EpisodeLoader | None = None,
                  proposer: Callable[[ProposalRequest], np.ndarray] | None = None):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(f"render_mode {render_mode!r} is not one of {self.metadata['render_modes']}")
         self.cfg = merge_config(EnvConfig(), config)
         self._injected = (demonstrations, road_map)
+        self.episode_loader = episode_loader
         self.proposer = proposer
         self.demonstration = None
         self.frame = 0
@@ -87,7 +87,7 @@ class SMIRLRoundaboutEnv(AbstractEnv):
         if config:
             old = self.cfg
             self.cfg = merge_config(self.cfg, config)
-            if any(getattr(old, k) != getattr(self.cfg, k) for k in _DATA_KEYS):
+            if any(getattr(old, k) != getattr(self.cfg, k) for k in DATA_KEYS):
                 self._load_episodes()
         self.config = self._highway_config(self.cfg)
         self.config["offscreen_rendering"] = self.render_mode != "human"
@@ -97,32 +97,7 @@ class SMIRLRoundaboutEnv(AbstractEnv):
         return self.cfg.simulation_frequency // self.cfg.policy_frequency
 
     def _load_episodes(self) -> None:
-        demos, road_map = self._injected
-        c = self.cfg
-        if demos is not None:
-            if road_map is None:
-                raise ConfigError("demonstrations= given without road_map=")
-            self.road_map, self.demonstrations = road_map, list(demos)
-        else:
-            from irl.data.demonstrations import load_demonstrations  # lazy: roundabout_env must not import irl
-            from roundabout_env.dataset import InteractionDataset
-            if c.data_root is None:   # the embedded synthetic roundabout, generated and cached on demand
-                from roundabout_env.synthetic import SYNTHETIC_SCENARIO, default_root
-                root, scenario = default_root(), SYNTHETIC_SCENARIO
-            else:
-                root, scenario = c.data_root, c.scenario
-            import multiprocessing
-            from roundabout_env.scenario import load_scenario
-            ds = InteractionDataset(root)
-            self.road_map = ds.load_map(scenario)
-            # inside a daemonic worker (SB3's SubprocVecEnv) the track files cannot load in a process pool
-            workers = 1 if multiprocessing.current_process().daemon else None
-            sc = load_scenario(ds, scenario, progress=False, workers=workers)
-            dset = load_demonstrations(sc, scenario, kind=c.episodes, progress=False)
-            self.demonstrations = dset.split(c.split)
-        if not self.demonstrations:
-            raise ConfigError(f"no {c.episodes} demonstrations in split {c.split!r}"
-                              + (f" of {c.scenario} under {c.data_root}" if c.data_root else ""))
+        self.road_map, self.demonstrations = episodes_for(self.cfg, *self._injected, self.episode_loader)
         self._episode_index = -1
 
     @property
@@ -187,14 +162,7 @@ class SMIRLRoundaboutEnv(AbstractEnv):
         self.agents = self._make_agents(demo, net)
         self.index_agents()
         self.ego_xy = [ego.position.copy()]
-        self.crashed = self.offroad = False
-        self.s_start = self.s_prev = self.s_now = float(demo.reference.project(ego.position)[0])
-        self._last_rewards = {"progress": 0.0, "collision": 0.0, "offroad": 0.0}
-        self._feature_names = tuple(self.cfg.reward.features)
-        if demo.interaction is None:
-            self._feature_names = tuple(n for n in self._feature_names if n not in ("fut_dist", "fut_int_dist"))
-        self._features_ok = True
-        self._numpy_features = all(n in NUMPY_FEATURES for n in self._feature_names)
+        self._reset_rewards()
         n_frames = demo.n - 1
         h = self.cfg.horizon if self.cfg.horizon is not None else n_frames // self.frames_per_action
         self.horizon = int(max(h, 1))
@@ -307,26 +275,7 @@ class SMIRLRoundaboutEnv(AbstractEnv):
                 for j in hit:
                     vs[j].crashed = True
 
-    # ------------------------------------------------------------------ reward, termination
-    def _rewards(self, action) -> dict[str, float]:
-        return dict(self._last_rewards)
-
-    def _reward(self, action) -> float:
-        ego = self.vehicle
-        demo = self.demonstration
-        self.s_prev, self.s_now = self.s_now, float(demo.reference.project(ego.position)[0])
-        self.crashed = self.crashed or bool(ego.crashed)
-        self.offroad = not bool(self.network.on_road(ego.position, self.cfg.offroad_margin))
-        self._last_rewards = {"progress": (self.s_now - self.s_prev) / max(demo.reference.length, 1e-6),
-                              "collision": float(ego.crashed), "offroad": float(self.offroad)}
-        w = self.cfg.reward
-        return float(w.progress * self._last_rewards["progress"] + w.collision * self._last_rewards["collision"]
-                     + w.offroad * self._last_rewards["offroad"])
-
-    @property
-    def reached_goal(self) -> bool:
-        return self.s_now >= self.demonstration.reference.length - self.cfg.goal_tolerance
-
+    # ------------------------------------------------------------------ termination
     def _is_terminated(self) -> bool:
         return bool((self.cfg.terminate_on_collision and self.crashed)
                     or (self.cfg.terminate_on_offroad and self.offroad) or self.reached_goal)
@@ -348,127 +297,6 @@ class SMIRLRoundaboutEnv(AbstractEnv):
         if feats is not None:
             info["features"] = feats
         return info
-
-    # ------------------------------------------------------------------ features and metrics
-    def _feature_context(self, lo: int, hi: int, xy: np.ndarray):
-        from roundabout_env.features import FeatureContext  # lazy: roundabout_env must not import irl
-        demo = self.demonstration
-        inter = demo.interaction
-        if inter is None or not any(n in ("fut_dist", "fut_int_dist") for n in self._feature_names):
-            return FeatureContext(v_des=demo.v_des)
-        other = np.asarray(inter.other_xy, float)[lo:hi]
-        other_s = np.asarray(inter.other_s, float)[lo:hi]
-        travelled = float(np.hypot(*np.diff(np.asarray(self.ego_xy[: lo + 1]), axis=0).T).sum()) if lo else 0.0
-        return FeatureContext(v_des=demo.v_des, other_xy=other, other_s=other_s, ego_s0=inter.ego_s0 - travelled)
-
-    def step_features(self) -> dict[str, float] | None:
-        """Per-step feature terms (roundabout_env.features.per_step_terms) at the current frame, from the last
-        ``FEATURE_WINDOW`` frames of the driven trajectory (causal: the end-of-window Savitzky-Golay fit)."""
-        if not self._feature_names or not self._features_ok:
-            return None
-        hi = len(self.ego_xy)
-        if hi < 2 or hi > self.demonstration.n and self.demonstration.interaction is not None:
-            return None
-        lo = max(0, hi - FEATURE_WINDOW)
-        xy = np.asarray(self.ego_xy[lo:hi])
-        if self._numpy_features:   # the same terms as roundabout_env.features, without a torch call per step
-            row = last_step_terms(xy, self.demonstration.v_des, self._feature_names)
-            return {n: float(v) for n, v in zip(self._feature_names, row)}
-        try:
-            from roundabout_env.features import per_step_terms
-            terms = per_step_terms(xy, self._feature_context(lo, hi, xy), self._feature_names)
-        except ImportError as e:
-            warnings.warn(f"info['features'] disabled: roundabout_env.features is not available ({e})")
-            self._features_ok = False
-            return None
-        row = terms.detach().numpy()[-1]
-        return {n: float(v) for n, v in zip(self._feature_names, row)}
-
-    def episode_metrics(self) -> dict:
-        """Collision, off-road, progress, log divergence (ADE / FDE against the logged ego), driven features."""
-        demo = self.demonstration
-        xy = np.asarray(self.ego_xy)
-        m = min(len(xy), demo.n)
-        err = np.hypot(*(xy[:m] - demo.xy[:m]).T)
-        out = {"collision": bool(self.crashed), "offroad": bool(self.offroad), "reached_goal": bool(self.reached_goal),
-               "progress_m": self.s_now - self.s_start,
-               "progress": (self.s_now - self.s_start) / max(demo.reference.length - self.s_start, 1e-6),
-               "ade": float(err[1:].mean()) if m > 1 else 0.0, "fde": float(err[m - 1]),
-               "steps": self.steps // self.frames_per_action, "frames": self.frame}
-        if self._feature_names and self._features_ok and m >= 2:
-            try:
-                names = self._feature_names
-                if self._numpy_features:
-                    f = batch_features(xy[None, :m], demo.v_des, names)[0]
-                else:
-                    from roundabout_env.features import feature_array
-                    f = feature_array(xy[:m], self._feature_context(0, m, xy[:m]), names)
-                out["features"] = {n: float(v) for n, v in zip(names, f)}
-            except ImportError:
-                pass
-        return out
-
-    # ------------------------------------------------------------------ proposals
-    def proposal_request(self, k: int, horizon: int) -> ProposalRequest:
-        """The ego's state and every agent over the next ``horizon`` frames: logged agents from the log,
-        IDM-driven ones at constant velocity from their current state."""
-        ego, demo, f = self.vehicle, self.demonstration, self.frame
-        n = demo.n
-        frames = f + np.arange(horizon + 1)
-        inside = frames < n
-        t = np.minimum(frames, n - 1)
-        xy = np.where(inside[None, :, None], self._ag_xy[:, t], np.nan)
-        hd = np.where(inside[None], self._ag_heading[:, t], np.nan)
-        sp = np.where(inside[None], self._ag_speed[:, t], np.nan)
-        valid = self._ag_valid[:, t] & inside[None]
-        tau = np.arange(horizon + 1) * DT
-        for i, a in self._idm:
-            if a.driving:
-                if a.finished:
-                    valid[i] = False
-                    continue
-                d = np.array([np.cos(a.heading), np.sin(a.heading)])
-                xy[i] = a.position + a.speed * tau[:, None] * d
-                hd[i], sp[i], valid[i] = a.heading, a.speed, True
-        acc = float(ego.action.get("acceleration", 0.0)) if isinstance(ego.action, dict) else 0.0
-        return ProposalRequest(frame=f, xy=ego.position.copy(), heading=float(ego.heading), speed=float(ego.speed),
-                               a_lon=acc, k=k, horizon=horizon, demonstration=demo, agents_xy=xy,
-                               agents_heading=hd, agents_speed=sp, agents_valid=valid,
-                               agents_length=self._ag_length, agents_width=self._ag_width,
-                               agents_ids=np.array([a.track_id for a in self.agents], int),
-                               rng=self.proposal_rng)
-
-    def braking_trajectory(self, horizon: int, decel: float = 3.0) -> np.ndarray:
-        """(horizon, 2): braking to a stop along the route from the ego's state (the fallback proposal)."""
-        ego, ref = self.vehicle, self.demonstration.reference
-        s0, d0 = (float(x) for x in ref.project(ego.position))
-        t = np.arange(1, horizon + 1) * DT
-        v = max(float(ego.speed), 0.0)
-        stop = v / decel
-        s = s0 + np.where(t < stop, v * t - 0.5 * decel * t ** 2, 0.5 * v * stop)
-        return ref.frenet_point(s, np.full_like(s, d0))
-
-    def proposal_features(self, proposals: np.ndarray, valid: np.ndarray, request: ProposalRequest) -> np.ndarray:
-        """(K, len(PROPOSAL_FEATURES)) observation rows: validity, progress as a fraction of driving the
-        horizon at v_des, log(1 + cost feature) of each NID feature, and clearance to the agents' future
-        (bumper-ish distance / 20 m, clipped to 1)."""
-        ego, demo = self.vehicle, self.demonstration
-        k, h, _ = proposals.shape
-        xy = np.concatenate([np.broadcast_to(ego.position, (k, 1, 2)), proposals], 1)
-        feats = batch_features(xy, demo.v_des, NUMPY_FEATURES)
-        ref = demo.reference
-        s_end = ref.project(proposals[:, -1])[0]
-        s_now = float(ref.project(ego.position)[0])
-        progress = (np.asarray(s_end) - s_now) / max(demo.v_des * h * DT, 1e-6)
-        clearance = np.ones(k)
-        m = min(h + 1, request.agents_xy.shape[1])
-        if len(request.agents_xy):
-            pos = np.where(request.agents_valid[:, :m, None], request.agents_xy[:, :m], np.nan)
-            rel = xy[:, None, :m] - pos[None]                                   # (K, A, m, 2)
-            d = np.nan_to_num(np.hypot(rel[..., 0], rel[..., 1]), nan=np.inf)
-            d = d - request.agents_length[None, :, None] / 2 - ego.LENGTH / 2
-            clearance = np.clip(d.min((1, 2)) / 20.0, -1.0, 1.0)
-        return np.c_[valid, progress, np.log1p(feats), clearance].astype(np.float32)
 
     def render(self):
         if self.render_mode is not None and self.viewer is None:

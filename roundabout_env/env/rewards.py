@@ -1,0 +1,70 @@
+"""The per-step side of SMIRLRoundabout-v0: the hand-written reward and its terms, the reward features of
+the driven trajectory (``info["features"]``, :func:`roundabout_env.features.window_step_terms`) and the
+episode's metrics (collision, off-road, progress, log divergence, driven features)."""
+from __future__ import annotations
+
+import numpy as np
+
+from roundabout_env.features import INTERACTION_FEATURES, FeatureContext, feature_array, window_step_terms
+
+
+class RewardsAndMetrics:
+    """Methods of :class:`~roundabout_env.env.roundabout.SMIRLRoundaboutEnv` for rewards, features, metrics."""
+
+    def _reset_rewards(self) -> None:
+        demo = self.demonstration
+        self.crashed = self.offroad = False
+        self.s_start = self.s_prev = self.s_now = float(demo.reference.project(self.vehicle.position)[0])
+        self._last_rewards = {"progress": 0.0, "collision": 0.0, "offroad": 0.0}
+        names = tuple(self.cfg.reward.features)
+        if demo.interaction is None:
+            names = tuple(n for n in names if n not in INTERACTION_FEATURES)
+        self._feature_names = names
+        self._context = FeatureContext.of(demo) if set(names) & set(INTERACTION_FEATURES) else \
+            FeatureContext(v_des=demo.v_des)
+
+    def _rewards(self, action) -> dict[str, float]:
+        return dict(self._last_rewards)
+
+    def _reward(self, action) -> float:
+        ego = self.vehicle
+        demo = self.demonstration
+        self.s_prev, self.s_now = self.s_now, float(demo.reference.project(ego.position)[0])
+        self.crashed = self.crashed or bool(ego.crashed)
+        self.offroad = not bool(self.network.on_road(ego.position, self.cfg.offroad_margin))
+        self._last_rewards = {"progress": (self.s_now - self.s_prev) / max(demo.reference.length, 1e-6),
+                              "collision": float(ego.crashed), "offroad": float(self.offroad)}
+        w = self.cfg.reward
+        return float(w.progress * self._last_rewards["progress"] + w.collision * self._last_rewards["collision"]
+                     + w.offroad * self._last_rewards["offroad"])
+
+    @property
+    def reached_goal(self) -> bool:
+        return self.s_now >= self.demonstration.reference.length - self.cfg.goal_tolerance
+
+    def step_features(self) -> dict[str, float] | None:
+        """Per-step feature terms at the current frame, from the last ``FEATURE_WINDOW`` frames of the
+        driven trajectory (causal: the end-of-window Savitzky-Golay fit)."""
+        if not self._feature_names:
+            return None
+        hi = len(self.ego_xy)
+        if hi < 2 or hi > self.demonstration.n and self.demonstration.interaction is not None:
+            return None   # beyond the log the other vehicle of an ID pair has no positions
+        row = window_step_terms(self.ego_xy, self._context, self._feature_names)
+        return {n: float(v) for n, v in zip(self._feature_names, row)}
+
+    def episode_metrics(self) -> dict:
+        """Collision, off-road, progress, log divergence (ADE / FDE against the logged ego), driven features."""
+        demo = self.demonstration
+        xy = np.asarray(self.ego_xy)
+        m = min(len(xy), demo.n)
+        err = np.hypot(*(xy[:m] - demo.xy[:m]).T)
+        out = {"collision": bool(self.crashed), "offroad": bool(self.offroad), "reached_goal": bool(self.reached_goal),
+               "progress_m": self.s_now - self.s_start,
+               "progress": (self.s_now - self.s_start) / max(demo.reference.length - self.s_start, 1e-6),
+               "ade": float(err[1:].mean()) if m > 1 else 0.0, "fde": float(err[m - 1]),
+               "steps": self.steps // self.frames_per_action, "frames": self.frame}
+        if self._feature_names and m >= 2:
+            f = feature_array(xy[:m], self._context.window(0, m), self._feature_names)
+            out["features"] = {n: float(v) for n, v in zip(self._feature_names, f)}
+        return out
