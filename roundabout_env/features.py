@@ -314,8 +314,12 @@ def _terms(batch: Array, context: FeatureContext, names: tuple[str, ...], config
     """(K, N-first, F) per-step terms at frames first..N-1 of a (K, N, 2) batch (numpy or torch)."""
     lo = max(first - 1, 0)   # j_lon at ``first`` needs a_lon one frame earlier
     kin = _kinematics(batch, config, lo)
-    out = [_TERMS[name](kin, context, config)[:, first - lo:] for name in names]
-    return torch.stack(out, dim=-1) if isinstance(batch, torch.Tensor) else np.stack(out, axis=-1)
+    if isinstance(batch, torch.Tensor):
+        return torch.stack([_TERMS[name](kin, context, config)[:, first - lo:] for name in names], dim=-1)
+    out = np.empty((batch.shape[0], batch.shape[1] - first, len(names)))
+    for j, name in enumerate(names):
+        out[..., j] = _TERMS[name](kin, context, config)[:, first - lo:]
+    return out
 
 
 def per_step_terms(xy: Array, context: FeatureContext, names: Sequence[str],

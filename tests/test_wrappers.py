@@ -37,13 +37,6 @@ def _roundabout_v0():
                                                    "duration": 3})
 
 
-def _needs_features():
-    try:
-        import roundabout_env.features  # noqa: F401
-    except ImportError as e:
-        pytest.skip(f"roundabout_env.features not available yet ({e})")
-
-
 @pytest.mark.parametrize("make", [toy_env, _roundabout_v0], ids=["smirl", "roundabout-v0"])
 def test_learned_reward_replaces_reward_and_keeps_the_original(make):
     reward = Linear(("dv", "v2"), [1.0, 0.5], [10.0, 100.0])
@@ -62,7 +55,6 @@ def test_learned_reward_replaces_reward_and_keeps_the_original(make):
 
 @pytest.mark.parametrize("make", [toy_env, _roundabout_v0], ids=["smirl", "roundabout-v0"])
 def test_learned_reward_from_trajectory_features(make):
-    _needs_features()
     from roundabout_env.features import FeatureContext, per_step_terms
     names = ("a_lon", "j_lon", "a_lat", "v_des")
     reward = Linear(names, [1.0, 1.0, 1.0, 1.0], [1.0, 1.0, 1.0, 10.0])

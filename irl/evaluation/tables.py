@@ -2,9 +2,10 @@
 from __future__ import annotations
 
 from irl.evaluation import paper
+from roundabout_env.features import ID_FEATURES
 
-LABEL = {"a_lon": "a_lon", "j_lon": "j_lon", "a_lat": "a_lat", "v_des": "v_des", "fut_dist": "fut_dis",
-         "fut_int_dist": "fut_int_dis"}
+# column labels: the feature names, with the paper's spelling of the interaction ones
+LABEL = {**{n: n for n in ID_FEATURES}, "fut_dist": "fut_dis", "fut_int_dist": "fut_int_dis"}
 
 
 def _pm(d, digits=3) -> str:

@@ -8,6 +8,8 @@ successors), whose lanes are cached per station.
 """
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 from highway_env.road.road import Road
 from highway_env.vehicle.behavior import IDMVehicle
@@ -140,6 +142,28 @@ class IDMParams:
         self.v0 = max(float(v0), 0.1)
 
 
+class _LoggedOrDriven:
+    """A state variable of a recorded agent: its log at the road's frame while replayed, its own value
+    (kept in ``_<name>``) while driven; assignments always go to its own value."""
+
+    def __init__(self, log: str, read: Callable | None, write: Callable):
+        self.log, self.read, self.write = log, read, write
+
+    def __set_name__(self, owner, name: str) -> None:
+        self.own = "_" + name
+
+    def __get__(self, obj, owner=None):
+        if obj is None:
+            return self
+        if obj.driving:
+            return getattr(obj, self.own)
+        value = getattr(obj, self.log)[obj._t()]
+        return value if self.read is None else self.read(value)
+
+    def __set__(self, obj, value) -> None:
+        setattr(obj, self.own, self.write(value))
+
+
 class RecordedAgent(_LazyLane, IDMVehicle):
     """A recorded agent: replayed from the log (``log``), driven by IDM along its recorded route (``idm``), or
     replayed until the ego comes within ``handover_distance`` and IDM-driven from then on (``log_then_idm``).
@@ -196,29 +220,9 @@ class RecordedAgent(_LazyLane, IDMVehicle):
         f = self.road.frame if self.road is not None else 0
         return min(max(f, self.first_frame), self.last_frame)
 
-    @property
-    def position(self) -> np.ndarray:
-        return self._xy if self.driving else self.log_xy[self._t()]
-
-    @position.setter
-    def position(self, value) -> None:
-        self._xy = np.array(value, float)
-
-    @property
-    def heading(self) -> float:
-        return self._heading if self.driving else float(self.log_heading[self._t()])
-
-    @heading.setter
-    def heading(self, value) -> None:
-        self._heading = float(value)
-
-    @property
-    def speed(self) -> float:
-        return self._speed if self.driving else float(self.log_speed[self._t()])
-
-    @speed.setter
-    def speed(self, value) -> None:
-        self._speed = float(value)
+    position = _LoggedOrDriven("log_xy", None, lambda v: np.array(v, float))
+    heading = _LoggedOrDriven("log_heading", float, float)
+    speed = _LoggedOrDriven("log_speed", float, float)
 
     @property
     def lane_index(self):
