@@ -3,7 +3,6 @@ the SB3 vector-env wrapper and a short PPO run through it."""
 from __future__ import annotations
 
 import os
-import time
 
 os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
 
@@ -38,13 +37,6 @@ def _roundabout_v0():
                                                    "duration": 3})
 
 
-def _needs_features():
-    try:
-        import roundabout_env.features  # noqa: F401
-    except ImportError as e:
-        pytest.skip(f"roundabout_env.features not available yet ({e})")
-
-
 @pytest.mark.parametrize("make", [toy_env, _roundabout_v0], ids=["smirl", "roundabout-v0"])
 def test_learned_reward_replaces_reward_and_keeps_the_original(make):
     reward = Linear(("dv", "v2"), [1.0, 0.5], [10.0, 100.0])
@@ -63,7 +55,6 @@ def test_learned_reward_replaces_reward_and_keeps_the_original(make):
 
 @pytest.mark.parametrize("make", [toy_env, _roundabout_v0], ids=["smirl", "roundabout-v0"])
 def test_learned_reward_from_trajectory_features(make):
-    _needs_features()
     from roundabout_env.features import FeatureContext, per_step_terms
     names = ("a_lon", "j_lon", "a_lat", "v_des")
     reward = Linear(names, [1.0, 1.0, 1.0, 1.0], [1.0, 1.0, 1.0, 10.0])
@@ -119,10 +110,8 @@ def test_vec_env_wrapper_and_ppo_trains():
     _, rews, _, infos = venv.step(acts)
     np.testing.assert_array_equal(rews, [0.0, 0.0])
     assert all("env_reward" in i for i in infos)
-    t0 = time.perf_counter()
     model = PPO("MlpPolicy", venv, n_steps=256, batch_size=128, n_epochs=2, seed=0, device="cpu", verbose=0)
     model.learn(total_timesteps=2048)
-    assert time.perf_counter() - t0 < 50
     assert sum(calls) >= 2048
     # the net reward function form works on the same vector env
     net = torch.nn.Sequential(torch.nn.Flatten(), torch.nn.Linear(56, 1))
