@@ -1,0 +1,223 @@
+"""CIOC (Levine and Koltun 2012): maximise the Laplace-approximated likelihood of the demonstrations.
+
+Per demonstration: controls by inverse dynamics of the smoothed positions (baselines.controls), the
+expansion g_k, H_k of every feature by autograd once (baselines.expansion), then the likelihood of
+baselines.laplace summed over demonstrations and maximised over theta (in log space, so theta >= 0) with
+Levine's regularisation: a feature -theta_r |u|^2 on every control whose weight is doubled from a small
+value until every -H factors, then driven to zero by an augmented-Lagrangian loop (penalty
+mu theta_r^2 / 2 - lambda theta_r, lambda <- lambda - mu theta_r, mu x10 when theta_r did not halve),
+with L-BFGS inside. The lateral motion is free (two-dimensional controls): no reference path is held fixed.
+
+theta_r is dimensionless: the regulariser's Hessian is theta_r * unit * D^T D, with ``unit`` the median over
+demonstrations of the features' mean curvature along the controls at theta = 1 (Levine's constants
+2e-4 and 1e-5 were chosen for rewards of order one; ours are means of normalised costs, far smaller).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import torch
+from scipy.linalg import cho_solve_banded, cholesky_banded
+from tqdm import tqdm
+
+from baselines.controls import inverse_dynamics, rollout_error
+from baselines.expansion import HALF_BAND, control_log_jacobian, control_regulariser, expand
+from baselines.forward import ForwardConfig, predict_trajectories
+from baselines.laplace import BandedBatch, Expansion, curvature, dense_of, factor
+from baselines.lbfgs import minimize_lbfgs
+from irl.learning.trainer import FitHistory, TrainingData
+from irl.model.reward import LinearReward, make_metadata
+from roundabout_env.features import FeatureConfig, FeatureContext, compute_features, feature_array
+
+
+@dataclass(frozen=True)
+class CIOCConfig:
+    theta0: float = 1.0           # initial weight of every feature (normalised units)
+    reg_start: float = 2e-4       # Levine: the first theta_r tried
+    reg_tol: float = 1e-5         # Levine: theta_r below this counts as zero
+    max_outer: int = 20           # augmented-Lagrangian iterations
+    max_inner: int = 200          # L-BFGS iterations in each
+    tau: float = 0.5              # Levine: mu x10 unless theta_r shrank below tau x its previous value
+    max_doublings: int = 60
+    banded: bool = True           # exploit the band of H in the free positions (False: always dense)
+    forward: ForwardConfig = field(default_factory=ForwardConfig)   # its own predictions (``predict``)
+
+    def __post_init__(self) -> None:
+        for name in ("theta0", "reg_start", "reg_tol", "tau"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"CIOCConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        if self.max_outer < 1 or self.max_inner < 1:
+            raise ValueError("CIOCConfig.max_outer and max_inner must be >= 1")
+
+
+def demonstration_expansion(xy: np.ndarray, context: FeatureContext, names: Sequence[str], scales: np.ndarray,
+                            feature_config: FeatureConfig = FeatureConfig(), banded: bool = True
+                            ) -> tuple[Expansion, dict]:
+    """The expansion of one demonstration in its controls, and figures about it (rollout error ...)."""
+    ct = inverse_dynamics(xy)
+    head = torch.as_tensor(ct.xy[:2])
+    s = torch.as_tensor(np.asarray(scales, dtype=np.float64))
+
+    def cost(q: torch.Tensor) -> torch.Tensor:
+        return compute_features(torch.cat([head, q.reshape(-1, 2)]), context, names, feature_config) / s
+
+    q = torch.as_tensor(ct.xy[2:]).reshape(-1)
+    exp, was_banded = expand(cost, q, HALF_BAND if banded else None, control_regulariser(ct.n),
+                             control_log_jacobian(ct.dim))
+    f_raw = feature_array(xy, context, names, feature_config)
+    f_exp = feature_array(ct.xy, context, names, feature_config)
+    return exp, {"rollout_error_m": rollout_error(ct), "banded": was_banded, "dim": ct.dim,
+                 "feature_rel_change": float(np.max(np.abs(f_exp - f_raw) / np.maximum(np.abs(f_raw), 1e-12)))}
+
+
+class CIOC:
+    """The trainer: ``fit(TrainingData) -> (LinearReward, FitHistory)``; ``predict`` its own trajectories."""
+
+    def __init__(self, config: CIOCConfig = CIOCConfig()):
+        self.config = config
+
+    def fit(self, data: TrainingData) -> tuple[LinearReward, FitHistory]:
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)   # small tensors: extra threads only contend (several-fold slower under load)
+        try:
+            return self._fit(data)
+        finally:
+            torch.set_num_threads(threads)
+
+    def _fit(self, data: TrainingData) -> tuple[LinearReward, FitHistory]:
+        cfg, t0 = self.config, time.perf_counter()
+        names, scales = tuple(data.names), np.asarray(data.scales)
+        exps, stats, keys, unevaluated = [], [], [], {}
+        for demo in tqdm(data.demonstrations, desc="CIOC expansions", leave=False):
+            try:
+                e, st = demonstration_expansion(demo.xy, data.context(demo), names, scales, data.feature_config,
+                                                cfg.banded)
+            except (ValueError, RuntimeError) as exc:
+                unevaluated[demo.key] = f"expansion failed: {exc}"
+                continue
+            if not (np.isfinite(e.b).all() and np.isfinite(e.a).all()):
+                unevaluated[demo.key] = "non-finite gradient or Hessian of the features"
+                continue
+            exps.append(e)
+            stats.append(st)
+            keys.append(demo.key)
+        if not exps:
+            raise ValueError(f"CIOC: no demonstration could be evaluated ({len(unevaluated)} failed: "
+                             f"{next(iter(unevaluated.values()), '')})")
+        unit = float(np.median([_mean_control_curvature(e) for e in exps]))
+        exps = [replace(e, reg=e.reg * unit) for e in exps]
+        theta = np.full(len(names), cfg.theta0)
+        needed_initial = sum(factor(curvature(e, theta, 0.0)) is None for e in exps)
+        theta_r, exps, dropped = self._feasible(exps, keys, theta)
+        unevaluated.update(dropped)
+        x = np.r_[np.log(theta), math.log(theta_r)]
+        total = _Objective(exps, len(names))
+        _, g0 = total(x, 0.0, 0.0)
+        mu = float(np.clip(0.1 * np.mean(np.abs(g0)) / theta_r, 1e-2, 1e2))
+        lam, prev_r = 0.0, theta_r
+        curves: dict[str, list] = {"loglik": [], "theta_r": [], "theta": [], "mu": []}
+        iterations, evaluations, res = 0, 0, None
+        for outer in range(cfg.max_outer):
+            res = minimize_lbfgs(lambda z: total(z, mu, lam), x, max_iter=cfg.max_inner)
+            x, iterations, evaluations = res.x, iterations + res.iterations, evaluations + res.evaluations
+            theta_r = math.exp(x[-1])
+            curves["loglik"].append(-total(x, 0.0, 0.0, gradient=False)[0] / len(exps))
+            curves["theta_r"].append(theta_r)
+            curves["theta"].append(np.exp(x[:-1]))
+            curves["mu"].append(mu)
+            if theta_r <= cfg.reg_tol and outer >= 1:
+                break
+            lam -= mu * theta_r
+            if theta_r > cfg.tau * prev_r:
+                mu *= 10.0
+            prev_r = theta_r
+        theta = np.exp(x[:-1])
+        not_pd_final = sum(factor(curvature(e, theta, 0.0)) is None for e in exps)
+        info: dict[str, Any] = {
+            "theta_r": theta_r, "reg_unit": unit, "needed_regularisation": int(needed_initial),
+            "not_pd_at_final_theta_without_reg": int(not_pd_final), "n_evaluated": len(exps),
+            "n_unevaluated": len(unevaluated), "unevaluated": unevaluated,
+            "max_rollout_error_m": float(max(s["rollout_error_m"] for s in stats)),
+            "max_feature_rel_change_smoothing": float(max(s["feature_rel_change"] for s in stats)),
+            "n_banded": int(sum(s["banded"] for s in stats)), "max_dim": int(max(s["dim"] for s in stats)),
+            "config": asdict(cfg)}
+        reward = LinearReward(names, theta, scales, metadata=make_metadata("CIOC", theta_r=theta_r))
+        converged = bool(theta_r <= cfg.reg_tol and res is not None and res.converged)
+        history = FitHistory({k: np.asarray(v) for k, v in curves.items()}, iterations, time.perf_counter() - t0,
+                             converged, res.message if res else "", evaluations, info)
+        return reward, history
+
+    def _feasible(self, exps: list[Expansion], keys: list[str], theta: np.ndarray
+                  ) -> tuple[float, list[Expansion], dict]:
+        """Levine's search: theta_r doubled until every -H factors, bisected back, then doubled for safety.
+        Demonstrations that no theta_r makes factor (not finite) are reported and left out."""
+        cfg = self.config
+        ok = lambda r: [factor(curvature(e, theta, r)) is not None for e in exps]   # noqa: E731
+        hi = cfg.reg_start
+        for _ in range(cfg.max_doublings):
+            if all(ok(hi)):
+                break
+            hi *= 2.0
+        good = ok(hi)
+        dropped = {k: f"-H not positive definite even with theta_r = {hi:.3g}" for k, g in zip(keys, good) if not g}
+        exps = [e for e, g in zip(exps, good) if g]
+        lo = 0.0 if hi == cfg.reg_start else hi / 2
+        while hi - lo > 1e-4 * hi and hi > 2 * cfg.reg_start:      # bisect between the last bad and good
+            mid = 0.5 * (lo + hi)
+            lo, hi = (lo, mid) if all(ok(mid)) else (mid, hi)
+        return 2.0 * hi, exps, dropped
+
+    def predict(self, reward: LinearReward, demos: Sequence, feature_config: FeatureConfig = FeatureConfig()
+                ) -> list[np.ndarray]:
+        """CIOC's own prediction: the reward-optimal trajectory from each demonstration's initial state."""
+        return predict_trajectories(reward, demos, self.config.forward, feature_config)
+
+
+class _Objective:
+    """-sum_i L_i + mu theta_r^2 / 2 - lambda theta_r over x = (log theta, log theta_r), with its gradient.
+    The expansions are evaluated in batches of similar size (sorted by band width and dimension)."""
+
+    def __init__(self, exps: list[Expansion], n_features: int, batch: int = 64):
+        order = sorted(range(len(exps)), key=lambda i: (exps[i].a.shape[1], exps[i].dim))
+        self.batches = [BandedBatch.of([exps[i] for i in order[k:k + batch]]) for k in range(0, len(order), batch)]
+        self.f = n_features
+
+    def __call__(self, x: np.ndarray, mu: float, lam: float, gradient: bool = True) -> tuple[float, np.ndarray]:
+        theta, theta_r = np.exp(x[:-1]), math.exp(x[-1])
+        value, g_theta, g_r = 0.0, np.zeros(self.f), 0.0
+        for batch in self.batches:
+            v, gt, gr = batch.loglik(theta, theta_r, gradient)
+            if not np.isfinite(v).all():
+                return math.inf, np.zeros_like(x)
+            value += v.sum()
+            g_theta += gt.sum(axis=0)
+            g_r += gr.sum()
+        obj = -value + 0.5 * mu * theta_r ** 2 - lam * theta_r
+        grad = np.r_[-g_theta * theta, (-g_r + mu * theta_r - lam) * theta_r]
+        return obj, grad
+
+
+def _mean_control_curvature(e: Expansion) -> float:
+    """tr(A R^-1) / d at theta = 1: the features' mean curvature along the controls (R = D^T D)."""
+    r_chol = cholesky_banded(_trim(e.reg), lower=True)
+    a = dense_of(e.a.sum(axis=0))
+    return float(np.trace(cho_solve_banded((r_chol, True), a)) / e.dim)
+
+
+def _trim(band: np.ndarray) -> np.ndarray:
+    nz = np.flatnonzero(np.abs(band).max(axis=1) > 0)
+    return band[: nz.max() + 1]
+
+
+def make_cioc(overrides: Mapping[str, Any] | None = None) -> CIOC:
+    """The registered factory (``smirl.methods``: CIOC)."""
+    overrides = dict(overrides or {})
+    forward = overrides.pop("forward", None)
+    cfg = CIOCConfig(**overrides)
+    if forward is not None:
+        cfg = replace(cfg, forward=forward if isinstance(forward, ForwardConfig) else ForwardConfig(**forward))
+    return CIOC(cfg)

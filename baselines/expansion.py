@@ -1,0 +1,98 @@
+"""CIOC's expansion of a demonstration: g_k and H_k of every feature by torch autograd, in float64, once.
+
+Variables: the demonstration's controls (baselines.controls: the double integrator from its fixed initial
+state). Because the dynamics are linear, u = D q + c with q = (p_2 .. p_(N-1)) the free positions and D
+the constant second-difference operator / dt^2 (lower triangular, |D| = dt^(-2d)). So
+
+    g_u = D^-T g_q,  H_u = D^-T H_q D^-1,  g_u^T H_u^-1 g_u = g_q^T H_q^-1 g_q,  log|-H_u| = log|-H_q| + 2 d log dt,
+
+and Levine's regulariser -theta_r I on the controls is -theta_r D^T D on q. The likelihood is therefore
+computed exactly in q, where the Hessian is banded: each feature's per-step term sees the Savitzky-Golay
+window of 11 positions and j_lon one more step, so positions more than SG_WINDOW steps apart never meet
+(half-width 2 * SG_WINDOW + 1 in the interleaved x, y order). H_u itself is dense (every control moves
+every later position). What was found: a_lon, j_lon, a_lat, v_des and fut_dist are banded; fut_int_dist
+is not (the ego's remaining arc length is a cumulative sum of all earlier steps), so ID demonstrations
+fall back to the dense Hessian, which their short horizons (median 29 frames) make cheap.
+
+A banded Hessian is recovered from 2 * half-width + 1 Hessian-vector products (Curtis-Powell-Reid
+colouring) instead of d; the claimed band is checked against a product with a random vector, and a
+mismatch falls back to the dense Hessian.
+"""
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import numpy as np
+import torch
+
+from baselines.laplace import Expansion, band_matvec, band_of
+from roundabout_env.kinematics import DT, SG_WINDOW
+
+CostFn = Callable[[torch.Tensor], torch.Tensor]   # (d,) variables -> (F,) normalised cost features
+HALF_BAND = 2 * SG_WINDOW + 1                      # in variables (x, y interleaved)
+
+
+def expand(cost: CostFn, q: torch.Tensor, half_band: int | None = HALF_BAND, reg: np.ndarray | None = None,
+           const: float = 0.0, check_seed: int = 0) -> tuple[Expansion, bool]:
+    """The expansion of ``cost`` at ``q`` and whether the banded Hessian held (else dense)."""
+    q = q.detach().to(torch.float64).clone().requires_grad_(True)
+    d = q.numel()
+    f = cost(q)
+    grads = [torch.autograd.grad(f[k], q, create_graph=True, allow_unused=True)[0] for k in range(len(f))]
+    grad = torch.stack([torch.zeros_like(q) if g is None else g for g in grads])          # (F, d)
+
+    def hvp(directions: torch.Tensor) -> np.ndarray:
+        """(P, F, d) products H_k v of every feature with every direction, in one batched backward pass."""
+        gv = (grad @ directions.T).reshape(-1)                                           # (F * P,)
+        if not gv.requires_grad:                                                         # all features linear
+            return np.zeros((len(directions), len(f), d))
+        eye = torch.eye(gv.numel(), dtype=torch.float64)
+        out = torch.autograd.grad(gv, q, grad_outputs=eye, is_grads_batched=True, retain_graph=True,
+                                  allow_unused=True)[0]
+        out = torch.zeros(gv.numel(), d, dtype=torch.float64) if out is None else out
+        return out.reshape(len(f), len(directions), d).transpose(0, 1).detach().numpy()
+
+    banded = half_band is not None and 2 * half_band + 1 < d
+    if banded:
+        period = 2 * half_band + 1
+        colours = np.arange(d) % period
+        y = hvp(torch.as_tensor((colours[None] == np.arange(period)[:, None]).astype(np.float64)))
+        l, j = np.meshgrid(np.arange(half_band + 1), np.arange(d), indexing="ij")
+        rows = np.minimum(j + l, d - 1)
+        # a[k, l, j] = H_k[j + l, j] = y[colour(j), k, j + l]: within the band one column per colour
+        a = np.where(j + l < d, np.moveaxis(y[colours[j], :, rows], -1, 0), 0.0)        # (F, w, d)
+        v = np.random.default_rng(check_seed).standard_normal(d)
+        exact = hvp(torch.as_tensor(v)[None])[0]
+        banded = bool(np.abs(exact - band_matvec(a, v)).max() <= 1e-8 * (np.abs(exact).max() + 1e-300))
+    if not banded:
+        full = hvp(torch.eye(d, dtype=torch.float64))                                    # (d, F, d)
+        full = np.moveaxis(full, 1, 0)
+        a = band_of(0.5 * (full + full.transpose(0, 2, 1)), d)                           # symmetrise round-off
+    w = a.shape[1]
+    reg_band = np.zeros((w, d)) if reg is None else _widen(reg, w)
+    return Expansion(grad.detach().numpy(), a, reg_band, const), banded
+
+
+def _widen(band: np.ndarray, width: int) -> np.ndarray:
+    out = np.zeros((width, band.shape[1]))
+    out[: min(width, len(band))] = band[:width]
+    return out
+
+
+def control_regulariser(n: int) -> np.ndarray:
+    """D^T D in q (lower band, half-width 4): Levine's regulariser, -I on every control, seen from q."""
+    m = n - 2
+    d1 = np.zeros((m, m))
+    idx = np.arange(m)
+    d1[idx, idx] = 1.0
+    d1[idx[1:], idx[:-1]] = -2.0
+    d1[idx[2:], idx[:-2]] = 1.0
+    dtd = d1.T @ d1 / DT ** 4
+    full = np.kron(dtd, np.eye(2))                                     # x and y interleaved
+    return band_of(full, 5)
+
+
+def control_log_jacobian(d: int) -> float:
+    """L_u - L_q = -log|D| = 2 d log dt: the constant that makes the likelihood one of the controls."""
+    return 2.0 * d * math.log(DT)
