@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import os
+
+import numpy as np
 from pathlib import Path
 
 import pytest
@@ -34,3 +36,18 @@ def sr_scenario(real_root):
 def ft_scenario(real_root):
     from roundabout_env.scenario import load_scenario
     return load_scenario(real_root, "DR_USA_Roundabout_FT", progress=False)
+
+
+@pytest.fixture(scope="session")
+def synthetic_training():
+    """TrainingData of four synthetic NID demonstrations for the trajectory-based baselines (CIOC, Opt-IRL),
+    which use no sample sets: those are left empty, and the scales are the demonstrations' feature maxima."""
+    from irl.data.demonstrations import load_demonstrations
+    from irl.learning.sample_features import RedistributionConfig
+    from irl.learning.trainer import TrainingData
+    from roundabout_env.features import NID_FEATURES, FeatureContext, Normalizer, feature_array
+    from roundabout_env.synthetic import SYNTHETIC_SCENARIO, default_root
+    demos = load_demonstrations(default_root(), SYNTHETIC_SCENARIO, "NID", progress=False).split("train")[:4]
+    f = np.stack([feature_array(d.xy, FeatureContext.of(d), NID_FEATURES) for d in demos])
+    return TrainingData(demos, {d.key: None for d in demos}, NID_FEATURES,
+                        np.asarray(Normalizer.fit(NID_FEATURES, f).scales), {}, RedistributionConfig())

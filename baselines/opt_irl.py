@@ -1,0 +1,108 @@
+"""Opt-IRL (Kuderer, Gulati and Burgard 2015): Z approximated by the reward-optimal trajectory.
+
+Each iteration solves the forward problem of every training demonstration under the current theta
+(baselines.forward: one batched problem, warm-started from the previous iteration's trajectories) and moves
+theta along the feature gap. With R = -theta^T c (c = f / scale) the approximate log-likelihood is
+R(xi_D) - R(xi_opt) = theta^T (c_opt - c_D), whose gradient (the envelope theorem: xi_opt is optimal, so
+its change with theta does not count) is c_opt - c_D: theta_k grows when the optimum incurs more of cost k
+than the demonstrations. The paper's "minimizing the updated reward" is, in this project's convention,
+maximising it.
+
+That likelihood is not bounded in the scale of theta (it is linear in theta, and theta = 0 makes the optimum
+anything), so only the direction is learned: the step has a fixed length relative to |theta| (decaying as
+1/sqrt(t)), theta is projected onto theta >= 0 and rescaled to its initial l1 norm, and the iterate with the
+smallest gap is returned. It stops when |mean(c_opt) - mean(c_D)| < ``tol`` or after ``max_iter`` iterations.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+from tqdm import tqdm
+
+from baselines.forward import ForwardConfig, ForwardProblem, predict_trajectories
+from irl.learning.trainer import FitHistory, TrainingData
+from irl.model.reward import LinearReward, make_metadata
+from roundabout_env.features import FeatureConfig, feature_array
+
+
+@dataclass(frozen=True)
+class OptIRLConfig:
+    theta0: float = 1.0               # initial weight of every feature (normalised units); fixes the l1 norm
+    max_iter: int = 30                # IRL iterations (one batched forward solve each)
+    first_iterations: int = 100       # L-BFGS iterations of the first forward solve (from constant speed)
+    inner_iterations: int = 25        # ... of every later, warm-started one
+    learning_rate: float = 0.3        # step length relative to |theta| (decays as 1/sqrt(t))
+    tol: float = 1e-3                 # gap |mean c_opt - mean c_D| (normalised units) that counts as matched
+    forward: ForwardConfig = field(default_factory=ForwardConfig)
+
+    def __post_init__(self) -> None:
+        for name in ("theta0", "learning_rate", "tol"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"OptIRLConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("max_iter", "first_iterations", "inner_iterations"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"OptIRLConfig.{name} must be >= 1, got {getattr(self, name)!r}")
+
+
+class OptIRL:
+    """The trainer: ``fit(TrainingData) -> (LinearReward, FitHistory)``; ``predict`` its own trajectories."""
+
+    def __init__(self, config: OptIRLConfig = OptIRLConfig()):
+        self.config = config
+
+    def fit(self, data: TrainingData) -> tuple[LinearReward, FitHistory]:
+        cfg, t0 = self.config, time.perf_counter()
+        names, scales = tuple(data.names), np.asarray(data.scales)
+        demos = list(data.demonstrations)
+        c_demo = np.stack([feature_array(d.xy, data.context(d), names, data.feature_config) for d in demos]) / scales
+        problem = ForwardProblem(demos, names, scales, cfg.forward, data.feature_config)
+        theta = np.full(len(names), cfg.theta0)
+        norm = theta.sum()
+        curves: dict[str, list] = {"gap": [], "theta": [], "reward_gap": []}
+        best, best_gap, unevaluated = theta.copy(), np.inf, {}
+        bar = tqdm(range(cfg.max_iter), desc="Opt-IRL", leave=False)
+        for it in bar:
+            c_opt = problem.solve(theta, cfg.first_iterations if it == 0 else cfg.inner_iterations)
+            finite = np.isfinite(c_opt).all(axis=1)
+            unevaluated = {demos[i].key: "the forward optimum has non-finite features" for i in np.flatnonzero(~finite)}
+            if not finite.any():
+                raise ValueError("Opt-IRL: no demonstration's forward problem has a finite solution")
+            gap = c_opt[finite].mean(axis=0) - c_demo[finite].mean(axis=0)
+            g = float(np.linalg.norm(gap))
+            curves["gap"].append(g)
+            curves["theta"].append(theta.copy())
+            curves["reward_gap"].append(float((c_opt[finite] - c_demo[finite]).sum(axis=1).mean()))
+            bar.set_postfix(gap=f"{g:.3g}")
+            if g < best_gap:
+                best, best_gap = theta.copy(), g
+            if g < cfg.tol:
+                break
+            step = cfg.learning_rate / np.sqrt(it + 1) * np.linalg.norm(theta) * gap / g
+            theta = np.maximum(theta + step, 0.0)
+            theta = theta * (norm / theta.sum()) if theta.sum() > 0 else np.full_like(theta, cfg.theta0)
+        iterations = len(curves["gap"])
+        info: dict[str, Any] = {"best_gap": best_gap, "n_unevaluated": len(unevaluated), "unevaluated": unevaluated,
+                                "goal": cfg.forward.goal, "config": asdict(cfg)}
+        reward = LinearReward(names, best, scales, metadata=make_metadata("Opt-IRL", gap=best_gap))
+        history = FitHistory({k: np.asarray(v) for k, v in curves.items()}, iterations, time.perf_counter() - t0,
+                             bool(best_gap < cfg.tol), "gap below tolerance" if best_gap < cfg.tol else "iteration limit",
+                             iterations, info)
+        return reward, history
+
+    def predict(self, reward: LinearReward, demos: Sequence, feature_config: FeatureConfig = FeatureConfig()
+                ) -> list[np.ndarray]:
+        """Opt-IRL's own prediction: the reward-optimal trajectory from each demonstration's initial state."""
+        return predict_trajectories(reward, demos, self.config.forward, feature_config)
+
+
+def make_opt_irl(overrides: Mapping[str, Any] | None = None) -> OptIRL:
+    """The registered factory (``smirl.methods``: Opt-IRL)."""
+    overrides = dict(overrides or {})
+    forward = overrides.pop("forward", None)
+    cfg = OptIRLConfig(**overrides)
+    if forward is not None:
+        cfg = replace(cfg, forward=forward if isinstance(forward, ForwardConfig) else ForwardConfig(**forward))
+    return OptIRL(cfg)

@@ -1,0 +1,111 @@
+"""CIOC: the Laplace likelihood, its gradient, the positive-definiteness test, the expansion and a fit."""
+import math
+
+import numpy as np
+import pytest
+import torch
+from scipy.stats import multivariate_normal
+
+from baselines.cioc import CIOC, CIOCConfig, demonstration_expansion
+from baselines.controls import inverse_dynamics, rollout, rollout_error
+from baselines.expansion import control_log_jacobian, expand
+from baselines.laplace import BandedBatch, Expansion, band_of, factor, loglik
+from roundabout_env.features import NID_FEATURES, FeatureContext, compute_features
+
+
+def _curve(n: int = 40, seed: int = 0) -> np.ndarray:
+    """A drive along a bend with a speed change, rounded to the dataset's 1 mm."""
+    t = np.arange(n) * 0.1
+    s = 6.0 * t + 0.4 * t ** 2
+    phi = s / 25.0
+    xy = np.c_[25.0 * np.sin(phi), 25.0 * (1 - np.cos(phi))]
+    return np.round(xy + np.random.default_rng(seed).normal(0, 0.01, xy.shape), 3)
+
+
+CTX = FeatureContext(v_des=9.0)
+SCALES = np.array([0.5, 0.5, 2.0, 10.0])
+
+
+def test_rollout_reproduces_the_smoothed_demonstration():
+    ct = inverse_dynamics(_curve())
+    assert ct.dim == 2 * (40 - 2)
+    assert rollout_error(ct) < 1e-9
+
+
+def test_likelihood_gradient_matches_finite_differences():
+    exp, _ = demonstration_expansion(_curve(), CTX, NID_FEATURES, SCALES)
+    theta, theta_r = np.array([0.7, 0.3, 1.1, 0.9]), 0.05 * float(np.abs(exp.a).max())
+    v, g, gr = loglik(exp, theta, theta_r)
+    assert math.isfinite(v)
+    eps = 1e-4   # central differences: error O(eps^2); smaller steps drown in the round-off of L ~ 1e2
+    fd = [(loglik(exp, theta + eps * e, theta_r, False)[0] - loglik(exp, theta - eps * e, theta_r, False)[0]) / (2 * eps)
+          for e in np.eye(4)]
+    np.testing.assert_allclose(g, fd, rtol=1e-4, atol=1e-5 * np.abs(fd).max())
+    fd_r = (loglik(exp, theta, theta_r + eps, False)[0] - loglik(exp, theta, theta_r - eps, False)[0]) / (2 * eps)
+    assert gr == pytest.approx(fd_r, rel=1e-4)
+    # the batched evaluation (padding, selected inverse) gives the same figures
+    other, _ = demonstration_expansion(_curve(31, seed=1), CTX, NID_FEATURES, SCALES)
+    vb, gb, grb = BandedBatch.of([exp, other]).loglik(theta, theta_r)
+    assert vb[0] == pytest.approx(v, rel=1e-10) and np.allclose(gb[0], g, rtol=1e-8) and grb[0] == pytest.approx(gr, rel=1e-8)
+    assert vb[1] == pytest.approx(loglik(other, theta, theta_r)[0], rel=1e-10)
+
+
+@pytest.mark.parametrize("half_band", [None, 2])
+def test_laplace_equals_the_exact_gaussian_on_a_linear_quadratic_problem(half_band):
+    rng = np.random.default_rng(3)
+    d, f = 12, 3
+    mats = []
+    for _ in range(f):   # banded positive definite curvatures (half-width 2)
+        m = rng.normal(size=(d, d))
+        m = m @ m.T + d * np.eye(d)
+        mats.append(np.where(np.abs(np.subtract.outer(np.arange(d), np.arange(d))) <= 2, m, 0.0) + 5 * np.eye(d))
+    mu = rng.normal(size=d)
+    a_t, mu_t = torch.as_tensor(np.stack(mats)), torch.as_tensor(mu)
+
+    def cost(q):
+        r = q - mu_t
+        return 0.5 * torch.einsum("i,kij,j->k", r, a_t, r)
+
+    q_demo = rng.normal(size=d)
+    exp, banded = expand(cost, torch.as_tensor(q_demo), half_band)
+    assert banded == (half_band is not None)
+    theta = np.array([0.5, 1.5, 0.2])
+    cov = np.linalg.inv(np.tensordot(theta, np.stack(mats), axes=1))
+    assert loglik(exp, theta)[0] == pytest.approx(multivariate_normal(mu, cov).logpdf(q_demo), rel=1e-10)
+
+
+def test_cholesky_rejects_an_indefinite_hessian_with_positive_determinant():
+    curv = np.diag([-1.0, -2.0, 3.0])                  # -H with two negative eigenvalues: det = 6 > 0
+    assert np.linalg.det(curv) > 0
+    exp = Expansion(np.ones((1, 3)), band_of(curv[None], 3), np.zeros((3, 3)))
+    assert factor(band_of(curv, 3)) is None
+    assert loglik(exp, np.ones(1))[0] == -math.inf
+    assert BandedBatch.of([exp]).loglik(np.ones(1), 0.0)[0][0] == -math.inf
+
+
+def test_banded_expansion_in_positions_equals_the_control_space_likelihood():
+    xy = _curve(30)
+    exp, st = demonstration_expansion(xy, CTX, NID_FEATURES, SCALES)
+    assert st["banded"]
+    ct = inverse_dynamics(xy)
+    s = torch.as_tensor(SCALES)
+    cost_u = lambda u: compute_features(rollout(u.reshape(-1, 2), ct.p0, ct.v0), CTX, NID_FEATURES) / s  # noqa: E731
+    # the dense Hessian in the controls, straight through the rollout, with Levine's -theta_r I on every control
+    exp_u, banded = expand(cost_u, ct.u.reshape(-1), None, reg=band_of(np.eye(ct.dim), ct.dim))
+    assert not banded
+    theta = np.array([1.0, 0.5, 2.0, 1.0])
+    r = 0.1 * float(np.abs(exp_u.a).max())
+    assert loglik(exp, theta, r)[0] == pytest.approx(loglik(exp_u, theta, r)[0], rel=1e-7)
+    assert exp.const == pytest.approx(control_log_jacobian(ct.dim))
+
+
+def test_fit_reports_regularisation_and_returns_finite_weights(synthetic_training):
+    reward, history = CIOC(CIOCConfig(max_outer=2, max_inner=30)).fit(synthetic_training)
+    assert np.isfinite(reward.theta_array).all() and (reward.theta_array >= 0).all()
+    assert reward.scales == tuple(synthetic_training.scales)
+    info = history.info
+    for key in ("theta_r", "needed_regularisation", "n_unevaluated", "unevaluated", "max_rollout_error_m"):
+        assert key in info
+    assert info["n_evaluated"] + info["n_unevaluated"] == len(synthetic_training.demonstrations)
+    assert info["max_rollout_error_m"] < 1e-8
+    assert np.isfinite(history.curve("loglik")).all()
