@@ -5,8 +5,9 @@ Parameterisation along the demonstration's route (Frenet s, d on its reference p
 - longitudinal: one acceleration per step, a_t = lo + (hi - lo) sigmoid(z_t) inside the sampler's limits
   [-a_dec_max, a_acc_max] (irl.sampler.config.SpeedConfig); speed v_(t+1) = v_t + a_t dt from the initial
   speed, a quadratic penalty keeps it >= 0 and the arc length only grows (s_(t+1) = s_t + relu(v) dt);
-- lateral: the offset d(t) = d0 + w tanh(B(t) c / w): a natural cubic spline through a few knots in time,
-  zero at t = 0 (the initial offset is kept), bounded by w = ``max_lateral_offset``;
+- lateral: the offset d(t) = d0 + B(t) c: a natural cubic spline through a few knots in time, zero at
+  t = 0 (the initial offset is kept); |d - d0| beyond ``max_lateral_offset`` is penalised quadratically (a
+  tanh bound was tried: saturated, it lets the offset jump, and SG velocities turn the jump into speed);
 - goal (paper protocol, ``goal=True``): the final station within ``goal_tolerance`` of the demonstration's
   final station along its route, as a quadratic penalty beyond the tolerance. The SMIRL sampler has no goal
   (its samples end wherever their speed profile takes them): ``goal=False`` matches it.
@@ -37,7 +38,8 @@ _T = torch.float64
 @dataclass(frozen=True)
 class ForwardConfig:
     n_lateral_knots: int = 4          # spline knots of the lateral offset after t = 0
-    max_lateral_offset: float = 1.0   # m from the initial offset
+    max_lateral_offset: float = 1.0   # m from the initial offset ...
+    lateral_weight: float = 10.0      # ... penalty per m^2 beyond it, summed over steps
     goal: bool = True                 # paper protocol: end at the demonstration's final station ...
     goal_tolerance: float = 2.0       # m ... within this
     goal_weight: float = 1.0          # penalty per m^2 beyond the tolerance (reward units)
@@ -48,7 +50,7 @@ class ForwardConfig:
     def __post_init__(self) -> None:
         if self.n_lateral_knots < 1:
             raise ValueError(f"ForwardConfig.n_lateral_knots must be >= 1, got {self.n_lateral_knots}")
-        for name in ("max_lateral_offset", "goal_tolerance", "goal_weight", "speed_weight"):
+        for name in ("max_lateral_offset", "lateral_weight", "goal_tolerance", "goal_weight", "speed_weight"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"ForwardConfig.{name} must be >= 0, got {getattr(self, name)!r}")
 
@@ -104,14 +106,14 @@ class ForwardProblem:
             groups.setdefault(key, []).append(i)
         self.groups = [torch.as_tensor(g) for g in groups.values()]
 
-    def trajectories(self, z: torch.Tensor, c: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Positions (M, Nmax, 2), speeds (M, Nmax) and final stations (M,) of the variables."""
+    def trajectories(self, z: torch.Tensor, c: torch.Tensor
+                     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Positions (M, Nmax, 2), speeds (M, Nmax), final stations (M,) and lateral moves (M, Nmax)."""
         a = self.lo + (self.hi - self.lo) * torch.sigmoid(z)
         v = torch.cat([self.v0[:, None], self.v0[:, None] + DT * torch.cumsum(a, dim=1)], dim=1)
         s = torch.cat([self.s0[:, None], self.s0[:, None] + DT * torch.cumsum(torch.relu(v[:, :-1]), dim=1)], dim=1)
-        w = self.cfg.max_lateral_offset
         lateral = torch.einsum("mnk,mk->mn", self.basis, c)
-        d = self.d0[:, None] + (w * torch.tanh(lateral / w) if w > 0 else 0.0 * lateral)
+        d = self.d0[:, None] + lateral
         idx = torch.clamp(torch.searchsorted(self.ref_s, s.detach().contiguous()), 1, self.ref_s.shape[1] - 1)
         s_a, s_b = self.ref_s.gather(1, idx - 1), self.ref_s.gather(1, idx)
         frac = (s - s_a) / (s_b - s_a)
@@ -119,7 +121,7 @@ class ForwardProblem:
         h = lerp(self.ref_h)
         xy = torch.stack([lerp(self.ref_x) - torch.sin(h) * d, lerp(self.ref_y) + torch.cos(h) * d], dim=-1)
         last = torch.as_tensor(self.n - 1)
-        return xy, v, s.gather(1, last[:, None])[:, 0]
+        return xy, v, s.gather(1, last[:, None])[:, 0], lateral
 
     def costs(self, xy: torch.Tensor) -> torch.Tensor:
         """(M, F) normalised cost features f / scale of the padded positions (each on its own horizon)."""
@@ -135,10 +137,12 @@ class ForwardProblem:
 
     def objective(self, weights: torch.Tensor, z: torch.Tensor, c: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(sum over demonstrations of the penalised negative reward, (M, F) costs)."""
-        xy, v, s_end = self.trajectories(z, c)
+        xy, v, s_end, lateral = self.trajectories(z, c)
         cost = self.costs(xy)
         total = (cost @ weights).sum()
         total = total + self.cfg.speed_weight * (torch.relu(-v) ** 2 * self.mask).sum()
+        excess = torch.relu(lateral.abs() - self.cfg.max_lateral_offset)
+        total = total + self.cfg.lateral_weight * (excess ** 2 * self.mask).sum()
         if self.cfg.goal:
             total = total + self.cfg.goal_weight * (torch.relu((s_end - self.s_goal).abs() - self.cfg.goal_tolerance) ** 2).sum()
         return total, cost
