@@ -2,8 +2,6 @@
 from __future__ import annotations
 
 import os
-
-import numpy as np
 from pathlib import Path
 
 import pytest
@@ -41,13 +39,9 @@ def ft_scenario(real_root):
 @pytest.fixture(scope="session")
 def synthetic_training():
     """TrainingData of four synthetic NID demonstrations for the trajectory-based baselines (CIOC, Opt-IRL),
-    which use no sample sets: those are left empty, and the scales are the demonstrations' feature maxima."""
+    which use no sample sets: those are left empty (None)."""
     from irl.data.demonstrations import load_demonstrations
-    from irl.learning.sample_features import RedistributionConfig
     from irl.learning.trainer import TrainingData
-    from roundabout_env.features import NID_FEATURES, FeatureContext, Normalizer, feature_array
     from roundabout_env.synthetic import SYNTHETIC_SCENARIO, default_root
     demos = load_demonstrations(default_root(), SYNTHETIC_SCENARIO, "NID", progress=False).split("train")[:4]
-    f = np.stack([feature_array(d.xy, FeatureContext.of(d), NID_FEATURES) for d in demos])
-    return TrainingData(demos, {d.key: None for d in demos}, NID_FEATURES,
-                        np.asarray(Normalizer.fit(NID_FEATURES, f).scales), {}, RedistributionConfig())
+    return TrainingData.of(demos, {d.key: None for d in demos})
