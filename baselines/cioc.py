@@ -121,7 +121,8 @@ class CIOC:
         lam, prev_r = 0.0, theta_r
         curves: dict[str, list] = {"loglik": [], "theta_r": [], "theta": [], "mu": []}
         iterations, evaluations, res = 0, 0, None
-        for outer in range(cfg.max_outer):
+        bar = tqdm(range(cfg.max_outer), desc="CIOC augmented Lagrangian", leave=False)
+        for outer in bar:
             res = minimize_lbfgs(lambda z: total(z, mu, lam), x, max_iter=cfg.max_inner)
             x, iterations, evaluations = res.x, iterations + res.iterations, evaluations + res.evaluations
             theta_r = math.exp(x[-1])
@@ -129,6 +130,7 @@ class CIOC:
             curves["theta_r"].append(theta_r)
             curves["theta"].append(np.exp(x[:-1]))
             curves["mu"].append(mu)
+            bar.set_postfix(theta_r=f"{theta_r:.3g}", loglik=f"{curves['loglik'][-1]:.4g}")
             if theta_r <= cfg.reg_tol and outer >= 1:
                 break
             lam -= mu * theta_r

@@ -82,3 +82,24 @@ def test_factory_reads_nested_overrides():
     assert trainer.config.max_iter == 4 and trainer.config.forward.goal is False
     with pytest.raises(TypeError):
         make_opt_irl({"no_such_option": 1})
+
+
+def test_study_runner_reports_the_own_prediction_of_a_method_that_offers_one():
+    import baselines
+    from irl.data.demonstrations import load_demonstrations
+    from irl.evaluation.experiments import ExperimentConfig, run_study
+    from irl.evaluation.tables import all_tables
+    from irl.learning.sample_features import RedistributionConfig
+    from roundabout_env.synthetic import SYNTHETIC_SCENARIO, default_root
+    baselines.register()
+    dset = load_demonstrations(default_root(), SYNTHETIC_SCENARIO, "NID", progress=False)
+    small = {"max_iter": 2, "first_iterations": 10, "inner_iterations": 3, "forward": {"iterations": 10}}
+    cfg = ExperimentConfig(methods=("Opt-IRL",), method_configs={"Opt-IRL": small},
+                           redistribution=RedistributionConfig(n_samples=50), workers=1)
+    test = dset.split("test")[:2]
+    res = run_study("NID", SYNTHETIC_SCENARIO, dset.split("train")[:3], test, {}, cfg, progress=False,
+                    log=lambda s: None)
+    own = res.own_predictions["Opt-IRL"]
+    assert own["med"].shape == (len(test),) and np.isfinite(own["med"]).all() and (own["med"] >= 0).all()
+    assert "own prediction" in all_tables([res])
+    assert res.to_dict()["own_predictions"]["Opt-IRL"]["med"]["mean"] == pytest.approx(float(own["med"].mean()))

@@ -6,6 +6,10 @@ entry-point group): the runner builds one :class:`~irl.learning.trainer.Training
 ``fit(data) -> (reward, history)`` and scores every reward through the
 :class:`~irl.learning.trainer.Reward` protocol on the same test samples. The one special case is the
 ablation of Tables VI/VII (SMIRL without re-distribution), run only when SMIRL is among the methods.
+
+A trainer may also offer ``predict(reward, demos) -> [(N_i, 2) positions]``, its own forward-optimised
+prediction (the protocol of the baselines' authors); the runner then reports the MED of those predictions on
+the test split beside the highest-reward-sample MED every method gets.
 """
 from __future__ import annotations
 
@@ -15,7 +19,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from irl.evaluation.metrics import Evaluation, evaluate, win_counts
+from irl.evaluation.metrics import Evaluation, evaluate, trajectory_errors, win_counts
 from irl.learning.sample_features import RedistributionConfig, SampleFeatures, default_names, sample_features, set_features
 from irl.learning.trainer import FitHistory, Reward, TrainingData, available_methods, make_trainer
 from irl.sampler import SamplerConfig, sample_split
@@ -69,6 +73,7 @@ class StudyResult:
     test: SampleFeatures | None = None
     test_demos: list = field(default_factory=list)
     reward_files: dict[str, str] = field(default_factory=dict)   # method -> saved file (by the command)
+    own_predictions: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)  # method -> med/ade/fde (M,)
 
     def wins(self, evals: dict[str, Evaluation]) -> dict:
         return win_counts(evals) if len(evals) > 1 else {"wins": {k: None for k in evals}, "ties": 0,
@@ -89,6 +94,8 @@ class StudyResult:
             "redistribution": {k: e.to_dict() for k, e in self.redistribution.items()},
             "redistribution_wins": self.wins(self.redistribution) if self.redistribution else None,
             "times_seconds": self.times,
+            "own_predictions": {m: {k: {"mean": float(np.mean(v)), "std": float(np.std(v)), "values": v.tolist()}
+                                    for k, v in e.items()} for m, e in self.own_predictions.items()},
         }
         if self.reward_without is not None:
             out["reward_without_redistribution"] = reward_summary(self.reward_without)
@@ -148,10 +155,17 @@ def run_study(kind: str, scenario: str, train: list, test: list, unseen: dict[st
     for method in cfg.methods:
         log(f"[{kind}] training {method}")
         t0 = time.perf_counter()
-        reward, history = cfg.trainer(method).fit(data)
+        trainer = cfg.trainer(method)
+        reward, history = trainer.fit(data)
         res.times[f"training_{method}"] = time.perf_counter() - t0
         res.rewards[method], res.histories[method] = reward, history
         res.seen[method] = score(reward, res.test, test, method)
+        if callable(getattr(trainer, "predict", None)):   # optional capability: the method's own prediction
+            log(f"[{kind}] {method}: its own predictions of the test split")
+            t0 = time.perf_counter()
+            med, ade, fde = trajectory_errors([np.asarray(d.xy) for d in test], trainer.predict(reward, test))
+            res.own_predictions[method] = {"med": med, "ade": ade, "fde": fde}
+            res.times[f"own_prediction_{method}"] = time.perf_counter() - t0
         for k, sf in unseen_sf.items():
             res.unseen.setdefault(k, {})[method] = score(reward, sf, unseen[k], method)
     if ABLATION_METHOD in cfg.methods:

@@ -248,8 +248,21 @@ def _position_errors(xy_demo, xy_samples, pred: np.ndarray) -> tuple[np.ndarray,
                              "be (N_i, 2)")
         gt.append(g)
         pr.append(p)
-    g_pad, valid = pad_ragged(gt, fill=0.0)
-    p_pad, _ = pad_ragged(pr, fill=0.0)
+    return trajectory_errors(gt, pr)
+
+
+def trajectory_errors(xy_demo: Sequence[np.ndarray], xy_pred: Sequence[np.ndarray]
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(MED, ADE, FDE), each (M,), of M predicted (N_i, 2) trajectories against the demonstrations: MED as
+    the paper writes it, ||xi_gt - xi_pred||_2 / N_i; ADE the mean and FDE the final pointwise distance."""
+    if len(xy_demo) != len(xy_pred):
+        raise ValueError(f"{len(xy_demo)} demonstrations but {len(xy_pred)} predictions")
+    for i, (g, p) in enumerate(zip(xy_demo, xy_pred)):
+        if np.shape(g) != np.shape(p) or np.ndim(g) != 2 or np.shape(g)[1] != 2:
+            raise ValueError(f"demonstration {i}: positions {np.shape(g)} and prediction {np.shape(p)} must both be (N_i, 2)")
+    m = len(xy_demo)
+    g_pad, valid = pad_ragged([np.asarray(g, dtype=np.float64) for g in xy_demo], fill=0.0)
+    p_pad, _ = pad_ragged([np.asarray(p, dtype=np.float64) for p in xy_pred], fill=0.0)
     dist = np.linalg.norm(g_pad - p_pad, axis=-1) * valid   # (M, Nmax) pointwise distances
     n = valid.sum(axis=1)
     med = np.sqrt((dist ** 2).sum(axis=1)) / n               # the paper's ||xi_gt - xi_pred||_2 / N_i

@@ -46,6 +46,22 @@ def main_table(res) -> str:
             + _table(header, rows))
 
 
+def own_prediction_table(res) -> str:
+    """MED of the methods' own forward-optimised predictions (for the methods that make one), labelled as such,
+    beside the MED of their highest-reward sample."""
+    if not res.own_predictions:
+        return ""
+    header = ["method", "MED own prediction", "ADE own m", "FDE own m", "MED highest-reward sample"]
+    rows = []
+    for m, e in res.own_predictions.items():
+        stat = lambda v: {"mean": float(v.mean()), "std": float(v.std())}  # noqa: E731
+        rows.append([f"**{m}** (ours)", _pm(stat(e["med"])), _pm(stat(e["ade"])), _pm(stat(e["fde"])),
+                     _pm(res.seen[m].summary()["med"]) if m in res.seen else "-"])
+    return (f"**{res.kind}: each method's own prediction** (the reward-optimal trajectory from each test "
+            "demonstration's initial state, the protocol of the baselines' authors), on the same "
+            f"{res.counts['test']} test demonstrations.\n\n" + _table(header, rows))
+
+
 def weights_table(studies) -> str:
     """Table III: learned weights, normalised so that a_lon = 1, and raw (per normalised feature)."""
     names = max((s.names for s in studies), key=len)
@@ -109,20 +125,22 @@ def redistribution_table(res) -> str:
 
 def time_table(studies) -> str:
     header = ["kind", "sampling train s", "sampling test s", "sampling unseen s", "features + re-distribution s",
-              *(f"training {m} s" for m in studies[0].rewards), "paper SMIRL (min, incl. sampling)"]
+              *(f"training {m} s" for m in studies[0].rewards), *(f"paper {m} (min)" for m in studies[0].rewards
+                                                                  if m in paper.MINUTES["NID"])]
     rows = []
     for s in studies:
         t = s.times
         unseen = sum(v for k, v in t.items() if k.startswith("sampling_unseen"))
         rows.append([s.kind, f"{t['sampling_train']:.1f}", f"{t['sampling_test']:.1f}", f"{unseen:.1f}",
                      f"{t['features_and_redistribution']:.1f}",
-                     *(f"{t[f'training_{m}']:.2f}" for m in s.rewards), paper.MINUTES[s.kind]["SMIRL"]])
+                     *(f"{t[f'training_{m}']:.2f}" for m in s.rewards),
+                     *(paper.MINUTES[s.kind][m] for m in s.rewards if m in paper.MINUTES[s.kind])])
     return "**Time** (sampling is cached on disk: a rerun reuses the samples).\n\n" + _table(header, rows)
 
 
 def all_tables(studies) -> str:
     parts = []
     for s in studies:
-        parts += [main_table(s), redistribution_table(s)]
+        parts += [main_table(s), own_prediction_table(s), redistribution_table(s)]
     parts += [weights_table(studies), generalization_table(studies), time_table(studies)]
     return "\n\n".join(p for p in parts if p)
