@@ -34,3 +34,14 @@ def sr_scenario(real_root):
 def ft_scenario(real_root):
     from roundabout_env.scenario import load_scenario
     return load_scenario(real_root, "DR_USA_Roundabout_FT", progress=False)
+
+
+@pytest.fixture(scope="session")
+def synthetic_training():
+    """TrainingData of four synthetic NID demonstrations for the trajectory-based baselines (CIOC, Opt-IRL),
+    which use no sample sets: those are left empty (None)."""
+    from irl.data.demonstrations import load_demonstrations
+    from irl.learning.trainer import TrainingData
+    from roundabout_env.synthetic import SYNTHETIC_SCENARIO, default_root
+    demos = load_demonstrations(default_root(), SYNTHETIC_SCENARIO, "NID", progress=False).split("train")[:4]
+    return TrainingData.of(demos, {d.key: None for d in demos})
