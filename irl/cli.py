@@ -13,12 +13,14 @@ import argparse
 import importlib
 import json
 import sys
+import warnings
 
+from roundabout_env.cache import check_writable, check_writable_dir, write_text
 from roundabout_env.errors import DataError
 
 from irl.model.reward import json_default
 
-COMMANDS = ("data", "sample", "train", "compare")  # modules of irl.commands, in the order of `smirl --help`
+COMMANDS = ("data", "sample", "train", "compare", "cache")  # modules of irl.commands, in the order of `smirl --help`
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -29,13 +31,34 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# options naming files (or, for --out, a folder) a command writes: checked before any work
+OUTPUT_FILES = {"json": "--json", "output": "-o/--output", "plot": "--plot"}
+OUTPUT_DIRS = {"out": "--out"}
+
+
+def check_outputs(args) -> None:
+    for attr, option in OUTPUT_FILES.items():
+        if getattr(args, attr, None) is not None:
+            check_writable(getattr(args, attr), option)
+    for attr, option in OUTPUT_DIRS.items():
+        if getattr(args, attr, None) is not None:
+            check_writable_dir(getattr(args, attr), option)
+    if getattr(args, "seed", None) is not None and args.seed < 0:
+        raise ValueError(f"--seed {args.seed}: must be >= 0")
+
+
+def _one_line_warning(message, category, filename, lineno, line=None) -> str:
+    return f"smirl: warning: {message}\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    warnings.formatwarning = _one_line_warning
     try:
+        check_outputs(args)
         result = args.func(args)
         if getattr(args, "json", None) and result is not None:
-            args.json.parent.mkdir(parents=True, exist_ok=True)
-            args.json.write_text(json.dumps(result, indent=2, default=json_default))
+            write_text(args.json, json.dumps(result, indent=2, default=json_default))
             print(f"wrote {args.json}")
     except (DataError, OSError, ValueError) as e:   # OSError: unreadable / unwritable paths the user gave
         print(f"smirl: error: {e}", file=sys.stderr)

@@ -11,6 +11,16 @@ def figure(*args, **kwargs):
     return plt.subplots(*args, **kwargs)
 
 
+def save_figure(fig, path, dpi: int = 110):
+    """Write a figure atomically (a killed run never leaves a half-written picture) and close it."""
+    import matplotlib.pyplot as plt
+    from roundabout_env.cache import atomic_path
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
 def draw_map(ax, roadmap, labels: bool = True, color: str = "0.55"):
     """Lanelet bounds, the ring shaded, arm labels at their outer ends."""
     ring = set(roadmap.ring)

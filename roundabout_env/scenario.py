@@ -1,7 +1,9 @@
 """A scenario: its road map and, per track file, the recorded tracks and their map matches.
 
 Map matching is the cost of loading (seconds per scenario), so its result is
-cached per file, keyed by the CSV, the map and the matcher's configuration.
+cached per file, keyed by the content of the CSV and of the map, the matcher's
+version and its configuration; an entry is used only if its track ids, lengths and
+lanelet ids agree with the file and the map (else it is recomputed).
 """
 from __future__ import annotations
 
@@ -12,7 +14,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from tqdm.auto import tqdm
 
-from roundabout_env.cache import cache_dir, file_stamp, key_of
+from roundabout_env.cache import cache_dir, file_digest, key_of, load_entry, save_entry
 from roundabout_env.dataset import InteractionDataset, TrackFile, read_tracks
 from roundabout_env.matching import VERSION, Match, MapMatcher, MatchConfig
 from roundabout_env.roadmap import RoadMap
@@ -79,21 +81,30 @@ _MATCHERS: dict = {}
 def _load_file(job) -> RecordedFile:
     tf, map_path, config, use_cache = job
     tracks = read_tracks(tf.path)
-    key = key_of({"csv": file_stamp(tf.path), "map": file_stamp(map_path), "version": VERSION,
-                  "config": asdict(config)})
-    path = cache_dir("matches") / f"{tf.scenario}_{tf.index:03d}_{key}.npz"
     mk = (map_path, config)
     if mk not in _MATCHERS:
         _MATCHERS[mk] = MapMatcher(RoadMap.load(map_path), config)
     matcher = _MATCHERS[mk]
-    if use_cache and path.exists():
-        lanelets = np.load(path)["lanelet"]
-        cuts = np.cumsum([len(t) for t in tracks])[:-1]
-        matches = [matcher._result(t, ll) for t, ll in zip(tracks, np.split(lanelets, cuts))]
+    if not use_cache:
+        return RecordedFile(tf, tracks, matcher.match(tracks))
+    key = key_of({"csv": file_digest(tf.path), "map": file_digest(map_path), "version": VERSION,
+                  "config": asdict(config)})
+    path = cache_dir("matches") / f"{tf.scenario}_{tf.index:03d}_{key}.npz"
+    ids = np.array([t.track_id for t in tracks], np.int64)
+    lengths = np.array([len(t) for t in tracks], np.int64)
+
+    def validate(arrays, meta):
+        if not (np.array_equal(arrays["track_id"], ids) and np.array_equal(arrays["length"], lengths)):
+            raise ValueError("track ids or lengths differ from the file's")
+        if len(arrays["lanelet"]) != lengths.sum() or not np.isin(arrays["lanelet"], matcher.ids).all():
+            raise ValueError("lanelet ids do not match the map")
+
+    entry = load_entry(path, key, VERSION, validate)
+    if entry is not None:
+        lanelets = entry[0]["lanelet"].astype(np.int64)
+        matches = [matcher._result(t, ll) for t, ll in zip(tracks, np.split(lanelets, np.cumsum(lengths)[:-1]))]
     else:
         matches = matcher.match(tracks)
-        if use_cache:
-            tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
-            np.savez_compressed(tmp, lanelet=np.concatenate([m.lanelet for m in matches]))
-            os.replace(tmp, path)
+        lanelets = np.concatenate([m.lanelet for m in matches]) if matches else np.zeros(0, np.int64)
+        save_entry(path, key, VERSION, {"track_id": ids, "length": lengths, "lanelet": lanelets})
     return RecordedFile(tf, tracks, matches)

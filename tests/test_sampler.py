@@ -8,6 +8,7 @@ import shapely
 from irl.data.demonstrations import Agents, Demonstration, Interaction
 from irl.sampler import SampleSet, SamplerConfig, sample, sample_split
 from irl.sampler.collision import Obstacles, collides
+from roundabout_env.cache import CacheWarning
 from roundabout_env.kinematics import DT
 from roundabout_env.reference import ReferencePath
 
@@ -213,8 +214,8 @@ def test_config_overrides_and_errors(tmp_path):
         SamplerConfig().replace(speed={"n_lokal": 3})
     bad = tmp_path / "bad.npz"
     bad.write_text("not an archive")
-    with pytest.raises(ValueError, match="bad.npz"):
-        SampleSet.load(bad)
+    with pytest.warns(CacheWarning, match="bad.npz"):
+        assert SampleSet.load(bad) is None
 
 
 def test_exact_rectangle_test_after_the_disks():

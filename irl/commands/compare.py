@@ -6,6 +6,7 @@ import time
 from pathlib import Path
 
 from irl.model.reward import json_default
+from roundabout_env.cache import write_text
 from roundabout_env.errors import DataError
 
 from irl.commands import add_common, dataset_and_scenarios
@@ -100,7 +101,7 @@ def compare(args) -> dict:
     md = tables.all_tables(studies)
     if skipped:
         md += "\n\nNot evaluated: " + "; ".join(f"{k} ({v})" for k, v in skipped.items())
-    (out / "tables.md").write_text(md + "\n")
+    write_text(out / "tables.md", md + "\n")
     figs = [figures.learning_curves(studies, out / "learning_curves.png"),
             figures.med_per_demo(studies, out / "med_per_demo.png")]
     for s in studies:
@@ -112,7 +113,7 @@ def compare(args) -> dict:
     result = {"data_root": str(ds.root), "config": {"methods": list(methods), "seed": args.seed},
               "studies": [s.to_dict() for s in studies], "skipped": skipped,
               "figures": [str(f) for f in figs], "seconds": time.perf_counter() - t_start}
-    (out / "results.json").write_text(json.dumps(result, indent=2, default=json_default))
+    write_text(out / "results.json", json.dumps(result, indent=2, default=json_default))
     print(md)
     print(f"\nwrote {out}/tables.md, results.json, rewards and figures ({time.perf_counter() - t_start:.0f} s)")
     return result

@@ -109,7 +109,7 @@ def _print_summary(name: str, e: dict) -> None:
 
 def plot(args) -> dict:
     from irl.data.demonstrations import load_demonstrations
-    from roundabout_env.plotting import draw_map, figure
+    from roundabout_env.plotting import draw_map, figure, save_figure
     from roundabout_env.scenario import load_scenario
 
     ds, name = one_scenario(args)
@@ -139,6 +139,6 @@ def plot(args) -> dict:
         ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
     args.output.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(args.output, dpi=110)
+    save_figure(fig, args.output, dpi=110)
     print(f"wrote {args.output}")
     return {"output": str(args.output), "scenario": sc.name, "counts": counts}

@@ -248,8 +248,7 @@ def plot_demo(path: Path, roadmap, demo, ss, feats: np.ndarray, idx: np.ndarray,
     """Fig. 1 and 2 of the paper for one demonstration: paths on the map, speed profiles, feature histograms."""
     from roundabout_env.features import ID_FEATURES, NID_FEATURES, FeatureContext, feature_array
     from roundabout_env.kinematics import DT
-    from roundabout_env.plotting import draw_map, figure, zoom_to
-    import matplotlib.pyplot as plt
+    from roundabout_env.plotting import draw_map, figure, save_figure, zoom_to
 
     names = ID_FEATURES if demo.kind == "ID" else NID_FEATURES
     F = len(names)
@@ -309,5 +308,4 @@ def plot_demo(path: Path, roadmap, demo, ss, feats: np.ndarray, idx: np.ndarray,
             ax.legend(fontsize=7)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path, dpi=100)

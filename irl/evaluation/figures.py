@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
-from roundabout_env.plotting import draw_map, figure, zoom_to
+from roundabout_env.plotting import draw_map, figure, save_figure, zoom_to
 
 
 def learning_curves(studies, path: Path) -> Path:
@@ -21,7 +21,7 @@ def learning_curves(studies, path: Path) -> Path:
         a.legend(fontsize=8)
         a.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     return path
 
 
@@ -36,7 +36,7 @@ def med_per_demo(studies, path: Path) -> Path:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     return path
 
 
@@ -70,5 +70,5 @@ def predictions_on_map(study, roadmap, path: Path, n: int = 4, method: str = "SM
         sp.grid(alpha=0.3)
     axes[0][0].legend(fontsize=7, loc="lower left")
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    save_figure(fig, path, dpi=100)
     return path

@@ -20,9 +20,9 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from roundabout_env.features import ID_FEATURES
-
+from roundabout_env.cache import write_text
 from roundabout_env.errors import DataError
+from roundabout_env.features import ID_FEATURES
 
 FORMAT_VERSION = 1
 
@@ -142,9 +142,7 @@ class LinearReward:
         """Write the reward as pretty JSON with sorted keys (stable diffs). Returns the path."""
         path = Path(path)
         text = json.dumps(self.to_dict(), indent=2, sort_keys=True, default=json_default, allow_nan=False)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(text + "\n", encoding="utf-8")
-        return path
+        return write_text(path, text + "\n")
 
     @classmethod
     def load(cls, path: str | Path, known_features: Iterable[str] | None = PAPER_FEATURES) -> "LinearReward":

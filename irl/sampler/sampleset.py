@@ -7,22 +7,21 @@ all recorded agents (:mod:`.collision`); what remains is feasible by constructio
 """
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 
 import numpy as np
 
+from roundabout_env.cache import reduced_precision
 from roundabout_env.kinematics import DT
 
 from irl.sampler.collision import Obstacles, collides, disk_cover
 from irl.sampler.config import SamplerConfig
 from irl.sampler.paths import extend_reference, sample_paths
-from irl.sampler.smoothing import smooth_paths
+from irl.sampler.smoothing import SmoothPaths, smooth_paths
 from irl.sampler.speed import (Leaders, braking_envelope, conflict_window, decisions, local_samples,
                     smoothed_suggestions, suggested_profiles, within_limits)
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 
 
 @dataclass(frozen=True, eq=False)
@@ -45,6 +44,11 @@ class SampleSet:
     seed: int | None
     config_hash: str
     stats: dict = field(default_factory=dict)   # counts: raw, rejected by limits / collision / decision
+    # what positions and headings are computed from (the cache stores these, not xy / heading)
+    s: np.ndarray | None = None              # (K, N) own arc length along path ``path_index``
+    suggested_s: np.ndarray | None = None    # (S, N)
+    paths_heading: np.ndarray | None = None  # (P, M) headings of the smoothed paths
+    path_step: float | None = None           # arc-length step of the smoothed paths
 
     def __len__(self) -> int:
         return len(self.xy)
@@ -56,34 +60,63 @@ class SampleSet:
     def subset(self, idx: np.ndarray) -> "SampleSet":
         """The samples ``idx`` (e.g. the indices of :func:`irl.learning.redistribution.redistribute`)."""
         idx = np.asarray(idx)
+        s = None if self.s is None else self.s[idx]
         return SampleSet(self.key, self.xy[idx], self.speed[idx], self.accel[idx], self.heading[idx],
                          self.decision[idx], self.path_index[idx], self.suggestion_index[idx],
                          self.suggested_speed, self.suggested_xy, self.suggested_path, self.suggested_decision,
-                         self.paths_xy, self.seed, self.config_hash, dict(self.stats))
+                         self.paths_xy, self.seed, self.config_hash, dict(self.stats),
+                         s, self.suggested_s, self.paths_heading, self.path_step)
 
-    _ARRAYS = ("xy", "speed", "accel", "heading", "decision", "path_index", "suggestion_index",
-               "suggested_speed", "suggested_xy", "suggested_path", "suggested_decision", "paths_xy")
+    # stored; xy, heading and suggested_xy are recomputed from the arc lengths on the paths
+    _STORED = ("s", "speed", "accel", "decision", "path_index", "suggestion_index", "suggested_s",
+               "suggested_speed", "suggested_path", "suggested_decision", "paths_xy", "paths_heading")
 
-    def save(self, path) -> None:
-        meta = {"version": FORMAT_VERSION, "key": self.key, "seed": self.seed, "config_hash": self.config_hash,
-                "stats": self.stats}
-        path = Path(path)
-        tmp = path.with_name(path.name + ".tmp.npz")
-        np.savez(tmp, meta=np.array(json.dumps(meta)), **{k: getattr(self, k) for k in self._ARRAYS})
-        tmp.replace(path)   # atomic: parallel workers never see half-written files
+    def save(self, path, entry_key: str | None = None) -> None:
+        """Write the set as a cache entry named ``entry_key`` (default: its demonstration's key), atomically
+        (see :func:`roundabout_env.cache.save_entry`)."""
+        from roundabout_env.cache import save_entry
+        if self.s is None or self.suggested_s is None or self.paths_heading is None or self.path_step is None:
+            raise ValueError(f"sample set {self.key}: built without arc lengths, cannot be stored")
+        arrays = {k: getattr(self, k) for k in self._STORED}
+        arrays["decision"], arrays["suggested_decision"] = (np.asarray(a, "U5") for a in
+                                                            (self.decision, self.suggested_decision))
+        meta = {"key": self.key, "seed": self.seed, "config_hash": self.config_hash, "stats": self.stats,
+                "path_step": self.path_step}
+        save_entry(path, entry_key or self.key, FORMAT_VERSION, arrays, meta)
 
     @classmethod
-    def load(cls, path) -> "SampleSet":
-        from roundabout_env.errors import DataError
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                meta = json.loads(str(z["meta"]))
-                arrays = {k: z[k] for k in cls._ARRAYS}
-        except (OSError, KeyError, ValueError) as e:
-            raise DataError(path, f"not a readable sample set ({e})") from e
-        if meta.get("version") != FORMAT_VERSION:
-            raise DataError(path, f"sample set format version {meta.get('version')}, expected {FORMAT_VERSION}")
-        return cls(meta["key"], seed=meta["seed"], config_hash=meta["config_hash"], stats=meta["stats"], **arrays)
+    def load(cls, path, entry_key: str | None = None) -> "SampleSet | None":
+        """The set stored at ``path`` (as entry ``entry_key``, if given), or None (with a warning) when the entry is
+        absent or does not validate."""
+        from roundabout_env.cache import load_entry
+        found = load_entry(path, entry_key, FORMAT_VERSION, _validate)
+        if found is None:
+            return None
+        a, meta = found
+        paths = SmoothPaths(float(meta["path_step"]), a["paths_xy"], a["paths_heading"],
+                            np.zeros_like(a["paths_heading"]), np.zeros_like(a["paths_heading"]))
+        xy, heading, _ = paths.at(a["path_index"][:, None], a["s"])
+        sug_xy = paths.at(a["suggested_path"][:, None], a["suggested_s"])[0]
+        return cls(meta["key"], xy, a["speed"], a["accel"], heading, a["decision"], a["path_index"],
+                   a["suggestion_index"], a["suggested_speed"], sug_xy, a["suggested_path"],
+                   a["suggested_decision"], a["paths_xy"], meta["seed"], meta["config_hash"], meta["stats"],
+                   a["s"], a["suggested_s"], a["paths_heading"], float(meta["path_step"]))
+
+
+def _validate(a: dict, meta: dict) -> None:
+    """Shapes and index ranges of a stored set agree with each other (else it is not used)."""
+    K, N = a["s"].shape
+    S, P = len(a["suggested_path"]), len(a["paths_xy"])
+    for name, shape in (("speed", (K, N)), ("accel", (K, N)), ("decision", (K,)), ("path_index", (K,)),
+                        ("suggestion_index", (K,)), ("suggested_s", (S, N)), ("suggested_speed", (S, N)),
+                        ("suggested_decision", (S,)), ("paths_heading", a["paths_xy"].shape[:2])):
+        if a[name].shape != shape:
+            raise ValueError(f"{name} has shape {a[name].shape}, expected {shape}")
+    for name, hi in (("path_index", P), ("suggested_path", P), ("suggestion_index", max(S, 1))):
+        if a[name].size and (a[name].min() < 0 or a[name].max() >= hi):
+            raise ValueError(f"{name} out of range")
+    if not (meta.get("path_step", 0) > 0):
+        raise ValueError("no path step")
 
 
 def sample(demo, config: SamplerConfig | None = None, rng: np.random.Generator | int | None = 0) -> SampleSet:
@@ -191,8 +224,10 @@ def sample(demo, config: SamplerConfig | None = None, rng: np.random.Generator |
     stats["rejected_collision"] = int(hit.sum())
     free = ~hit
     sug_xy = smooth.at(sug_path[:, None], sug_s)[0]
-    return SampleSet(demo.key, xy[free], v[free], a[free], hd[free], dec[free], p[free], sidx[free],
-                     sug_v, sug_xy, sug_path, sug_dec, smooth.xy, seed, cfg.hash, stats)
+    # speeds and accelerations enter no feature: kept at the precision the cache stores
+    return SampleSet(demo.key, xy[free], reduced_precision(v[free]), reduced_precision(a[free]), hd[free],
+                     dec[free], p[free], sidx[free], reduced_precision(sug_v), sug_xy, sug_path, sug_dec,
+                     smooth.xy, seed, cfg.hash, stats, s[free], sug_s, smooth.heading, smooth.ds)
 
 
 def _obstacles(demo, ref, s0: float, reach: float, cfg: SamplerConfig):

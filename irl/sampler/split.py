@@ -51,8 +51,14 @@ def demo_seed(seed: int, key: str) -> np.random.Generator:
     return np.random.default_rng([int(seed), zlib.crc32(key.encode())])
 
 
+def entry_key(demo, config: SamplerConfig, seed: int) -> str:
+    """What a cached sample set is for: the demonstration (key and content), the sampler config, the seed."""
+    return f"{demo.key}|" + hashlib.sha1(f"{demo_digest(demo)}|{config.hash}|{seed}|v{FORMAT_VERSION}".encode()
+                                         ).hexdigest()[:20]
+
+
 def cache_path(demo, config: SamplerConfig, seed: int, directory=None) -> Path:
-    tag = hashlib.sha1(f"{demo_digest(demo)}|{config.hash}|{seed}|v{FORMAT_VERSION}".encode()).hexdigest()[:20]
+    tag = entry_key(demo, config, seed).rsplit("|", 1)[1]
     safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", demo.key)
     return cache_dir(directory) / f"{safe}-{tag}.npz"
 
@@ -93,10 +99,10 @@ def sample_split(demos, config: SamplerConfig | None = None, seed: int = 0, work
     out: dict[str, SampleSet] = {}
     todo = []
     for d in demos:
-        if cache is not False:
-            p = cache_path(d, config, seed, directory)
-            if p.exists():
-                out[d.key] = SampleSet.load(p)
+        if cache is not False:   # an entry that does not load or validate is recomputed (with a warning)
+            found = SampleSet.load(cache_path(d, config, seed, directory), entry_key(d, config, seed))
+            if found is not None:
+                out[d.key] = found
                 continue
         todo.append(d)
     workers = max(1, min(workers or os.cpu_count() or 1, len(todo)))
@@ -108,7 +114,7 @@ def sample_split(demos, config: SamplerConfig | None = None, seed: int = 0, work
     def done(d, ss):
         out[d.key] = ss
         if cache is not False:
-            ss.save(cache_path(d, config, seed, directory))
+            ss.save(cache_path(d, config, seed, directory), entry_key(d, config, seed))
         bar.update()
 
     if workers == 1:
