@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import re
+import warnings
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -19,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from roundabout_env.errors import DataError
+from roundabout_env.errors import DataError, DataWarning
 from roundabout_env.tracks import Track
 
 ENV_ROOT = "INTERACTION_ROOT"
@@ -111,6 +112,30 @@ class InteractionDataset:
         return {}
 
 
+# plausible ranges (the recordings use local metric coordinates): anything outside is a broken row
+_LIMITS = {"x": (-1e6, 1e6), "y": (-1e6, 1e6), "vx": (-200.0, 200.0), "vy": (-200.0, 200.0),
+           "psi_rad": (-100.0, 100.0), "length": (0.0, 100.0), "width": (0.0, 100.0)}
+_INTEGER = ("track_id", "frame_id", "timestamp_ms")
+
+
+def _check_values(path: Path, df: pd.DataFrame) -> None:
+    """Refuse the first row whose value is not finite, out of range, or not an integer where one is due."""
+    for col in _INTEGER:
+        v = df[col].to_numpy(float)
+        bad = ~np.isfinite(v) | (v != np.round(v)) | (v < 0)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise DataError(path, f"column {col!r} must be a non-negative integer, found {v[i]!r}", row=i + 2)
+    for col, (lo, hi) in _LIMITS.items():
+        v = df[col].to_numpy(float)
+        positive = col in ("length", "width")
+        bad = ~np.isfinite(v) | (v <= lo if positive else v < lo) | (v > hi)
+        if bad.any():
+            i = int(np.argmax(bad))
+            need = f"in (0, {hi:g}]" if positive else f"finite, in [{lo:g}, {hi:g}]"
+            raise DataError(path, f"column {col!r} value {float(v[i])!r} is not plausible (must be {need})", row=i + 2)
+
+
 def read_tracks(path: str | os.PathLike) -> list[Track]:
     """All agents of one ``vehicle_tracks_NNN.csv`` as :class:`Track` objects, by track id."""
     path = Path(path)
@@ -125,6 +150,8 @@ def read_tracks(path: str | os.PathLike) -> list[Track]:
     missing = [c for c in COLUMNS if c not in df.columns]
     if missing:
         raise DataError(path, f"missing columns {', '.join(missing)} (expected {','.join(COLUMNS)})")
+    if len(df) == 0:
+        raise DataError(path, "no rows (only a header)")
     for col in _NUMERIC:
         vals = pd.to_numeric(df[col], errors="coerce")
         bad = vals.isna().to_numpy()
@@ -133,15 +160,25 @@ def read_tracks(path: str | os.PathLike) -> list[Track]:
             # row numbers count the header as row 1, like a spreadsheet
             raise DataError(path, f"column {col!r} has a non-numeric or empty value {df[col].iloc[i]!r}", row=i + 2)
         df[col] = vals
+    _check_values(path, df)
     df = df.sort_values(["track_id", "frame_id"], kind="stable")
-    tracks = []
+    tracks, single = [], []
     ids = df["track_id"].to_numpy(np.int64)
+    rows = df.index.to_numpy() + 2
     cuts = np.flatnonzero(np.diff(ids)) + 1
     data = {c: df[c].to_numpy() for c in COLUMNS}
     for lo, hi in zip(np.r_[0, cuts], np.r_[cuts, len(df)]):
         frames = data["frame_id"][lo:hi].astype(np.int64)
         if len(frames) > 1 and np.any(np.diff(frames) != 1):
-            raise DataError(path, f"track {int(ids[lo])} has missing or repeated frames", row=lo + 2)
+            raise DataError(path, f"track {int(ids[lo])} has missing or repeated frames", row=int(rows[lo]))
+        stamps = data["timestamp_ms"][lo:hi]
+        if np.any(np.diff(stamps) <= 0):
+            k = int(np.argmax(np.diff(stamps) <= 0)) + 1
+            raise DataError(path, f"track {int(ids[lo])}: timestamp_ms does not increase with frame_id",
+                            row=int(rows[lo + k]))
+        if len(frames) < 2:   # no motion to estimate: skipped (and counted), not fatal
+            single.append(int(ids[lo]))
+            continue
         tracks.append(Track(
             track_id=int(ids[lo]),
             agent_type=str(data["agent_type"][lo]),
@@ -153,4 +190,8 @@ def read_tracks(path: str | os.PathLike) -> list[Track]:
             width=float(data["width"][lo]),
             source=str(path),
         ))
+    if single:
+        warnings.warn(f"{path}: skipped {len(single)} track(s) with a single frame "
+                      f"(track ids {', '.join(map(str, single[:10]))}{' ...' if len(single) > 10 else ''})",
+                      DataWarning, stacklevel=2)
     return tracks

@@ -9,3 +9,7 @@ class DataError(ValueError):
         self.row = row
         where = f"{self.path}, row {row}" if row is not None else self.path
         super().__init__(f"{where}: {message}")
+
+
+class DataWarning(UserWarning):
+    """Input that is skipped, not refused (e.g. tracks of a single frame); the message says what and how many."""

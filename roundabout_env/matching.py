@@ -6,7 +6,8 @@ from the lanelet's centreline and agreement of the driving direction with the
 lanelet's heading; the transition cost favours staying, then stepping to a
 successor (or over one short successor), and charges a large penalty for any other
 jump, which is how tracks that leave the graph (cutting across an island, say) are
-found. The Viterbi recursion runs for all tracks of a file at once, with the
+found; a track with a position farther than ``off_map_distance`` from every lanelet
+is off the map and does not follow the graph either. The Viterbi recursion runs for all tracks of a file at once, with the
 successor minimum as a gather over a padded predecessor table.
 """
 from __future__ import annotations
@@ -30,9 +31,10 @@ class MatchConfig:
     cost_skip: float = 6.0         # stepping over one lanelet (short lanelets at 10 Hz)
     cost_jump: float = 40.0        # any step the routing graph does not contain
     parked_speed: float = 0.5      # m/s: a track that never exceeds this is parked
+    off_map_distance: float = 5.0  # m: a position farther than this from every lanelet is off the map
 
 
-VERSION = 2  # bump when the matcher changes, so that caches are rebuilt
+VERSION = 3  # bump when the matcher changes, so that caches are rebuilt
 _FAR = 1e4   # emission cost of a lanelet that is not a candidate
 
 
@@ -66,6 +68,7 @@ class MapMatcher:
         self._polys = shapely.buffer(shapely.polygons([shapely.linearrings(l.polygon) for l in lanes]),
                                      config.radius)
         self._tree = shapely.STRtree(self._polys)
+        self._area = shapely.STRtree(shapely.polygons([shapely.linearrings(l.polygon) for l in lanes]))
         n = len(self.ids)
         # predecessor tables (padded with a self index; the pad is masked by cost)
         preds = [[self.index[p] for p in l.predecessors if p in self.index] for l in lanes]
@@ -107,8 +110,22 @@ class MapMatcher:
             group = order[lo:lo + chunk]
             paths = self._viterbi([em[starts[b]:starts[b] + lengths[b]] for b in group])
             for b, path in zip(group, paths):
-                out[b] = self._result(tracks[b], self.ids[path])
-        return out  # type: ignore[return-value]
+                out[b] = self.ids[path]
+        return self.results(tracks, out)  # type: ignore[arg-type]
+
+    def off_map(self, tracks: list[Track]) -> np.ndarray:
+        """(B,) tracks with a position farther than ``off_map_distance`` from every lanelet."""
+        if not tracks:
+            return np.zeros(0, bool)
+        xy = np.concatenate([t.xy for t in tracks])
+        near = np.zeros(len(xy), bool)
+        near[self._area.query(_points(xy), predicate="dwithin", distance=self.config.off_map_distance)[0]] = True
+        owner = np.repeat(np.arange(len(tracks)), [len(t) for t in tracks])
+        return np.bincount(owner, weights=~near, minlength=len(tracks)) > 0
+
+    def results(self, tracks: list[Track], lanelets: list[np.ndarray]) -> list[Match]:
+        """The matches of ``tracks`` given their lanelet per frame (from :meth:`match` or a cache)."""
+        return [self._result(t, ll, off) for t, ll, off in zip(tracks, lanelets, self.off_map(tracks))]
 
     def _viterbi(self, emissions: list[np.ndarray]) -> list[np.ndarray]:
         c = self.config
@@ -144,10 +161,10 @@ class MapMatcher:
             state = back[t, np.arange(B), state]
         return [path[:n, b] for b, n in enumerate(lengths)]
 
-    def _result(self, track: Track, lanelet: np.ndarray) -> Match:
+    def _result(self, track: Track, lanelet: np.ndarray, off_map: bool = False) -> Match:
         m = self.map
         seq = tuple(int(v) for k, v in enumerate(lanelet) if k == 0 or v != lanelet[k - 1])
-        follows, filled = True, [seq[0]]
+        follows, filled = not off_map, [seq[0]]
         for a, b in zip(seq, seq[1:]):
             succ = m.lanelets[a].successors
             if b in succ:

@@ -97,6 +97,11 @@ class RoadMap:
         path = Path(path)
         if not path.is_file():
             raise DataError(path, "map file not found")
+        try:   # Lanelet2 reports an unreadable file as "File was not found", naming nothing
+            with open(path, "rb") as f:
+                f.read(1)
+        except OSError as e:
+            raise DataError(path, f"cannot read the map file ({e.strerror or e})") from None
         try:
             lmap, errors = lanelet2.io.loadRobust(str(path), UtmProjector(Origin(0, 0)))
         except RuntimeError as e:

@@ -16,6 +16,7 @@ from tqdm.auto import tqdm
 
 from roundabout_env.cache import cache_dir, file_digest, key_of, load_entry, save_entry
 from roundabout_env.dataset import InteractionDataset, TrackFile, read_tracks
+from roundabout_env.errors import DataError
 from roundabout_env.matching import VERSION, Match, MapMatcher, MatchConfig
 from roundabout_env.roadmap import RoadMap
 from roundabout_env.tracks import Track
@@ -64,6 +65,8 @@ def load_scenario(dataset: InteractionDataset | str | os.PathLike | None, name: 
     tfs = ds.track_files(name)
     if files is not None:
         tfs = [ds.track_file(name, i) for i in files]
+    if not tfs:
+        raise DataError(ds.root / "recorded_trackfiles" / name, "no vehicle_tracks_NNN.csv files in the scenario folder")
     jobs = [(tf, str(ds.map_path(name)), config, cache) for tf in tfs]
     workers = min(workers or os.cpu_count() or 1, len(jobs))
     bar = dict(desc=f"loading {name}", unit="file", disable=not progress, total=len(jobs), leave=False)
@@ -102,7 +105,7 @@ def _load_file(job) -> RecordedFile:
     entry = load_entry(path, key, VERSION, validate)
     if entry is not None:
         lanelets = entry[0]["lanelet"].astype(np.int64)
-        matches = [matcher._result(t, ll) for t, ll in zip(tracks, np.split(lanelets, np.cumsum(lengths)[:-1]))]
+        matches = matcher.results(tracks, np.split(lanelets, np.cumsum(lengths)[:-1]))
     else:
         matches = matcher.match(tracks)
         lanelets = np.concatenate([m.lanelet for m in matches]) if matches else np.zeros(0, np.int64)

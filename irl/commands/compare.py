@@ -54,10 +54,14 @@ def compare(args) -> dict:
     t_start = time.perf_counter()
     ds, scenarios = dataset_and_scenarios(args)
     kinds = [k.strip().upper() for k in args.kinds.split(",") if k.strip()]
+    if not kinds:
+        raise ValueError(f"--kinds {args.kinds!r}: no kind given (expected NID, ID or NID,ID)")
     for k in kinds:
         if k not in ("NID", "ID"):
             raise ValueError(f"--kinds: unknown kind {k!r} (expected NID and/or ID)")
-    methods = tuple(m.strip() for m in args.methods.split(",")) if args.methods else tuple(METHODS)
+    methods = tuple(m.strip() for m in args.methods.split(",") if m.strip()) if args.methods else tuple(METHODS)
+    if not methods:
+        raise ValueError(f"--methods {args.methods!r}: no method given (available: {', '.join(METHODS)})")
     cfg = ExperimentConfig(methods=methods, seed=args.seed)
     synthetic = SYNTHETIC_SCENARIO in scenarios
 

@@ -42,7 +42,7 @@ def register(sub) -> None:
 def run(args) -> dict:
     from irl.data.demonstrations import load_demonstrations
     from irl.learning.redistribution import DEFAULT_BINS, redistribute_sets
-    from irl.learning.sample_features import set_features
+    from irl.learning.sample_features import check_memory, default_names, set_features
     from irl.sampler import SamplerConfig, sample_split
     from roundabout_env.scenario import load_scenario
 
@@ -66,6 +66,10 @@ def run(args) -> dict:
         demos = demos[:args.limit]
     if not demos:
         raise DataError(ds.root, f"no {kind} demonstrations in split {args.split!r} of {name}")
+    try:
+        check_memory(demos, args.samples, len(default_names(demos)))
+    except ValueError as e:
+        raise ValueError(f"--samples {args.samples}: {e}") from None
 
     cfg = SamplerConfig()
     t0 = time.perf_counter()

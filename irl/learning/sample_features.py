@@ -7,6 +7,7 @@ samples.
 """
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -59,6 +60,24 @@ class SampleFeatures:
         return len(self.keys)
 
 
+def memory_estimate(demos, n_samples: int, n_features: int) -> int:
+    """Bytes the re-distributed sets of ``demos`` take: positions (K, N, 2), features and indices."""
+    frames = sum(int(d.n) for d in demos)
+    return int(n_samples) * (frames * 2 * 8 + len(demos) * (n_features + 2) * 8)
+
+
+def check_memory(demos, n_samples: int, n_features: int) -> None:
+    """Refuse a sample count whose arrays cannot fit in the memory available (before any work)."""
+    need = memory_estimate(demos, n_samples, n_features)
+    try:
+        free = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):   # not a POSIX system: no estimate of the free memory
+        return
+    if need > 0.8 * free:
+        raise ValueError(f"{n_samples} samples for each of {len(demos)} demonstrations need about "
+                         f"{need / 1e9:.3g} GB, more than the {free / 1e9:.3g} GB of memory available")
+
+
 def set_features(demos, sample_sets: dict, names=None, feature_config: FeatureConfig = FeatureConfig()
                  ) -> dict[str, np.ndarray]:
     """Features (K, F) of every demonstration's samples, by key (names: the paper's set for the kind)."""
@@ -88,6 +107,7 @@ def sample_features(demos, sample_sets: dict, names=None, redistribution: Redist
     """Compute features of ``demos`` and their sample sets (``{key: SampleSet}``), then re-distribute."""
     names = tuple(names or default_names(demos))
     rc = redistribution
+    check_memory(demos, rc.n_samples, len(names))
     feats = set_features(demos, sample_sets, names, feature_config)
     empty = [d for d in demos if len(feats[d.key]) == 0]   # the sampler found no feasible alternative
     if rc.mode == "bins":

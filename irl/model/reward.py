@@ -30,6 +30,9 @@ FORMAT_VERSION = 1
 PAPER_FEATURES: tuple[str, ...] = ID_FEATURES  # the six features of the paper
 
 _REQUIRED_KEYS = ("format_version", "features", "theta", "scales", "metadata")
+# what a saved reward can plausibly hold (weights relative to their scales): anything beyond is a broken file
+MAX_WEIGHT = 1e6
+MIN_SCALE = 1e-12
 
 
 def make_metadata(method: str, **fields: Any) -> dict[str, Any]:
@@ -51,6 +54,12 @@ def json_default(obj: Any) -> Any:
     if isinstance(obj, (set, frozenset)):
         return sorted(obj)
     raise TypeError(f"value {obj!r} of type {type(obj).__name__} is not JSON-serialisable")
+
+
+def _plain(values) -> str:
+    """Values as a user wrote them (no numpy reprs such as np.float64(nan)), shortened."""
+    text = json.dumps(values, default=json_default) if not isinstance(values, str) else repr(values)
+    return text if len(text) <= 120 else text[:117] + "..."
 
 
 @dataclass(frozen=True)
@@ -75,10 +84,10 @@ class LinearReward:
             raise ValueError(f"{len(names)} names, {len(theta)} weights and {len(scales)} scales: lengths must agree")
         bad = [n for n, t in zip(names, theta) if not (math.isfinite(t) and t >= 0.0)]
         if bad:
-            raise ValueError(f"weights must be finite and >= 0 (features are costs); bad for {bad}: {theta}")
-        bad = [n for n, s in zip(names, scales) if not (math.isfinite(s) and s > 0.0)]
+            raise ValueError(f"weights must be finite and >= 0 (features are costs); bad for {bad}: {list(theta)}")
+        bad = [n for n, s, t in zip(names, scales, theta) if not (math.isfinite(s) and s > 0.0 and math.isfinite(t / s))]
         if bad:
-            raise ValueError(f"scales must be finite and > 0; bad for {bad}: {scales}")
+            raise ValueError(f"scales must be finite and > 0 (and theta / scale finite); bad for {bad}: {list(scales)}")
         object.__setattr__(self, "names", names)
         object.__setattr__(self, "theta", theta)
         object.__setattr__(self, "scales", scales)
@@ -179,8 +188,24 @@ class LinearReward:
             unknown = [n for n in names if n not in known]
             if unknown:
                 raise DataError(path, f"unknown feature name(s) {unknown}; known: {sorted(known)}")
+        if not names:
+            raise DataError(path, "'features' is empty: a reward needs at least one feature")
         if not isinstance(data["metadata"], dict):
             raise DataError(path, "'metadata' must be a JSON object")
+        for key in ("theta", "scales"):
+            values = data[key]
+            if not isinstance(values, list) or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                       for v in values):
+                raise DataError(path, f"{key!r} must be a flat list of numbers, found {_plain(values)}")
+            if len(values) != len(names):
+                raise DataError(path, f"{key!r} has {len(values)} values for {len(names)} features")
+        theta, scales = np.asarray(data["theta"], float), np.asarray(data["scales"], float)
+        if not (np.isfinite(scales).all() and (scales >= MIN_SCALE).all()):
+            raise DataError(path, f"'scales' must be finite and >= {MIN_SCALE:g}, found {_plain(data['scales'])}")
+        if not (np.isfinite(theta).all() and (np.abs(theta) <= MAX_WEIGHT).all()):
+            raise DataError(path, f"'theta' must be finite with |theta| <= {MAX_WEIGHT:g}, found {_plain(data['theta'])}")
+        if not (theta != 0).any():
+            raise DataError(path, "'theta' is all zeros: such a reward scores every trajectory alike")
         try:
             return cls(names=names, theta=data["theta"], scales=data["scales"], metadata=data["metadata"])
         except (ValueError, TypeError) as exc:

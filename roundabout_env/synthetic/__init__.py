@@ -8,16 +8,18 @@ and the data of most tests. ``make_synthetic_dataset(root)`` writes::
 """
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import tempfile
+import warnings
 from pathlib import Path
 
 from roundabout_env.synthetic.config import ARMS, SyntheticConfig
 from roundabout_env.synthetic.geometry import RoundaboutGeometry
 from roundabout_env.synthetic.map import write_map
 from roundabout_env.synthetic.routes import RouteSet
-from roundabout_env.cache import cache_dir
+from roundabout_env.cache import CacheWarning, cache_dir, file_digest, write_text
 from roundabout_env.synthetic.traffic import Simulation, simulate, track_table, write_tracks_csv
 
 SYNTHETIC_SCENARIO = "SMIRL_Synthetic_Roundabout"
@@ -56,26 +58,56 @@ def make_synthetic_dataset(root: str | os.PathLike, seed: int = 0, duration: flo
     return root
 
 
+MANIFEST = "manifest.json"   # the content hash of every file, written after generation, checked on use
+
+
 def default_root(seed: int = DEFAULT_SEED) -> Path:
     """The embedded default dataset root, generated on first use and reused afterwards.
 
     Its folder name carries the generator version and the seed. It is built in a temporary
     folder beside it and renamed into place, so concurrent first uses do not see half a dataset.
+    Every use checks the files against the manifest written at generation: a cut or missing
+    file (a deleted map, say) makes it regenerate the whole root, with a warning.
     """
     final = cache_dir() / f"synthetic-v{GENERATOR_VERSION}-seed{seed}"  # $SMIRL_CACHE or ~/.cache/smirl-roundabout
-    if (final / "recorded_trackfiles" / UNSEEN_SCENARIO / "vehicle_tracks_000.csv").is_file():
+    problem = _verify(final)
+    if problem is None:
         return final
+    if final.exists():
+        warnings.warn(f"embedded synthetic data {final}: {problem}; regenerating it", CacheWarning, stacklevel=2)
     final.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}-", dir=final.parent))
+    old = None
     try:
         make_synthetic_dataset(tmp, seed=seed)
         make_synthetic_dataset(tmp, seed=seed + 1, config=UNSEEN_CONFIG, name=UNSEEN_SCENARIO)
+        files = sorted(p for p in tmp.rglob("*") if p.is_file())
+        write_text(tmp / MANIFEST, json.dumps({str(p.relative_to(tmp)): file_digest(p) for p in files}, indent=1))
+        if final.exists():   # move the broken copy aside first (a rename is atomic, a removal is not)
+            old = Path(tempfile.mkdtemp(prefix=f".{final.name}-old-", dir=final.parent))
+            os.replace(final, old / final.name)
         try:
             os.rename(tmp, final)
         except OSError:
-            if not final.is_dir():     # another process won the race only if it left a dataset
+            if _verify(final) is not None:     # another process won the race only if it left a dataset
                 raise
     finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
+        for leftover in (tmp, old):
+            if leftover is not None and leftover.exists():
+                shutil.rmtree(leftover, ignore_errors=True)
     return final
+
+
+def _verify(root: Path) -> str | None:
+    """What is wrong with a generated root (None: every file of its manifest is there, unchanged)."""
+    try:
+        manifest = json.loads((root / MANIFEST).read_text())
+    except (OSError, ValueError):
+        return "no readable manifest"
+    for name, digest in manifest.items():
+        path = root / name
+        if not path.is_file():
+            return f"{name} is missing"
+        if file_digest(path) != digest:
+            return f"{name} differs from the generated file"
+    return None
