@@ -65,6 +65,8 @@ def compare(args) -> dict:
     load_plugins(args)
     methods = (tuple(m.strip() for m in args.methods.split(",") if m.strip()) if args.methods
                else available_methods())
+    if not methods:
+        raise ValueError(f"--methods {args.methods!r}: no method given (available: {', '.join(available_methods())})")
     unknown = [m for m in methods if m not in available_methods()]
     if unknown:
         raise ValueError(f"--methods: unknown {', '.join(unknown)}; available: {', '.join(available_methods())}")

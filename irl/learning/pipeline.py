@@ -22,6 +22,9 @@ def learn_reward(demos: Sequence, names: Sequence[str] | None = None, sampler: S
     Returns (LinearReward, FitHistory); the reward's metadata records the sampler and
     re-distribution settings and the sampling time.
     """
+    demos = list(demos)
+    if not demos:
+        raise ValueError("learn_reward: no demonstrations given (the list is empty)")
     sampler = sampler or SamplerConfig()
     redistribution = redistribution or RedistributionConfig()
     t0 = time.perf_counter()
