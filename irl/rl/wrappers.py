@@ -84,7 +84,13 @@ class LearnedRewardWrapper(gym.Wrapper):
         self.reward = reward
         self.names = tuple(reward.names)
         self._own = features_fn is None
-        self.features_fn = features_fn or TrajectoryFeatures(self.names, v_des)
+        self._pair = np.array([n in INTERACTION_FEATURES for n in self.names])
+        if self._own and self._pair.any():
+            _check_interaction_env(env, self.names)
+        # the env reports every term while the other vehicle is logged; after that the trajectory's own
+        # terms are computed here and the interaction terms are 0 (no other vehicle, no interaction cost)
+        own = tuple(n for n, p in zip(self.names, self._pair) if not p)
+        self.features_fn = features_fn or TrajectoryFeatures(own, v_des)
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
@@ -98,13 +104,36 @@ class LearnedRewardWrapper(gym.Wrapper):
             if self._own:
                 self.features_fn.xy.append(np.array(_ego(self.env).position, float))
             return np.array([reported[n] for n in self.names], float)
-        return np.asarray(self.features_fn(self.env), float)
+        if not self._own or not self._pair.any():
+            return np.asarray(self.features_fn(self.env), float)
+        f = np.zeros(len(self.names))
+        if (~self._pair).any():
+            f[~self._pair] = self.features_fn(self.env)
+        else:
+            self.features_fn.xy.append(np.array(_ego(self.env).position, float))
+        return f
 
     def step(self, action):
         obs, env_reward, terminated, truncated, info = self.env.step(action)
         f = self._features(info)
         info = dict(info, env_reward=env_reward, learned_features=f)
         return obs, float(np.asarray(self.reward(f)).reshape(())), terminated, truncated, info
+
+
+def _check_interaction_env(env: gym.Env, names: tuple[str, ...]) -> None:
+    """Interaction features exist only on SMIRLRoundabout-v0's ID episodes, reported in info["features"]."""
+    pair = [n for n in names if n in INTERACTION_FEATURES]
+    cfg = getattr(env.unwrapped, "cfg", None)
+    if cfg is None or not hasattr(cfg, "episodes"):
+        raise ValueError(f"reward features {pair} need the interacting vehicle of an ID demonstration: only "
+                         f"SMIRLRoundabout-v0 with episodes='ID' provides it, not {type(env.unwrapped).__name__}")
+    if cfg.episodes != "ID":
+        raise ValueError(f"reward features {pair} need ID episodes; this env replays {cfg.episodes} episodes: "
+                         f"make it with config={{'episodes': 'ID', 'reward': {{'features': {list(names)}}}}}")
+    missing = [n for n in names if n not in cfg.reward.features]
+    if missing:
+        raise ValueError(f"the env reports {list(cfg.reward.features)} in info['features'], not {missing}: "
+                         f"make it with config={{'reward': {{'features': {list(names)}}}}}")
 
 
 class RewardNetWrapper(gym.Wrapper):

@@ -96,10 +96,8 @@ class ProposalAction(ActionType):
         return out
 
     def act(self, action) -> None:
+        a = proposal_index(action, self.k)
         if self._policy_steps % self.decision_period == 0:
-            a = int(np.asarray(action).reshape(-1)[0])
-            if not 0 <= a < self.k:
-                raise ValueError(f"proposal action {a} outside Discrete({self.k})")
             if self.proposals is None:
                 self.propose()
             self.controlled_vehicle.track(self.proposals[a])
@@ -121,12 +119,43 @@ class EgoContinuousAction(ContinuousAction):
         from roundabout_env.env.vehicles import EgoVehicle
         return EgoVehicle
 
+    def act(self, action) -> None:
+        super().act(continuous_action(action))
+
     def to_normalized(self, physical: dict) -> np.ndarray:
         """The [-1, 1] action giving a physical {acceleration, steering} command (inverse of get_action)."""
         a0, a1 = self.acceleration_range
         s0, s1 = self.steering_range
         return np.array([2 * (physical["acceleration"] - a0) / (a1 - a0) - 1,
                          2 * (physical["steering"] - s0) / (s1 - s0) - 1], dtype=np.float32)
+
+
+def continuous_action(action) -> np.ndarray:
+    """A continuous action as the (2,) float array [acceleration, steering]; anything else is refused
+    (a NaN would make the ego's state, reward and observation NaN without an error)."""
+    try:
+        a = np.asarray(action, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"continuous action {action!r}: expected two numbers [acceleration, steering]") from None
+    if a.shape != (2,):
+        raise ValueError(f"continuous action of shape {a.shape}: expected shape (2,) [acceleration, steering]")
+    if not np.isfinite(a).all():
+        raise ValueError(f"continuous action {a.tolist()}: NaN or infinite values")
+    return a
+
+
+def proposal_index(action, k: int) -> int:
+    """A proposal action as an index in 0..k-1: one integer (an integral float, a one-element array too)."""
+    a = np.asarray(action)
+    value = a.reshape(()) if a.size == 1 else None
+    integral = value is not None and (a.dtype.kind in "iu" or (
+        a.dtype.kind == "f" and np.isfinite(value) and float(value).is_integer()))
+    if not integral:
+        raise ValueError(f"proposal action {a.tolist()!r}: expected one integer index in Discrete({k})")
+    i = int(value)
+    if not 0 <= i < k:
+        raise ValueError(f"proposal action {i} outside Discrete({k})")
+    return i
 
 
 def make_action(env, cfg, proposer=None) -> ActionType:

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from roundabout_env.configs import ConfigError, merge_config  # the project's one typed merge
+from roundabout_env.features import ID_FEATURES, INTERACTION_FEATURES
 
 __all__ = ["ConfigError", "merge_config", "EnvConfig", "AgentsConfig", "ObservationConfig", "ActionConfig",
            "RewardConfig", "RenderConfig"]
@@ -138,7 +139,20 @@ def _check(cond: bool, message: str) -> None:
         raise ConfigError(message)
 
 
+def _numbers(c: Any) -> None:
+    """Every number of a config is a finite number (NaN and inf pass every comparison check silently)."""
+    for f in dataclasses.fields(c):
+        v = getattr(c, f.name)
+        if isinstance(v, (int, float)) and not isinstance(v, bool):
+            _check(math.isfinite(v), f"{f.name} must be a finite number, got {v}")
+        elif isinstance(v, tuple) and f.name.endswith("_range"):
+            _check(len(v) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                       and math.isfinite(x) for x in v),
+                   f"{f.name} must be two finite numbers (min, max), got {list(v)}")
+
+
 def _validate(c: Any) -> None:
+    _numbers(c)
     if isinstance(c, EnvConfig):
         _check(c.simulation_frequency == 10, f"simulation_frequency must be 10 Hz (the recording rate), "
                f"got {c.simulation_frequency}")
@@ -147,6 +161,9 @@ def _validate(c: Any) -> None:
         _check(c.horizon is None or c.horizon >= 1, f"horizon must be >= 1 step or None, got {c.horizon}")
         _check(c.offroad_margin >= 0, f"offroad_margin must be >= 0, got {c.offroad_margin}")
         _check(c.goal_tolerance >= 0, f"goal_tolerance must be >= 0, got {c.goal_tolerance}")
+        needs_pair = [f for f in c.reward.features if f in INTERACTION_FEATURES]
+        _check(c.episodes == "ID" or not needs_pair,
+               f"reward.features {needs_pair} need the interacting vehicle of ID episodes (episodes is {c.episodes!r})")
     elif isinstance(c, AgentsConfig):
         _check(c.mode in AGENT_MODES, f"agents.mode {c.mode!r} is not one of {AGENT_MODES}")
         for k, m in c.modes.items():
@@ -154,14 +171,21 @@ def _validate(c: Any) -> None:
         _check(c.handover_distance >= 0, f"agents.handover_distance must be >= 0, got {c.handover_distance}")
         for name in ("idm_time_headway", "idm_comfort_acc", "idm_comfort_dec", "idm_delta", "idm_look_ahead"):
             _check(getattr(c, name) > 0, f"agents.{name} must be > 0, got {getattr(c, name)}")
+        for name in ("idm_min_gap", "idm_lateral_margin"):
+            _check(getattr(c, name) >= 0, f"agents.{name} must be >= 0, got {getattr(c, name)}")
     elif isinstance(c, ObservationConfig):
         _check(c.vehicles_count >= 1, f"observation.vehicles_count must be >= 1, got {c.vehicles_count}")
         _check(c.perception_distance > 0, "observation.perception_distance must be > 0")
         if c.type == "Kinematics":
+            _check(len(c.features) > 0, f"observation.features is empty; choose from {', '.join(KINEMATIC_FEATURES)}")
             bad = [f for f in c.features if f not in KINEMATIC_FEATURES]
             _check(not bad, f"observation.features: unknown {bad}; available: {', '.join(KINEMATIC_FEATURES)}")
+            bad = [k for k in c.features_range if k not in KINEMATIC_FEATURES]
+            _check(not bad, f"observation.features_range: unknown keys {bad}; available: {', '.join(KINEMATIC_FEATURES)}")
             for k, r in c.features_range.items():
-                _check(len(r) == 2 and r[1] > r[0], f"observation.features_range[{k!r}] must be [min, max], got {r}")
+                _check(isinstance(r, (list, tuple)) and len(r) == 2
+                       and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in r)
+                       and r[1] > r[0], f"observation.features_range[{k!r}] must be [min, max], got {r}")
     elif isinstance(c, ActionConfig):
         _check(c.type in ("continuous", "proposal"), f"action.type {c.type!r} is not 'continuous' or 'proposal'")
         for name in ("acceleration_range", "steering_range"):
@@ -171,6 +195,9 @@ def _validate(c: Any) -> None:
         _check(c.decision_period >= 1, f"action.decision_period must be >= 1, got {c.decision_period}")
         _check(c.proposal_horizon >= c.decision_period,
                f"action.proposal_horizon ({c.proposal_horizon}) must cover decision_period ({c.decision_period})")
+    elif isinstance(c, RewardConfig):
+        bad = [f for f in c.features if f not in ID_FEATURES]
+        _check(not bad, f"reward.features: unknown {bad}; available: {', '.join(ID_FEATURES)}")
     elif isinstance(c, RenderConfig):
         _check(c.screen_width > 0 and c.screen_height > 0 and c.scaling > 0, "render sizes must be > 0")
 

@@ -139,7 +139,10 @@ class SMIRLRoundaboutEnv(RewardsAndMetrics, ProposalSupport, AbstractEnv):
     def _next_episode(self) -> int:
         n = len(self.demonstrations)
         if "episode" in self._options:
-            i = int(self._options["episode"])
+            i = self._options["episode"]
+            if isinstance(i, bool) or not isinstance(i, (int, np.integer)):
+                raise ConfigError(f"reset option episode={i!r}: expected an episode index (an integer)")
+            i = int(i)
             if not 0 <= i < n:
                 raise ConfigError(f"reset option episode={i} outside 0..{n - 1}")
             return i
