@@ -6,6 +6,7 @@ import time
 from pathlib import Path
 
 from irl.model.reward import json_default
+from roundabout_env.cache import write_text
 from roundabout_env.errors import DataError
 
 from irl.commands import add_common, add_config_options, config_overrides, dataset_and_scenarios, load_plugins
@@ -56,12 +57,16 @@ def compare(args) -> dict:
     t_start = time.perf_counter()
     ds, scenarios = dataset_and_scenarios(args)
     kinds = [k.strip().upper() for k in args.kinds.split(",") if k.strip()]
+    if not kinds:
+        raise ValueError(f"--kinds {args.kinds!r}: no kind given (expected NID, ID or NID,ID)")
     for k in kinds:
         if k not in ("NID", "ID"):
             raise ValueError(f"--kinds: unknown kind {k!r} (expected NID and/or ID)")
     load_plugins(args)
     methods = (tuple(m.strip() for m in args.methods.split(",") if m.strip()) if args.methods
                else available_methods())
+    if not methods:
+        raise ValueError(f"--methods {args.methods!r}: no method given (available: {', '.join(available_methods())})")
     unknown = [m for m in methods if m not in available_methods()]
     if unknown:
         raise ValueError(f"--methods: unknown {', '.join(unknown)}; available: {', '.join(available_methods())}")
@@ -113,7 +118,7 @@ def compare(args) -> dict:
     md = tables.all_tables(studies)
     if skipped:
         md += "\n\nNot evaluated: " + "; ".join(f"{k} ({v})" for k, v in skipped.items())
-    (out / "tables.md").write_text(md + "\n")
+    write_text(out / "tables.md", md + "\n")
     figs = [figures.learning_curves(studies, out / "learning_curves.png"),
             figures.med_per_demo(studies, out / "med_per_demo.png")]
     for s in studies:
@@ -123,7 +128,7 @@ def compare(args) -> dict:
                          "method_configs": over["methods"]},
               "studies": [s.to_dict() for s in studies], "skipped": skipped,
               "figures": [str(f) for f in figs], "seconds": time.perf_counter() - t_start}
-    (out / "results.json").write_text(json.dumps(result, indent=2, default=json_default))
+    write_text(out / "results.json", json.dumps(result, indent=2, default=json_default))
     print(md)
     print(f"\nwrote {out}/tables.md, results.json, rewards and figures ({time.perf_counter() - t_start:.0f} s)")
     return result

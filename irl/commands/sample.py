@@ -44,7 +44,7 @@ def register(sub) -> None:
 def run(args) -> dict:
     from irl.data.demonstrations import load_demonstrations
     from irl.learning.redistribution import DEFAULT_BINS, redistribute_sets
-    from irl.learning.sample_features import set_features
+    from irl.learning.sample_features import check_memory, default_names, set_features
     from irl.sampler import sample_split
     from roundabout_env.scenario import load_scenario
 
@@ -68,6 +68,10 @@ def run(args) -> dict:
         demos = demos[:args.limit]
     if not demos:
         raise DataError(ds.root, f"no {kind} demonstrations in split {args.split!r} of {name}")
+    try:
+        check_memory(demos, args.samples, len(default_names(demos)))
+    except ValueError as e:
+        raise ValueError(f"--samples {args.samples}: {e}") from None
 
     cfg = config_overrides(args)["sampler"]
     t0 = time.perf_counter()
@@ -172,8 +176,7 @@ def plot_demo(path: Path, roadmap, demo, ss, feats: np.ndarray, idx: np.ndarray,
     """Fig. 1 and 2 of the paper for one demonstration: paths on the map, speed profiles, feature histograms."""
     from roundabout_env.features import ID_FEATURES, NID_FEATURES, FeatureContext, feature_array
     from roundabout_env.kinematics import DT
-    from roundabout_env.plotting import draw_map, figure, zoom_to
-    import matplotlib.pyplot as plt
+    from roundabout_env.plotting import draw_map, figure, save_figure, zoom_to
 
     names = ID_FEATURES if demo.kind == "ID" else NID_FEATURES
     F = len(names)
@@ -233,5 +236,4 @@ def plot_demo(path: Path, roadmap, demo, ss, feats: np.ndarray, idx: np.ndarray,
             ax.legend(fontsize=7)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path, dpi=100)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from roundabout_env.plotting import draw_map, figure, zoom_to
+from roundabout_env.plotting import draw_map, figure, save_figure, zoom_to
 
 
 def _save(fig, axes, path: Path, dpi: int) -> Path:
@@ -17,9 +17,7 @@ def _save(fig, axes, path: Path, dpi: int) -> Path:
             if label not in labels:
                 labels.append(label)
     fig.tight_layout()
-    fig.savefig(path, dpi=dpi, metadata={"Legend": "\n".join(labels)})
-    import matplotlib.pyplot as plt
-    plt.close(fig)
+    save_figure(fig, path, dpi=dpi, metadata={"Legend": "\n".join(labels)})
     return path
 
 
