@@ -40,3 +40,20 @@ def one_scenario(args):
     if SYNTHETIC_SCENARIO in names and not getattr(args, "scenario", None):
         return ds, SYNTHETIC_SCENARIO
     raise DataError(ds.root, f"choose one scenario with --scenario ({', '.join(names)})")
+
+
+def add_executor(p: argparse.ArgumentParser) -> None:
+    """--ray [ADDRESS]: run the sampling on Ray instead of the local process pool."""
+    p.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
+                   help="sample on Ray: the cluster at ADDRESS (auto, ray://host:port), else $SMIRL_RAY_ADDRESS, "
+                        "else a local instance (needs pip install -e \".[ray]\")")
+
+
+def executor_config(args):
+    """The ExecutorConfig of --ray / --workers; fails in one line when Ray is asked for but not installed."""
+    from irl.executor import ExecutorConfig, import_ray
+    ray = getattr(args, "ray", None)
+    cfg = ExecutorConfig(ray=ray is not None, address=ray or None, workers=getattr(args, "workers", None))
+    if cfg.uses_ray:
+        import_ray()
+    return cfg

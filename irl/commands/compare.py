@@ -8,7 +8,7 @@ from pathlib import Path
 from irl.model.reward import json_default
 from roundabout_env.errors import DataError
 
-from irl.commands import add_common, dataset_and_scenarios
+from irl.commands import add_common, add_executor, dataset_and_scenarios, executor_config
 
 REAL = {"NID": "DR_USA_Roundabout_SR", "ID": "DR_USA_Roundabout_FT"}
 
@@ -17,6 +17,7 @@ def register(sub) -> None:
     p = sub.add_parser("compare", help="reproduce the paper's tables (I-VII and time) on a dataset root")
     add_common(p, scenario=False)
     _options(p)
+    add_executor(p)
     p.set_defaults(func=compare)
     d = sub.add_parser("demo", help="the whole pipeline on the embedded synthetic roundabout, in about a minute")
     d.add_argument("--json", type=Path, default=None, metavar="PATH")
@@ -57,7 +58,7 @@ def compare(args) -> dict:
         if k not in ("NID", "ID"):
             raise ValueError(f"--kinds: unknown kind {k!r} (expected NID and/or ID)")
     methods = tuple(m.strip() for m in args.methods.split(",")) if args.methods else tuple(METHODS)
-    cfg = ExperimentConfig(methods=methods, seed=args.seed)
+    cfg = ExperimentConfig(methods=methods, seed=args.seed, executor=executor_config(args))
     synthetic = SYNTHETIC_SCENARIO in scenarios
 
     def seen_for(kind):

@@ -18,7 +18,7 @@ import numpy as np
 
 from roundabout_env.errors import DataError
 
-from irl.commands import add_common, one_scenario
+from irl.commands import add_common, add_executor, executor_config, one_scenario
 
 TOL_SPEED, TOL_ACC = 0.1, 0.3   # m/s, m/s^2: the smoothing filter's error on exact profiles is below these
 
@@ -34,6 +34,7 @@ def register(sub) -> None:
     p.add_argument("--limit", type=int, default=None, help="only the first N demonstrations of the split")
     p.add_argument("--demo", default=None, metavar="KEY", help="only this demonstration (key or its tail, e.g. 003/91)")
     p.add_argument("--workers", type=int, default=None, help="processes (default: the CPU count)")
+    add_executor(p)
     p.add_argument("--cache", action="store_true", help="read/write the sample cache (throughput is then not measured)")
     p.add_argument("--plot", type=Path, default=None, metavar="FILE.png", help="figures for one demonstration")
     p.set_defaults(func=run)
@@ -69,7 +70,8 @@ def run(args) -> dict:
 
     cfg = SamplerConfig()
     t0 = time.perf_counter()
-    sets = sample_split(demos, cfg, seed=args.seed, workers=args.workers, cache=args.cache, progress=not args.quiet)
+    sets = sample_split(demos, cfg, seed=args.seed, cache=args.cache, progress=not args.quiet,
+                        executor=executor_config(args))
     wall = time.perf_counter() - t0
     empty = [d.key for d in demos if len(sets[d.key]) == 0]
     if empty:

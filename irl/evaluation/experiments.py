@@ -12,6 +12,7 @@ import time
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
+from irl.executor import ExecutorConfig
 from irl.evaluation.metrics import Evaluation, evaluate, win_counts
 from irl.model.reward import LinearReward
 from irl.learning.sample_features import RedistributionConfig, SampleFeatures, default_names, sample_features, set_features
@@ -35,7 +36,7 @@ class ExperimentConfig:
     smirl: SMIRLConfig = field(default_factory=SMIRLConfig)
     redistribution: RedistributionConfig = RedistributionConfig()
     seed: int = 0
-    workers: int | None = None
+    executor: ExecutorConfig = ExecutorConfig()   # where the sampling runs: local pool (default) or Ray
 
     def __post_init__(self):
         unknown = [m for m in self.methods if m not in METHODS]
@@ -109,7 +110,7 @@ def run_study(kind: str, scenario: str, train: list, test: list, unseen: dict[st
     for split, demos in (("train", train), ("test", test), *((f"unseen:{k}", v) for k, v in unseen.items() if v)):
         t0 = time.perf_counter()
         log(f"[{kind}] sampling {split} ({len(demos)} demonstrations)")
-        sets[split] = sample_split(demos, cfg.sampler, seed=cfg.seed, workers=cfg.workers, progress=progress)
+        sets[split] = sample_split(demos, cfg.sampler, seed=cfg.seed, progress=progress, executor=cfg.executor)
         res.times[f"sampling_{split}"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     set_features(train, sets["train"], names)   # remembered on the sample sets: the fits below reuse them

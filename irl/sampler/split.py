@@ -11,12 +11,14 @@ import hashlib
 import os
 import re
 import zlib
-from concurrent.futures import ProcessPoolExecutor
+from contextlib import closing
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 from tqdm.auto import tqdm
 
+from irl.executor import ExecutorConfig, Failure, make_executor, raise_failures
 from irl.sampler.config import SamplerConfig
 from irl.sampler.sampleset import FORMAT_VERSION, SampleSet, sample
 
@@ -57,32 +59,20 @@ def cache_path(demo, config: SamplerConfig, seed: int, directory=None) -> Path:
     return cache_dir(directory) / f"{safe}-{tag}.npz"
 
 
-_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
-
-
-def _single_threaded() -> None:
-    """Pool initializer: one BLAS / torch thread per worker (the pool is the parallelism; more threads
-    per process only oversubscribe the cores). Libraries a forked worker has loaded already are
-    limited through torch's own setting; the variables cover what is loaded later."""
-    import sys
-    for v in _THREAD_VARS:
-        os.environ[v] = "1"
-    if "torch" in sys.modules:
-        sys.modules["torch"].set_num_threads(1)
-
-
-def _one(args) -> SampleSet:
-    demo, config, seed = args
+def _one(demo, config: SamplerConfig, seed: int) -> SampleSet:
     ss = sample(demo, config, demo_seed(seed, demo.key))
     return SampleSet(**{**ss.__dict__, "seed": int(seed)})
 
 
 def sample_split(demos, config: SamplerConfig | None = None, seed: int = 0, workers: int | None = None,
-                 cache: bool | str | os.PathLike = True, progress: bool = True) -> dict[str, SampleSet]:
+                 cache: bool | str | os.PathLike = True, progress: bool = True,
+                 executor: ExecutorConfig | None = None) -> dict[str, SampleSet]:
     """SampleSets of ``demos`` keyed by demonstration key (in the demos' order).
 
     workers: processes (default: the CPU count; 1 runs in this process). cache: True for the
-    default directory, a path for another one, False to neither read nor write.
+    default directory, a path for another one, False to neither read nor write. executor: where the
+    work runs (default: a local pool of ``workers``, or Ray when $SMIRL_RAY_ADDRESS is set); each
+    demonstration is saved as soon as it arrives, and the ones that raised are reported by key at the end.
     """
     config = config or SamplerConfig()
     demos = list(demos)
@@ -99,24 +89,23 @@ def sample_split(demos, config: SamplerConfig | None = None, seed: int = 0, work
                 out[d.key] = SampleSet.load(p)
                 continue
         todo.append(d)
-    workers = max(1, min(workers or os.cpu_count() or 1, len(todo)))
     bar = tqdm(total=len(todo), desc="sampling", unit="demo", disable=not progress or not todo)
-    jobs = [(d, config, seed) for d in todo]
     if cache is not False and todo:
         cache_dir(directory).mkdir(parents=True, exist_ok=True)
-
-    def done(d, ss):
-        out[d.key] = ss
-        if cache is not False:
-            ss.save(cache_path(d, config, seed, directory))
-        bar.update()
-
-    if workers == 1:
-        for d, job in zip(todo, jobs):
-            done(d, _one(job))
-    else:
-        with ProcessPoolExecutor(workers, initializer=_single_threaded) as pool:
-            for d, ss in zip(todo, pool.map(_one, jobs, chunksize=max(1, len(jobs) // (8 * workers)))):
-                done(d, ss)
+    failed: dict[str, Failure] = {}
+    if todo:
+        results = make_executor(executor or ExecutorConfig(workers=workers)).map_batched(
+            partial(_one, config=config, seed=seed), todo)
+        with closing(results):  # Ctrl-C or an error here stops the workers at once
+            for i, ss in results:
+                d = todo[i]
+                bar.update()
+                if isinstance(ss, Failure):
+                    failed[d.key] = ss
+                    continue
+                out[d.key] = ss
+                if cache is not False:  # saved at once: a crash of the driver never loses it
+                    ss.save(cache_path(d, config, seed, directory))
     bar.close()
+    raise_failures("sampling", failed)
     return {k: out[k] for k in keys}

@@ -1,0 +1,182 @@
+"""Where the parallel per-demonstration work runs: a local process pool (the default) or a Ray cluster.
+
+Both executors run the same function on the same items, in batches (a task carries seconds of work,
+not milliseconds), and yield ``(index, result)`` as each batch arrives, so the caller can save every
+finished item at once: a crash of the driver then loses at most the batches still running. An item
+that raises does not stop the others; it comes back as a :class:`Failure` carrying its traceback, and
+:func:`raise_failures` reports all of them by key once the run is over.
+
+Ray is optional (``pip install -e ".[ray]"``): ``ExecutorConfig(ray=True)``, or the environment variable
+``SMIRL_RAY_ADDRESS`` (``auto``, ``ray://host:port``, ``host:port``), selects it. Without an address,
+``ray.init`` starts a local instance. Results travel back through Ray's object store, so no node needs
+to share a filesystem with the driver; the driver writes the cache.
+"""
+from __future__ import annotations
+
+import math
+import os
+import signal
+import sys
+import traceback
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from typing import Any, Callable, Iterator, Sequence
+
+RAY_ADDRESS_VAR = "SMIRL_RAY_ADDRESS"
+INSTALL_RAY = 'Ray is not installed: pip install -e ".[ray]"'
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+
+
+@dataclass(frozen=True)
+class ExecutorConfig:
+    """ray: use Ray even without an address (a local instance). address: a Ray cluster (implies ray);
+    None reads $SMIRL_RAY_ADDRESS. workers: local processes, or the CPUs of a local Ray instance
+    (default: the CPU count). max_batch: items per task at most (the unit of loss in a crash).
+    max_retries: Ray's retries of a task whose worker died."""
+
+    ray: bool = False
+    address: str | None = None
+    workers: int | None = None
+    max_batch: int = 16
+    max_retries: int = 3
+
+    def __post_init__(self):
+        if self.workers is not None and self.workers < 1:
+            raise ValueError(f"workers must be at least 1, got {self.workers}")
+        if self.max_batch < 1 or self.max_retries < 0:
+            raise ValueError(f"max_batch must be ≥ 1 and max_retries ≥ 0, got {self.max_batch}, {self.max_retries}")
+
+    def resolved_address(self) -> str | None:
+        return self.address or os.environ.get(RAY_ADDRESS_VAR) or None
+
+    @property
+    def uses_ray(self) -> bool:
+        return self.ray or self.resolved_address() is not None
+
+
+@dataclass(frozen=True)
+class Failure:
+    """An item whose function raised: the exception's one-line summary and the worker's traceback."""
+
+    error: str
+    traceback: str
+
+
+class TaskFailures(RuntimeError):
+    """Some items raised; ``failures`` maps each item's key to its :class:`Failure`."""
+
+    def __init__(self, what: str, failures: dict[str, Failure]):
+        self.failures = failures
+        listed = "; ".join(f"{k}: {f.error}" for k, f in list(failures.items())[:5])
+        more = f" (and {len(failures) - 5} more)" if len(failures) > 5 else ""
+        super().__init__(f"{what} failed for {len(failures)} item(s): {listed}{more}")
+
+
+def raise_failures(what: str, failures: dict[str, Failure]) -> None:
+    if failures:
+        raise TaskFailures(what, failures)
+
+
+def single_threaded() -> None:
+    """Worker setup: one BLAS / torch thread (the workers are the parallelism; more threads per process
+    only oversubscribe the cores), and SIGINT left to the driver, which stops the workers itself."""
+    for v in _THREAD_VARS:
+        os.environ[v] = "1"
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def run_batch(fn: Callable, items: Sequence) -> list:
+    """``fn`` on each item; an item that raises becomes a :class:`Failure` instead of losing the batch."""
+    out = []
+    for item in items:
+        try:
+            out.append(fn(item))
+        except Exception as e:  # reported by key to the caller; the batch goes on
+            out.append(Failure(f"{type(e).__name__}: {e}", traceback.format_exc()))
+    return out
+
+
+def batches(n: int, workers: int, max_batch: int) -> list[range]:
+    """Index ranges of about four tasks per worker (load balance), at most ``max_batch`` items each."""
+    size = max(1, min(max_batch, math.ceil(n / (4 * workers))))
+    return [range(i, min(i + size, n)) for i in range(0, n, size)]
+
+
+class LocalPool:
+    """A process pool on this machine (one process: in this process, no pool)."""
+
+    name = "local"
+
+    def __init__(self, config: ExecutorConfig = ExecutorConfig()):
+        self.config = config
+        self.workers = config.workers or os.cpu_count() or 1
+
+    def map_batched(self, fn: Callable, items: Sequence) -> Iterator[tuple[int, Any]]:
+        items = list(items)
+        workers = max(1, min(self.workers, len(items)))
+        if workers == 1:
+            for i, item in enumerate(items):
+                yield i, run_batch(fn, [item])[0]
+            return
+        pool = ProcessPoolExecutor(workers, initializer=single_threaded)
+        try:
+            pending = {pool.submit(run_batch, fn, [items[i] for i in r]): r
+                       for r in batches(len(items), workers, self.config.max_batch)}
+            while pending:
+                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    for i, res in zip(pending.pop(fut), fut.result()):
+                        yield i, res
+        finally:  # normal end, Ctrl-C or the caller stopping early: drop what has not started
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+class RayExecutor:
+    """Batches as Ray tasks, retried when their worker dies; results through the object store."""
+
+    name = "ray"
+
+    def __init__(self, config: ExecutorConfig = ExecutorConfig(ray=True)):
+        ray = import_ray()
+        self.config = config
+        if not ray.is_initialized():
+            address = config.resolved_address()
+            local = {"num_cpus": config.workers} if address is None and config.workers else {}
+            # Ray sets OMP_NUM_THREADS to a task's CPUs (1 here), which torch and BLAS read at import
+            ray.init(address=address, include_dashboard=False, log_to_driver=False, **local)
+        self.workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        self._task = ray.remote(num_cpus=1, max_retries=config.max_retries)(run_batch)
+
+    def map_batched(self, fn: Callable, items: Sequence) -> Iterator[tuple[int, Any]]:
+        ray = import_ray()
+        items = list(items)
+        if not items:
+            return
+        fn_ref = ray.put(fn)
+        pending = {self._task.remote(fn_ref, [items[i] for i in r]): r
+                   for r in batches(len(items), self.workers, self.config.max_batch)}
+        try:
+            while pending:
+                finished, _ = ray.wait(list(pending), num_returns=1)
+                for ref in finished:
+                    for i, res in zip(pending.pop(ref), ray.get(ref)):
+                        yield i, res
+        finally:  # Ctrl-C or the caller stopping early: stop the tasks still queued or running
+            for ref in pending:
+                ray.cancel(ref, force=True)
+
+
+def import_ray():
+    try:
+        import ray
+    except ImportError:
+        raise ValueError(INSTALL_RAY) from None
+    return ray
+
+
+def make_executor(config: ExecutorConfig | None = None):
+    """The executor ``config`` asks for: Ray when it says so or $SMIRL_RAY_ADDRESS is set, else a local pool."""
+    config = config or ExecutorConfig()
+    return RayExecutor(config) if config.uses_ray else LocalPool(config)
