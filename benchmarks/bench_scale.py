@@ -1,0 +1,113 @@
+"""Sampling throughput of the local process pool and of a local Ray instance, and how the cost grows.
+
+    PYTHONPATH=$PWD python benchmarks/bench_scale.py                    # SR's NID training split (real data)
+    PYTHONPATH=$PWD python benchmarks/bench_scale.py --data-root synthetic --scenario SMIRL_Synthetic_Roundabout
+    PYTHONPATH=$PWD python benchmarks/bench_scale.py --scenario DR_USA_Roundabout_FT --kind ID --limit 80
+
+In one process, back to back (the machine may be shared: the load average is printed beside each
+figure), uncached: both executors sample the same demonstrations ``--repeats`` times, alternating,
+with Ray's start and its workers' first imports done by a warm-up run before the clock starts;
+Ray's overhead is its median time over the pool's. Then the pool samples the first 10, 20, 40, 80
+demonstrations, and the time per demonstration shows whether the cost grows linearly. Every Ray run
+is checked to give the same samples as the pool.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from irl.executor import ExecutorConfig
+from irl.sampler import SamplerConfig, sample_split
+
+HERE = Path(__file__).resolve().parent
+REAL_ROOT = HERE.parent.parent / "shared" / "interaction"
+
+
+def load(root: str, scenario: str, kind: str, split: str) -> list:
+    from irl.data.demonstrations import load_demonstrations
+    if root == "synthetic":
+        from roundabout_env.synthetic import default_root
+        root = default_root()
+    return load_demonstrations(root, scenario, kind, progress=False).split(split)
+
+
+def timed(demos: list, executor: ExecutorConfig) -> tuple[float, dict]:
+    t0 = time.perf_counter()
+    sets = sample_split(demos, SamplerConfig(), seed=0, cache=False, progress=False, executor=executor)
+    return time.perf_counter() - t0, sets
+
+
+def same(a: dict, b: dict) -> bool:
+    return list(a) == list(b) and all(
+        all(np.array_equal(v, vars(b[k])[n]) if isinstance(v, np.ndarray) else v == vars(b[k])[n]
+            for n, v in vars(a[k]).items()) for k in a)
+
+
+def load_avg() -> str:
+    return "load " + "/".join(f"{x:.1f}" for x in os.getloadavg())
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data-root", default=str(REAL_ROOT), help="dataset root, or 'synthetic' (default ../shared/interaction)")
+    ap.add_argument("--scenario", default="DR_USA_Roundabout_SR")
+    ap.add_argument("--kind", choices=("NID", "ID"), default="NID")
+    ap.add_argument("--split", default="train")
+    ap.add_argument("--workers", type=int, default=2, help="pool processes = CPUs of the local Ray instance")
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--sizes", default="10,20,40,80", help="demonstration counts of the cost growth")
+    ap.add_argument("--limit", type=int, default=None, help="only the first N demonstrations of the split")
+    args = ap.parse_args()
+    if args.data_root != "synthetic" and not Path(args.data_root).is_dir():
+        print(f"skipped: dataset root {args.data_root} not found (use --data-root synthetic)")
+        return
+    demos = load(args.data_root, args.scenario, args.kind, args.split)[:args.limit]
+    sizes = [int(s) for s in args.sizes.split(",")]
+    print(f"{args.kind} {args.split} of {args.scenario}: {len(demos)} demonstrations; {args.workers} workers; "
+          f"{os.cpu_count()} CPUs; {load_avg()}")
+    pool = ExecutorConfig(workers=args.workers)
+    ray_cfg = ExecutorConfig(ray=True, workers=args.workers)
+
+    t0 = time.perf_counter()
+    timed(demos[:2 * args.workers], ray_cfg)   # starts the instance and imports the sampler in its workers
+    print(f"Ray start and warm-up: {time.perf_counter() - t0:.1f} s (not counted below)")
+    times = {"pool": [], "ray": []}
+    for r in range(args.repeats):
+        for name, cfg in (("pool", pool), ("ray", ray_cfg)):
+            wall, sets = timed(demos, cfg)
+            times[name].append(wall)
+            if name == "pool":
+                reference = sets
+            else:
+                assert same(reference, sets), "Ray's samples differ from the pool's"
+            print(f"  run {r + 1} {name:4s}: {wall:6.1f} s  {len(demos) / wall:5.2f} demonstrations/s  ({load_avg()})")
+    med = {k: float(np.median(v)) for k, v in times.items()}
+    for k in ("pool", "ray"):
+        print(f"throughput {k:4s}: {len(demos) / med[k]:.2f} demonstrations/s (median of {args.repeats}), "
+              f"{med[k] * args.workers / len(demos):.2f} core-s per demonstration")
+    print(f"Ray overhead at {args.workers} CPUs: {100 * (med['ray'] / med['pool'] - 1):+.1f} % "
+          f"(samples identical to the pool's)")
+
+    print("cost growth (pool):")
+    rows = []
+    for n in (s for s in sizes if s <= len(demos)):
+        wall = min(times["pool"]) if n == len(demos) else timed(demos[:n], pool)[0]
+        rows.append((n, wall))
+        print(f"  {n:4d} demonstrations: {wall:6.1f} s  {wall / n:.3f} s/demonstration  ({load_avg()})")
+    if len(rows) >= 2:
+        n, t = np.array(rows, float).T
+        slope, intercept = np.polyfit(n, t, 1)
+        worst = np.max(np.abs(t - (slope * n + intercept)) / t)
+        print(f"  linear fit: {slope:.3f} s/demonstration + {intercept:.1f} s fixed; largest deviation "
+              f"{100 * worst:.0f} % ({'linear' if worst < 0.15 else 'NOT linear'})")
+    skipped = [s for s in sizes if s > len(demos)]
+    if skipped:
+        print(f"  not measured: {skipped} (only {len(demos)} demonstrations)")
+
+
+if __name__ == "__main__":
+    main()
