@@ -13,8 +13,10 @@ is checked to give the same samples as the pool.
 """
 from __future__ import annotations
 
-import argparse
 import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")   # one BLAS thread per process, as Ray gives its workers
+import argparse
 import time
 from pathlib import Path
 
