@@ -86,11 +86,11 @@ def test_a_driver_crash_keeps_the_finished_demonstrations(demos, tmp_path, monke
     saves, calls = [], []
     real_save = split.SampleSet.save
 
-    def save(self, path):
+    def save(self, path, *key):
         if len(saves) == 3:
             raise KeyboardInterrupt   # the driver dies while the pool still has work
         saves.append(path)
-        real_save(self, path)
+        real_save(self, path, *key)
 
     monkeypatch.setattr(split.SampleSet, "save", save)
     with pytest.raises(KeyboardInterrupt):

@@ -20,9 +20,9 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from roundabout_env.features import ID_FEATURES
-
+from roundabout_env.cache import write_text
 from roundabout_env.errors import DataError
+from roundabout_env.features import ID_FEATURES, FeatureContext, feature_array
 
 FORMAT_VERSION = 1
 
@@ -30,6 +30,10 @@ FORMAT_VERSION = 1
 PAPER_FEATURES: tuple[str, ...] = ID_FEATURES  # the six features of the paper
 
 _REQUIRED_KEYS = ("format_version", "features", "theta", "scales", "metadata")
+# what a saved reward can plausibly hold (weights relative to their scales): anything beyond is a broken file
+MAX_WEIGHT = 1e6
+MIN_SCALE = 1e-12
+LINEAR_TYPE = "irl.model.reward:LinearReward"
 
 
 def make_metadata(method: str, **fields: Any) -> dict[str, Any]:
@@ -51,6 +55,12 @@ def json_default(obj: Any) -> Any:
     if isinstance(obj, (set, frozenset)):
         return sorted(obj)
     raise TypeError(f"value {obj!r} of type {type(obj).__name__} is not JSON-serialisable")
+
+
+def _plain(values) -> str:
+    """Values as a user wrote them (no numpy reprs such as np.float64(nan)), shortened."""
+    text = json.dumps(values, default=json_default) if not isinstance(values, str) else repr(values)
+    return text if len(text) <= 120 else text[:117] + "..."
 
 
 @dataclass(frozen=True)
@@ -75,10 +85,10 @@ class LinearReward:
             raise ValueError(f"{len(names)} names, {len(theta)} weights and {len(scales)} scales: lengths must agree")
         bad = [n for n, t in zip(names, theta) if not (math.isfinite(t) and t >= 0.0)]
         if bad:
-            raise ValueError(f"weights must be finite and >= 0 (features are costs); bad for {bad}: {theta}")
-        bad = [n for n, s in zip(names, scales) if not (math.isfinite(s) and s > 0.0)]
+            raise ValueError(f"weights must be finite and >= 0 (features are costs); bad for {bad}: {list(theta)}")
+        bad = [n for n, s, t in zip(names, scales, theta) if not (math.isfinite(s) and s > 0.0 and math.isfinite(t / s))]
         if bad:
-            raise ValueError(f"scales must be finite and > 0; bad for {bad}: {scales}")
+            raise ValueError(f"scales must be finite and > 0 (and theta / scale finite); bad for {bad}: {list(scales)}")
         object.__setattr__(self, "names", names)
         object.__setattr__(self, "theta", theta)
         object.__setattr__(self, "scales", scales)
@@ -116,6 +126,13 @@ class LinearReward:
             return -(features @ torch.as_tensor(w, dtype=features.dtype, device=features.device))
         return -(features @ w)
 
+    def score(self, xy: np.ndarray, context: FeatureContext, features: np.ndarray | None = None) -> np.ndarray:
+        """(K,) rewards of (K, N, 2) trajectories of one scene (the :class:`~irl.learning.trainer.Reward`
+        protocol); ``features`` (K, F), the raw features of the same trajectories, skip their computation."""
+        if features is None:
+            features = feature_array(np.asarray(xy, dtype=np.float64), context, self.names)
+        return np.asarray(self(np.asarray(features, dtype=np.float64)), dtype=np.float64)
+
     def normalized_weights(self) -> dict[str, float]:
         """Weights relative to a_lon (= 1), as the paper prints them; relative to the largest weight when
         a_lon is absent or zero. All zeros stay zeros."""
@@ -135,6 +152,7 @@ class LinearReward:
             "theta": list(self.theta),
             "scales": list(self.scales),
             "normalized_weights": self.normalized_weights(),  # informative only; ignored on load
+            "reward_type": LINEAR_TYPE,
             "metadata": dict(self.metadata),
         }
 
@@ -142,9 +160,7 @@ class LinearReward:
         """Write the reward as pretty JSON with sorted keys (stable diffs). Returns the path."""
         path = Path(path)
         text = json.dumps(self.to_dict(), indent=2, sort_keys=True, default=json_default, allow_nan=False)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(text + "\n", encoding="utf-8")
-        return path
+        return write_text(path, text + "\n")
 
     @classmethod
     def load(cls, path: str | Path, known_features: Iterable[str] | None = PAPER_FEATURES) -> "LinearReward":
@@ -181,9 +197,50 @@ class LinearReward:
             unknown = [n for n in names if n not in known]
             if unknown:
                 raise DataError(path, f"unknown feature name(s) {unknown}; known: {sorted(known)}")
+        if not names:
+            raise DataError(path, "'features' is empty: a reward needs at least one feature")
         if not isinstance(data["metadata"], dict):
             raise DataError(path, "'metadata' must be a JSON object")
+        for key in ("theta", "scales"):
+            values = data[key]
+            if not isinstance(values, list) or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                       for v in values):
+                raise DataError(path, f"{key!r} must be a flat list of numbers, found {_plain(values)}")
+            if len(values) != len(names):
+                raise DataError(path, f"{key!r} has {len(values)} values for {len(names)} features")
+        theta, scales = np.asarray(data["theta"], float), np.asarray(data["scales"], float)
+        if not (np.isfinite(scales).all() and (scales >= MIN_SCALE).all()):
+            raise DataError(path, f"'scales' must be finite and >= {MIN_SCALE:g}, found {_plain(data['scales'])}")
+        if not (np.isfinite(theta).all() and (np.abs(theta) <= MAX_WEIGHT).all()):
+            raise DataError(path, f"'theta' must be finite with |theta| <= {MAX_WEIGHT:g}, found {_plain(data['theta'])}")
+        if not (theta != 0).any():
+            raise DataError(path, "'theta' is all zeros: such a reward scores every trajectory alike")
         try:
             return cls(names=names, theta=data["theta"], scales=data["scales"], metadata=data["metadata"])
         except (ValueError, TypeError) as exc:
             raise DataError(path, str(exc)) from None
+
+
+def load_reward(path: str | Path):
+    """Any reward saved by its own ``save(path)``: the JSON file names its class (``"reward_type":
+    "module:QualName"``, a LinearReward when absent), whose ``load(path)`` reads it (a network reads its
+    torch state from the file the JSON names)."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise DataError(path, "reward file not found") from None
+    except (OSError, json.JSONDecodeError) as exc:
+        raise DataError(path, f"cannot read reward file: {exc}") from None
+    kind = data.get("reward_type", LINEAR_TYPE) if isinstance(data, dict) else LINEAR_TYPE
+    if kind == LINEAR_TYPE:
+        return LinearReward.load(path)
+    module, _, name = str(kind).partition(":")
+    try:
+        import importlib
+        cls = importlib.import_module(module)
+        for part in name.split("."):
+            cls = getattr(cls, part)
+    except (ImportError, AttributeError) as exc:
+        raise DataError(path, f"reward_type {kind!r} cannot be imported: {exc}") from None
+    return cls.load(path)
