@@ -42,6 +42,23 @@ def one_scenario(args):
     raise DataError(ds.root, f"choose one scenario with --scenario ({', '.join(names)})")
 
 
+def add_executor(p: argparse.ArgumentParser) -> None:
+    """--ray [ADDRESS]: run the sampling on Ray instead of the local process pool."""
+    p.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
+                   help="sample on Ray: the cluster at ADDRESS (auto, ray://host:port), else $SMIRL_RAY_ADDRESS, "
+                        "else a local instance (needs pip install -e \".[ray]\")")
+
+
+def executor_config(args):
+    """The ExecutorConfig of --ray / --workers; fails in one line when Ray is asked for but not installed."""
+    from irl.executor import ExecutorConfig, import_ray
+    ray = getattr(args, "ray", None)
+    cfg = ExecutorConfig(ray=ray is not None, address=ray or None, workers=getattr(args, "workers", None))
+    if cfg.uses_ray:
+        import_ray()
+    return cfg
+
+
 def add_config_options(p: argparse.ArgumentParser, plugins: bool = False) -> None:
     """--set KEY.PATH=VALUE (any config field, typed) and, for commands that run methods, --plugin MODULE."""
     p.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE",

@@ -9,7 +9,8 @@ from irl.model.reward import json_default
 from roundabout_env.cache import write_text
 from roundabout_env.errors import DataError
 
-from irl.commands import add_common, add_config_options, config_overrides, dataset_and_scenarios, load_plugins
+from irl.commands import (add_common, add_config_options, add_executor, config_overrides, dataset_and_scenarios,
+                          executor_config, load_plugins)
 
 REAL = {"NID": "DR_USA_Roundabout_SR", "ID": "DR_USA_Roundabout_FT"}
 
@@ -18,6 +19,7 @@ def register(sub) -> None:
     p = sub.add_parser("compare", help="reproduce the paper's tables (I-VII and time) on a dataset root")
     add_common(p, scenario=False)
     _options(p)
+    add_executor(p)
     p.set_defaults(func=compare)
     d = sub.add_parser("demo", help="the whole pipeline on the embedded synthetic roundabout, in about a minute")
     d.add_argument("--json", type=Path, default=None, metavar="PATH")
@@ -72,7 +74,8 @@ def compare(args) -> dict:
         raise ValueError(f"--methods: unknown {', '.join(unknown)}; available: {', '.join(available_methods())}")
     over = config_overrides(args, methods)
     cfg = ExperimentConfig(methods=methods, sampler=over["sampler"], method_configs=over["methods"],
-                           redistribution=over["redistribution"], seed=args.seed)
+                           redistribution=over["redistribution"], seed=args.seed,
+                           executor=executor_config(args))
     synthetic = SYNTHETIC_SCENARIO in scenarios
 
     def seen_for(kind):

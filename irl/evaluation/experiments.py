@@ -19,6 +19,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from irl.executor import ExecutorConfig
 from irl.evaluation.metrics import Evaluation, evaluate, trajectory_errors, win_counts
 from irl.learning.sample_features import RedistributionConfig, SampleFeatures, default_names, sample_features, set_features
 from irl.learning.trainer import FitHistory, Reward, TrainingData, available_methods, make_trainer
@@ -32,7 +33,7 @@ ABLATION_METHOD = "SMIRL"   # the method whose re-distribution ablation the pape
 @dataclass(frozen=True)
 class ExperimentConfig:
     """What a study runs: the methods (registered names), each method's config overrides
-    (``{"SMIRL": {"l1": 0.01}}``), the sampler, the re-distribution, the seed and the worker count."""
+    (``{"SMIRL": {"l1": 0.01}}``), the sampler, the re-distribution, the seed and where the sampling runs."""
 
     methods: tuple[str, ...] = ("SMIRL",)
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
@@ -41,7 +42,7 @@ class ExperimentConfig:
     method_configs: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     redistribution: RedistributionConfig = RedistributionConfig()
     seed: int = 0
-    workers: int | None = None
+    executor: ExecutorConfig = ExecutorConfig()   # where the sampling runs: local pool (default) or Ray
 
     def __post_init__(self):
         object.__setattr__(self, "methods", tuple(self.methods))
@@ -158,7 +159,7 @@ def run_study(kind: str, scenario: str, train: list, test: list, unseen: dict[st
     for split, demos in (("train", train), ("test", test), *((f"unseen:{k}", v) for k, v in unseen.items() if v)):
         t0 = time.perf_counter()
         log(f"[{tag}] sampling {split} ({len(demos)} demonstrations)")
-        sets[split] = sample_split(demos, cfg.sampler, seed=cfg.seed, workers=cfg.workers, progress=progress)
+        sets[split] = sample_split(demos, cfg.sampler, seed=cfg.seed, progress=progress, executor=cfg.executor)
         res.times[f"sampling_{split}"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     set_features(train, sets["train"], names)   # remembered on the sample sets: the fits below reuse them
