@@ -1,0 +1,297 @@
+"""Guided cost learning (Finn, Levine and Abbeel, ICML 2016) with a stable-baselines3 PPO policy.
+
+Each iteration (until a budget of environment steps):
+
+1. policy step: PPO collects one rollout in SMIRLRoundabout-v0 episodes of the training demonstrations
+   against the current neural reward (:mod:`baselines.gcl_reward`) and updates the policy;
+2. cost step: a few Adam steps on the importance-sampled maximum-entropy objective, in log space,
+
+       L(phi) = mean_{d in D} R(d) - log( 1/|B| sum_{tau in B} exp(R(tau)) / q(tau) ),
+
+   where the background batch B holds the rollouts of the last ``fusion_window`` policies *and* the
+   demonstrations, and q is the mixture ("fusion") of those policies' trajectory densities and the
+   empirical demonstration controller, q(tau) = 1/J sum_j prod_t pi_j(a_t | s_t). The demonstrations'
+   actions come from the env's inverse model (:func:`baselines.gcl_policy.replay_demonstrations`). The
+   effective sample size of the normalised weights is logged; GCL's regularisers (local constancy of the
+   rate, monotonicity) are options.
+
+The paper does not give GCL's hyper-parameters; the defaults here are ours (PPO's usual ones, a small MLP).
+The validation curve (MED of the highest-reward sample on a validation split carved from the training
+demonstrations) and the final policy rollouts on it are reported; the test data is never looked at.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+from typing import Any, Literal, Mapping
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from baselines.gcl_policy import (Episode, LinearGaussianController, NetRewardVecEnv, RolloutCollector,
+                                  make_env_fn, warm_start, predict, replay_demonstrations, rollout_med,
+                                  trajectory_log_probs)
+from baselines.gcl_reward import GCLReward, pad_inputs, smoothness_penalties, trajectory_returns
+from irl.evaluation.metrics import evaluate
+from irl.learning.trainer import FitHistory, TrainingData
+from irl.model.reward import make_metadata
+
+
+# --------------------------------------------------------------------------- the objective
+def log_partition(log_weights: torch.Tensor) -> torch.Tensor:
+    """log of the importance-sampled mean 1/B sum_b exp(log_weights_b): with samples x_b ~ q and
+    log_weights = R(x) - log q(x), an estimate of log Z = log int exp R(x) dx."""
+    return torch.logsumexp(log_weights, 0) - math.log(len(log_weights))
+
+
+def effective_sample_size(log_weights: torch.Tensor) -> float:
+    """(sum w)^2 / sum w^2 of the weights exp(log_weights), computed in log space (1 .. B)."""
+    lw = log_weights.detach()
+    return float(torch.exp(2 * torch.logsumexp(lw, 0) - torch.logsumexp(2 * lw, 0)))
+
+
+def cost_objective(r_demo: torch.Tensor, r_background: torch.Tensor, log_q: torch.Tensor) -> torch.Tensor:
+    """L = mean R(demonstrations) - log( importance-weighted mean over the background of exp(R) / q )."""
+    return r_demo.mean() - log_partition(r_background - log_q)
+
+
+# --------------------------------------------------------------------------- configuration
+@dataclass(frozen=True)
+class GCLConfig:
+    total_timesteps: int = 200_000   # environment steps of the policy (the budget)
+    n_envs: int = 2
+    vec_env: Literal["subproc", "dummy"] = "subproc"
+    n_steps: int = 1024              # PPO rollout length per env = steps of one iteration per env
+    batch_size: int = 256
+    n_epochs: int = 5
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    log_std_init: float = -2.0       # Gaussian policy: std 0.14 of the [-1, 1] action range at first
+    policy_hidden: tuple = (64, 64)
+    bc_steps: int = 300              # behaviour-cloning steps of the policy mean per warm-start round (0: off)
+    dagger_rounds: int = 2           # warm-start rounds of DAgger with the env's inverse model as the expert
+    hidden: tuple = (64, 64)         # reward network
+    cost_steps: int = 20             # Adam steps of the cost per iteration
+    cost_lr: float = 1e-3
+    weight_decay: float = 1e-4
+    fusion_window: int = 10          # the policies (iterations) whose rollouts stay in the background batch
+    demo_controller: bool = True     # the empirical demonstration controller joins the mixture q
+    lcr_weight: float = 0.0          # GCL's local constancy of the rate
+    mono_weight: float = 0.0         # GCL's monotonicity
+    penalty: float = 0.0             # reward subtracted on a collision / leaving the road (0: learned reward only)
+    val_fraction: float = 0.1        # of the training demonstrations, held out for the validation curve
+    val_max_demos: int = 10
+    seed: int = 0
+    progress: bool = True
+    figure: str | None = None        # a learning-curve PNG written at the end of fit
+
+    def __post_init__(self):
+        checks = {"total_timesteps": self.total_timesteps >= 1, "n_envs": self.n_envs >= 1,
+                  "n_steps": self.n_steps >= 2, "cost_steps": self.cost_steps >= 1,
+                  "fusion_window": self.fusion_window >= 1, "val_fraction": 0 <= self.val_fraction < 1,
+                  "vec_env": self.vec_env in ("subproc", "dummy")}
+        bad = [k for k, ok in checks.items() if not ok]
+        if bad:
+            raise ValueError(f"GCLConfig: invalid {', '.join(f'{k}={getattr(self, k)!r}' for k in bad)}")
+
+    @classmethod
+    def from_overrides(cls, overrides: Mapping[str, Any] | None) -> "GCLConfig":
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(overrides or {}) - names)
+        if unknown:
+            raise ValueError(f"GCL: unknown option(s) {unknown}; known: {', '.join(sorted(names))}")
+        over = {k: tuple(v) if isinstance(v, list) else v for k, v in (overrides or {}).items()}
+        return replace(cls(), **over)
+
+
+# --------------------------------------------------------------------------- the trainer
+class GCL:
+    """``GCL(config).fit(data) -> (GCLReward, FitHistory)``; the reward carries the trained policy."""
+
+    def __init__(self, config: GCLConfig | None = None):
+        self.config = config or GCLConfig()
+
+    def fit(self, data: TrainingData) -> tuple[GCLReward, FitHistory]:
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)   # small networks and batches: extra threads only contend (10x slower under load)
+        try:
+            return self._fit(data)
+        finally:
+            torch.set_num_threads(threads)
+
+    def _fit(self, data: TrainingData) -> tuple[GCLReward, FitHistory]:
+        from stable_baselines3 import PPO
+        from stable_baselines3.common.env_util import make_vec_env
+        from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+        cfg = self.config
+        t_start = time.perf_counter()
+        demos = list(data.demonstrations)
+        scenarios = sorted({d.scenario for d in demos})
+        if len(scenarios) != 1 or scenarios[0] not in data.road_maps:
+            raise ValueError(f"GCL trains in one scenario's env: demonstrations of {scenarios}, road maps of "
+                             f"{sorted(data.road_maps)}")
+        road_map = data.road_maps[scenarios[0]]
+        interactive = demos[0].interaction is not None
+        train, val = _validation_split(demos, cfg, data.seed)
+
+        demo_eps = replay_demonstrations(train, road_map, interactive, seed=cfg.seed)
+        reward = GCLReward.create(interactive, cfg.hidden, cfg.seed, make_metadata(
+            "GCL", config=asdict(cfg), n_train=len(train), n_validation=len(val), scenario=scenarios[0]))
+        demo_in = [reward.inputs(d.xy[: len(e.xy)][None], data.context(d))[0] for d, e in zip(train, demo_eps)]
+        reward.net.set_normalizer(torch.cat([u[1:] for u in demo_in]))
+        demo_x, demo_mask = pad_inputs(demo_in)
+
+        vec_cls = SubprocVecEnv if cfg.vec_env == "subproc" and cfg.n_envs > 1 else DummyVecEnv
+        venv = make_vec_env(make_env_fn(train, road_map, interactive), n_envs=cfg.n_envs, seed=cfg.seed,
+                            vec_env_cls=vec_cls)
+        # the summed per-step reward is R(tau), hundreds per episode and drifting: PPO sees it rescaled
+        venv = VecNormalize(NetRewardVecEnv(venv, reward, cfg.penalty), norm_obs=False, norm_reward=True,
+                            gamma=cfg.gamma)
+        model = PPO("MlpPolicy", venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.n_epochs,
+                    learning_rate=cfg.learning_rate, gamma=cfg.gamma, seed=cfg.seed, device="cpu", verbose=0,
+                    policy_kwargs={"log_std_init": cfg.log_std_init, "net_arch": list(cfg.policy_hidden)})
+        bc_mse, warm_steps = (warm_start(model.policy, demo_eps, train, road_map, interactive, cfg.dagger_rounds,
+                                         cfg.bc_steps, cfg.seed) if cfg.bc_steps else (None, 0))
+        controller = LinearGaussianController.fit(demo_eps) if cfg.demo_controller else None
+        collector = RolloutCollector()
+        opt = torch.optim.Adam(reward.net.parameters(), lr=cfg.cost_lr, weight_decay=cfg.weight_decay)
+        val_set = _ValidationSet(val, data) if val else None
+
+        curves: dict[str, list] = {k: [] for k in ("cost_loss", "ess", "policy_return", "val_med", "timesteps",
+                                                   "collision", "offroad", "progress", "n_background")}
+        buffer: list[tuple[Episode, torch.Tensor]] = []
+        per_iter = cfg.n_steps * cfg.n_envs
+        n_iter = max(1, math.ceil(cfg.total_timesteps / per_iter))
+        bar = tqdm(range(n_iter), desc="GCL", unit="it", disable=not cfg.progress)
+        t_policy = t_cost = 0.0
+        for it in bar:
+            t0 = time.perf_counter()
+            model.learn(per_iter, reset_num_timesteps=False, callback=collector)
+            t_policy += time.perf_counter() - t0
+            t0 = time.perf_counter()
+            new = collector.take()
+            buffer += [(e, reward.inputs(e.xy[None], data.context(train[e.demo_index]))[0]) for e in new]
+            oldest = collector.policy_id - cfg.fusion_window + 1
+            buffer = [(e, u) for e, u in buffer if e.policy_id >= oldest]
+            if not buffer:
+                continue
+            loss, ess, ret = self._cost_step(reward, opt, model, collector, buffer, new, demo_eps, demo_x, demo_mask,
+                                             controller, oldest)
+            t_cost += time.perf_counter() - t0
+            curves["cost_loss"].append(loss)
+            curves["ess"].append(ess)
+            curves["policy_return"].append(ret)
+            curves["val_med"].append(val_set.med(reward) if val_set else float("nan"))
+            curves["timesteps"].append(model.num_timesteps)
+            for k in ("collision", "offroad", "progress"):
+                curves[k].append(float(np.mean([e.metrics.get(k, np.nan) for e in new])) if new else float("nan"))
+            curves["n_background"].append(len(buffer) + len(demo_eps))
+            bar.set_postfix(loss=f"{loss:.3g}", ess=f"{ess:.1f}", ret=f"{ret:.3g}", val_med=f"{curves['val_med'][-1]:.3g}")
+        venv.close()
+        reward.policy = model
+        info = {"timesteps": model.num_timesteps, "policy_seconds": t_policy, "cost_seconds": t_cost,
+                "seconds_per_iteration": (time.perf_counter() - t_start) / n_iter, "vec_env": vec_cls.__name__,
+                "bc_mse": bc_mse, "warm_start_steps": warm_steps, "demo_replay_ade_max": max(e.metrics.get("ade", 0.0) for e in demo_eps),
+                "validation_keys": [d.key for d in val]}
+        if val:
+            info["val_rollout_med"] = float(rollout_med(predict(model, val, road_map), val).mean())
+        history = FitHistory(curves={k: np.asarray(v, float) for k, v in curves.items()}, iterations=n_iter,
+                             wall_time=time.perf_counter() - t_start, converged=model.num_timesteps >= cfg.total_timesteps,
+                             message=f"{model.num_timesteps} environment steps in {n_iter} iterations", info=info)
+        if cfg.figure:
+            plot_learning_curves(history, cfg.figure)
+        return reward, history
+
+    def _cost_step(self, reward, opt, model, collector, buffer, new, demo_eps, demo_x, demo_mask, controller,
+                   oldest) -> tuple[float, float, float]:
+        """Adam steps on -L (+ regularisers); returns the final loss, the ESS and the new rollouts' mean R."""
+        cfg = self.config
+        episodes = [e for e, _ in buffer]
+        bg_x, bg_mask = pad_inputs([u for _, u in buffer])
+        with torch.no_grad():
+            ret = float(trajectory_returns(reward.net, *pad_inputs([u for e, u in buffer if e in new])).mean()) \
+                if new else float("nan")
+        everyone = episodes + list(demo_eps)
+        ids = [j for j in sorted(collector.snapshots) if j >= oldest]
+        comp = trajectory_log_probs(model.policy, [collector.snapshots[j] for j in ids], everyone)
+        if controller is not None:
+            comp = np.r_[comp, controller.log_probs(everyone)[None]]
+        log_q = torch.as_tensor(np.logaddexp.reduce(comp, 0) - math.log(len(comp)))
+        for j in [j for j in collector.snapshots if j < oldest]:
+            del collector.snapshots[j]
+        for _ in range(cfg.cost_steps):
+            opt.zero_grad()
+            r_bg = reward.net(bg_x)
+            r_demo = reward.net(demo_x)
+            R_bg = (r_bg * bg_mask)[:, 1:].sum(1)
+            R_demo = (r_demo * demo_mask)[:, 1:].sum(1)
+            lw = torch.cat([R_bg, R_demo]) - log_q
+            loss = -(R_demo.mean() - log_partition(lw))
+            if cfg.lcr_weight or cfg.mono_weight:
+                lcr, mono = smoothness_penalties(torch.cat([_pad_to(r_bg, r_demo), _pad_to(r_demo, r_bg)]),
+                                                 torch.cat([_pad_to(bg_mask, demo_mask), _pad_to(demo_mask, bg_mask)]))
+                loss = loss + cfg.lcr_weight * lcr + cfg.mono_weight * mono
+            loss.backward()
+            opt.step()
+        return float(loss), effective_sample_size(lw), ret
+
+
+def _pad_to(a: torch.Tensor, other: torch.Tensor) -> torch.Tensor:
+    """(B, T) padded with zeros to the longer of the two widths."""
+    t = max(a.shape[1], other.shape[1])
+    return torch.nn.functional.pad(a, (0, t - a.shape[1]))
+
+
+def _validation_split(demos: list, cfg: GCLConfig, seed: int) -> tuple[list, list]:
+    n_val = min(cfg.val_max_demos, int(round(cfg.val_fraction * len(demos)))) if len(demos) >= 5 else 0
+    order = np.random.default_rng(seed).permutation(len(demos))
+    val_idx = set(order[:n_val].tolist())
+    return [d for i, d in enumerate(demos) if i not in val_idx], [demos[i] for i in sorted(val_idx)]
+
+
+class _ValidationSet:
+    """MED of the highest-reward sample on the validation demonstrations' sample sets (the paper's protocol)."""
+
+    def __init__(self, demos: list, data: TrainingData):
+        self.demos = demos
+        self.contexts = [data.context(d) for d in demos]
+        self.samples = [np.asarray(data.sample_sets[d.key].xy, float) for d in demos]
+
+    def med(self, reward: GCLReward) -> float:
+        r_demo = np.array([reward.score(d.xy[None], c)[0] for d, c in zip(self.demos, self.contexts)])
+        r_samples = [reward.score(s, c) for s, c in zip(self.samples, self.contexts)]
+        ev = evaluate(None, xy_demo=[d.xy for d in self.demos], xy_samples=self.samples, rewards_demo=r_demo,
+                      rewards_samples=r_samples, method="GCL")
+        return float(np.mean(ev.med))
+
+
+# --------------------------------------------------------------------------- figure, registry
+def plot_learning_curves(history: FitHistory, path: str | Path) -> Path:
+    """Cost loss, ESS, policy return and validation MED against environment steps, one panel each."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    c = history.curves
+    x = c.get("timesteps", np.arange(len(c["cost_loss"])))
+    fig, axes = plt.subplots(1, 4, figsize=(16, 3.4))
+    for ax, (key, label) in zip(axes, (("cost_loss", "cost loss -L"), ("ess", "effective sample size"),
+                                       ("policy_return", "policy return R(tau)"), ("val_med", "validation MED [m]"))):
+        ax.plot(x, c[key], marker=".")
+        ax.set_title(label)
+        ax.set_xlabel("environment steps")
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"GCL: {history.message}")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def make_trainer(overrides: Mapping[str, Any] | None = None) -> GCL:
+    """The ``smirl.methods`` entry point: ``GCL`` with GCLConfig fields overridden by name."""
+    return GCL(GCLConfig.from_overrides(overrides))
