@@ -236,7 +236,7 @@ class GCL:
                 loss = loss + cfg.lcr_weight * lcr + cfg.mono_weight * mono
             loss.backward()
             opt.step()
-        return float(loss), effective_sample_size(lw), ret
+        return float(loss.detach()), effective_sample_size(lw), ret
 
 
 def _pad_to(a: torch.Tensor, other: torch.Tensor) -> torch.Tensor:
