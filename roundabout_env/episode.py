@@ -43,6 +43,8 @@ class EpisodeInteraction(Protocol):
     """The other vehicle of an interactive (ID) episode and the conflict point they share."""
 
     other_id: int
+    other_length: float
+    other_width: float
     other_xy: np.ndarray       # (N, 2)
     other_s: np.ndarray        # (N,) its arc length left to the conflict point
     ego_s0: float              # the ego's arc length to the conflict point at frame 0
@@ -66,3 +68,26 @@ class Episode(Protocol):
 
     @property
     def initial_state(self) -> dict: ...     # xy, heading, speed, a_lon at frame 0
+
+
+def obstacles(episode: Episode) -> Agents:
+    """Everything the ego must not hit: the episode's recorded agents and, for an ID pair, the other vehicle
+    when it is not among them (heading and speed from its smoothed kinematics). Frames where an agent is
+    absent or its state is not finite are invalid, with position and heading 0 there."""
+    from roundabout_env.kinematics import kinematics
+    ag, n = episode.agents, episode.n
+    ids, xy, hd, sp = np.asarray(ag.ids), np.asarray(ag.xy, float).reshape(-1, n, 2), \
+        np.asarray(ag.heading, float).reshape(-1, n), np.asarray(ag.speed, float).reshape(-1, n)
+    valid, length, width = np.asarray(ag.valid, bool).reshape(-1, n), np.asarray(ag.length, float), \
+        np.asarray(ag.width, float)
+    other = episode.interaction
+    if other is not None and other.other_id not in set(ids.tolist()):
+        oxy = np.asarray(other.other_xy, float)
+        kin = kinematics(oxy)
+        ids, xy = np.r_[ids, other.other_id], np.concatenate([xy, oxy[None]])
+        hd, sp = np.concatenate([hd, kin.heading[None]]), np.concatenate([sp, kin.speed[None]])
+        valid = np.concatenate([valid, np.isfinite(oxy).all(-1)[None]])
+        length, width = np.r_[length, other.other_length], np.r_[width, other.other_width]
+    valid = valid & np.isfinite(xy).all(-1) & np.isfinite(hd)
+    return Agents(ids, np.where(valid[..., None], xy, 0.0), np.where(valid, hd, 0.0), np.where(valid, sp, 0.0),
+                  length, width, valid)

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from irl.data.demonstrations import Agents, Demonstration, Interaction
+from irl.data.demonstrations import Demonstration, Interaction
+from roundabout_env.episode import Agents
 from roundabout_env.features import (ID_FEATURES, NID_FEATURES, FeatureConfig, FeatureContext, fit_scales,
                           batch_kinematics, compute_features, feature_array, per_step_terms)
 from roundabout_env.kinematics import DT, kinematics

@@ -5,9 +5,10 @@ import numpy as np
 import pytest
 import shapely
 
-from irl.data.demonstrations import Agents, Demonstration, Interaction
+from irl.data.demonstrations import Demonstration, Interaction
+from roundabout_env.episode import Agents
 from irl.sampler import SampleSet, SamplerConfig, sample, sample_split
-from irl.sampler.collision import Obstacles, collides
+from irl.sampler.collision import collides
 from roundabout_env.kinematics import DT
 from roundabout_env.reference import ReferencePath
 
@@ -132,7 +133,8 @@ def test_parked_agent_removes_paths_and_no_sample_collides():
     away = np.abs(ss.paths_xy[..., 0] - 60.0) > 10.0
     assert (np.where(away, ss.paths_xy[..., 1], 0.0) < -0.9).any()
     # the sampler's own collision check agrees with shapely on hand-made overlapping trajectories
-    obs = Obstacles.from_arrays(parked, np.zeros((1, n)), np.ones((1, n), bool), [4.5], [1.8])
+    obs = Agents(np.zeros(1, int), parked, np.zeros((1, n)), np.zeros((1, n)), np.array([4.5]), np.array([1.8]),
+                 np.ones((1, n), bool))
     probe = np.broadcast_to(np.array([[60.0, -2.2 + 1.7]]), (n, 2))[None]
     assert collides(probe, np.zeros((1, n)), EGO_L, EGO_W, obs)[0]
 

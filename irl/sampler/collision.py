@@ -7,10 +7,9 @@ separating axes, so that close but clear manoeuvres (queues, merges) are not rej
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from roundabout_env.episode import Agents  # obstacles: roundabout_env.episode.obstacles(episode)
 from roundabout_env.geometry import rectangles_overlap
 
 
@@ -23,34 +22,8 @@ def disk_cover(length: float, width: float, n: int) -> tuple[np.ndarray, float]:
     return offsets, float(np.hypot(seg / 2, width / 2))
 
 
-@dataclass(frozen=True, eq=False)
-class Obstacles:
-    """Agents on the demonstration's time grid as disk covers (absent frames marked invalid)."""
-
-    xy: np.ndarray         # (A, N, 2) centres (0 where invalid)
-    heading: np.ndarray    # (A, N)
-    valid: np.ndarray      # (A, N) bool
-    length: np.ndarray     # (A,)
-    width: np.ndarray      # (A,)
-
-    def __len__(self) -> int:
-        return len(self.length)
-
-    def subset(self, keep: np.ndarray) -> "Obstacles":
-        return Obstacles(self.xy[keep], self.heading[keep], self.valid[keep], self.length[keep], self.width[keep])
-
-    @staticmethod
-    def from_arrays(xy, heading, valid, length, width) -> "Obstacles":
-        xy = np.asarray(xy, float)
-        valid = np.asarray(valid, bool) & np.isfinite(xy).all(-1)
-        heading = np.asarray(heading, float)
-        valid &= np.isfinite(heading)
-        return Obstacles(np.where(valid[..., None], xy, 0.0), np.where(valid, heading, 0.0), valid,
-                         np.asarray(length, float), np.asarray(width, float))
-
-
 def collides(ego_xy: np.ndarray, ego_heading: np.ndarray, ego_length: float, ego_width: float,
-             obstacles: Obstacles, n_disks: int = 3, margin: float = 0.0, chunk: int = 4096) -> np.ndarray:
+             obstacles: Agents, n_disks: int = 3, margin: float = 0.0, chunk: int = 4096) -> np.ndarray:
     """(K,) True where trajectory k overlaps an obstacle at some frame.
 
     ego_xy (K, N, 2), ego_heading (K, N). Only (agent, frame) pairs that are valid are tested; a

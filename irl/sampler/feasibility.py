@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from roundabout_env.episode import obstacles
 from roundabout_env.kinematics import SPEED_FLOOR, along_across, smooth
 
 TOL_SPEED, TOL_ACC = 0.1, 0.3   # m/s, m/s^2: the smoothing filter's error on exact profiles is below these
@@ -45,18 +46,8 @@ def check_feasibility(demo, ss, config) -> dict:
     heading = np.arctan2(vel[..., 1], vel[..., 0])
     heading = np.where(speed > 0.2, heading, ss.heading)             # standing still: no direction in the positions
     # agents: recorded ones and the ID's other vehicle (it may not be among them)
-    ag = demo.agents
-    a_xy, a_h, a_ok = [ag.xy.reshape(-1, N, 2)], [ag.heading.reshape(-1, N)], [ag.valid.reshape(-1, N)]
-    a_len, a_wid = list(ag.length), list(ag.width)
-    if demo.interaction is not None and demo.interaction.other_id not in set(np.asarray(ag.ids).tolist()):
-        it = demo.interaction
-        a_xy.append(it.other_xy[None])
-        a_h.append(it.other_kin.heading[None])
-        a_ok.append(np.isfinite(it.other_xy).all(-1)[None])
-        a_len.append(it.other_length)
-        a_wid.append(it.other_width)
-    a_xy, a_h, a_ok = np.concatenate(a_xy), np.concatenate(a_h), np.concatenate(a_ok)
-    a_ok = a_ok & np.isfinite(a_xy).all(-1) & np.isfinite(a_h)
+    ob = obstacles(demo)
+    a_xy, a_h, a_ok, a_len, a_wid = ob.xy, ob.heading, ob.valid.copy(), ob.length, ob.width
     # the sampler ignores agents the recorded ego already overlaps at frame 0 (recording noise): so does this
     ego0 = _rectangles(np.asarray(init["xy"])[None], np.array([init["heading"]]), demo.length, demo.width)[0]
     for a in range(len(a_xy)):

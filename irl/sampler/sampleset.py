@@ -15,7 +15,8 @@ import numpy as np
 
 from roundabout_env.kinematics import DT
 
-from irl.sampler.collision import Obstacles, collides, disk_cover
+from irl.sampler.collision import collides, disk_cover
+from roundabout_env.episode import Agents, obstacles
 from irl.sampler.config import SamplerConfig
 from irl.sampler.paths import extend_reference, sample_paths
 from irl.sampler.smoothing import smooth_paths
@@ -199,18 +200,7 @@ def _obstacles(demo, ref, s0: float, reach: float, cfg: SamplerConfig):
     """All recorded agents (and the ID's other vehicle if it is not among them), restricted to the frames
     where they are near the sampled corridor (the cheap prefilter of the collision check), with their
     Frenet coordinates (A, N) on the reference."""
-    ag = demo.agents
-    xy, hd, valid = ag.xy, ag.heading, ag.valid
-    length, width = ag.length, ag.width
-    inter = demo.interaction
-    if inter is not None and inter.other_id not in set(np.asarray(ag.ids).tolist()):
-        oxy = np.asarray(inter.other_xy, float)[None]
-        ohd = inter.other_kin.heading[None]
-        xy, hd = np.concatenate([xy.reshape(-1, demo.n, 2), oxy]), np.concatenate([hd.reshape(-1, demo.n), ohd])
-        valid = np.concatenate([valid.reshape(-1, demo.n), np.isfinite(oxy).all(-1)])
-        length, width = np.r_[length, inter.other_length], np.r_[width, inter.other_width]
-    obs = Obstacles.from_arrays(np.asarray(xy, float).reshape(-1, demo.n, 2), np.asarray(hd).reshape(-1, demo.n),
-                                np.asarray(valid).reshape(-1, demo.n), length, width)
+    obs = obstacles(demo)
     if len(obs) == 0:
         return obs, np.zeros((0, demo.n)), np.zeros((0, demo.n))
     s_a = np.full(obs.valid.shape, np.nan)
@@ -227,10 +217,10 @@ def _obstacles(demo, ref, s0: float, reach: float, cfg: SamplerConfig):
                                                obs.length, obs.width)
     keep = near.any(1) & ~at0
     o = obs.subset(keep)
-    return Obstacles(o.xy, o.heading, near[keep], o.length, o.width), s_a[keep], d_a[keep]
+    return replace(o, valid=near[keep]), s_a[keep], d_a[keep]
 
 
-def _path_obstacles(obs: Obstacles, d_a: np.ndarray, cfg: SamplerConfig) -> tuple[np.ndarray, np.ndarray]:
+def _path_obstacles(obs: Agents, d_a: np.ndarray, cfg: SamplerConfig) -> tuple[np.ndarray, np.ndarray]:
     """Disk centres and radii of the path-level obstacles: static agents off the centre line, and moving
     agents' swept volume over the prediction horizon ``sweep_horizon``."""
     cx, cr = [], []
@@ -275,7 +265,7 @@ def _on_road(smooth, ref, ego_width: float, tol: float = 0.25) -> np.ndarray:
     return ok
 
 
-def _leaders(obs: Obstacles, s_a, d_a, smooth, pset, ref, demo) -> Leaders | None:
+def _leaders(obs: Agents, s_a, d_a, smooth, pset, ref, demo) -> Leaders | None:
     """Agents driving ahead in each path's corridor, as own arc lengths (P, A, N) (NaN elsewhere)."""
     if len(obs) == 0:
         return None
