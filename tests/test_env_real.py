@@ -54,7 +54,7 @@ def test_ego_following_its_demonstration_reproduces_the_log(ft_env, episode):
 
 def test_check_env_on_real_data(real_root):
     from gymnasium.utils.env_checker import check_env
-    from roundabout_env.env import SMIRLRoundaboutEnv
-    env = SMIRLRoundaboutEnv(config={"data_root": str(real_root), "scenario": "DR_USA_Roundabout_FT",
+    from irl.rl.environment import make_env   # the registered factory: the demonstrations of the configured data
+    env = make_env(config={"data_root": str(real_root), "scenario": "DR_USA_Roundabout_FT",
                                      "episodes": "ID", "split": "train"})
     check_env(env, skip_render_check=True)
