@@ -33,7 +33,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import TYPE_CHECKING, Callable, Sequence
+from typing import TYPE_CHECKING, Callable, NamedTuple, Sequence
 
 import numpy as np
 import torch
@@ -136,10 +136,9 @@ def _cat(parts, axis: int):
     return torch.cat(parts, dim=axis) if isinstance(parts[0], torch.Tensor) else np.concatenate(parts, axis=axis)
 
 
-@dataclass(frozen=True, eq=False)
-class BatchKinematics:
+class BatchKinematics(NamedTuple):
     """Savitzky-Golay kinematics of a (K, N, 2) batch, at frames ``lo``..N-1 (numpy arrays or torch
-    tensors with the graph kept)."""
+    tensors with the graph kept). A tuple: the env builds one per step, and tuples are cheap to build."""
 
     xy: Array             # (K, N, 2) the positions given (not smoothed), all frames
     vel: Array            # (K, N-lo, 2)
@@ -219,7 +218,7 @@ def _smooth_length(v: Array, eps: float) -> Array:
     return sq / _xp(v).sqrt(sq + eps * eps)
 
 
-# --- per-step terms: each returns (K, N-lo) at frames lo..N-1; the feature is their mean over N -----
+# --- per-step terms: each returns its rows up to frame N-1 (K, N-lo); the feature is their mean over N -----
 
 def _term_a_lon(kin: BatchKinematics, ctx: FeatureContext, cfg: FeatureConfig) -> Array:
     return kin.a_lon ** 2
@@ -231,11 +230,11 @@ def _term_a_lat(kin: BatchKinematics, ctx: FeatureContext, cfg: FeatureConfig) -
 
 def _term_j_lon(kin: BatchKinematics, ctx: FeatureContext, cfg: FeatureConfig) -> Array:
     # N-1 jerks spread over N steps: none at step 0 (no previous a_lon), the others scaled by
-    # N/(N-1) so that the mean over N steps is the mean over the N-1 differences. (For lo > 0 the
-    # leading 0 is the row at frame lo, which the caller drops.)
+    # N/(N-1) so that the mean over N steps is the mean over the N-1 differences. For lo > 0 the
+    # rows are frames lo+1..N-1 (the frame before lo has no a_lon here; the caller does not ask for it).
     n = kin.n
     j2 = kin.j_lon ** 2 * (n / (n - 1))
-    return _cat([_xp(j2).zeros_like(kin.a_lon[..., :1]), j2], -1)
+    return _cat([_xp(j2).zeros_like(kin.a_lon[..., :1]), j2], -1) if kin.lo == 0 else j2
 
 
 def _term_v_des(kin: BatchKinematics, ctx: FeatureContext, cfg: FeatureConfig) -> Array:
@@ -296,14 +295,20 @@ _NEEDS: dict[str, tuple[str, ...]] = {"fut_dist": ("other_xy",), "fut_int_dist":
 def _check(names: Sequence[str], context: FeatureContext) -> tuple[str, ...]:
     if isinstance(names, str):
         names = (names,)
-    names = tuple(names)
+    return _checked(tuple(names), context.other_xy is not None, context.other_s is not None,
+                    context.ego_s0 is not None)
+
+
+@lru_cache(maxsize=256)
+def _checked(names: tuple[str, ...], *present: bool) -> tuple[str, ...]:
+    context = dict(zip(("other_xy", "other_s", "ego_s0"), present))
     if not names:
         raise ValueError("no feature names given")
     for name in names:
         if name not in _TERMS:
             raise ValueError(f"unknown feature {name!r}; known features: {', '.join(_TERMS)}")
         for needed in _NEEDS.get(name, ()):
-            if getattr(context, needed) is None:
+            if not context[needed]:
                 raise ValueError(f"feature {name!r} needs FeatureContext.{needed}, which is None "
                                  "(an interaction feature on a demonstration without interaction?)")
     return names
@@ -314,11 +319,12 @@ def _terms(batch: Array, context: FeatureContext, names: tuple[str, ...], config
     """(K, N-first, F) per-step terms at frames first..N-1 of a (K, N, 2) batch (numpy or torch)."""
     lo = max(first - 1, 0)   # j_lon at ``first`` needs a_lon one frame earlier
     kin = _kinematics(batch, config, lo)
+    m = batch.shape[1] - first   # every term's rows end at frame N-1: keep the last m
     if isinstance(batch, torch.Tensor):
-        return torch.stack([_TERMS[name](kin, context, config)[:, first - lo:] for name in names], dim=-1)
-    out = np.empty((batch.shape[0], batch.shape[1] - first, len(names)))
+        return torch.stack([_TERMS[name](kin, context, config)[:, -m:] for name in names], dim=-1)
+    out = np.empty((batch.shape[0], m, len(names)))
     for j, name in enumerate(names):
-        out[..., j] = _TERMS[name](kin, context, config)[:, first - lo:]
+        out[..., j] = _TERMS[name](kin, context, config)[:, -m:]
     return out
 
 

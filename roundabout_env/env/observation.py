@@ -86,7 +86,7 @@ class FastKinematics(KinematicObservation):
                     if f in self.features:
                         j = self.features.index(f)
                         near[:, j] -= ego_row[j]
-            rows = np.r_[rows, near]
+            rows = np.concatenate((rows, near))   # not np.r_: it parses its index expression every step
         if self.normalize:
             for j, lo, hi in self._ranges:
                 rows[:, j] = -1.0 + 2.0 * (rows[:, j] - lo) / (hi - lo)

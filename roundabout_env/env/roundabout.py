@@ -257,14 +257,15 @@ class SMIRLRoundaboutEnv(RewardsAndMetrics, ProposalSupport, AbstractEnv):
         if len(sc["index"]) == 0:
             return
         ego = self.vehicle
-        pos = np.r_[ego.position[None], sc["xy"]]
-        hd = np.r_[ego.heading, sc["heading"]]
-        ln = np.r_[ego.LENGTH, sc["length"]]
-        wd = np.r_[ego.WIDTH, sc["width"]]
+        # np.concatenate, not np.r_: this runs every step and np.r_ parses its index expression each call
+        pos = np.concatenate((ego.position[None], sc["xy"]))
+        hd = np.concatenate(((ego.heading,), sc["heading"]))
+        ln = np.concatenate(((ego.LENGTH,), sc["length"]))
+        wd = np.concatenate(((ego.WIDTH,), sc["width"]))
         vs = self.road.vehicles
+        r = np.hypot(ln, wd) / 2   # circumcircle radii
         for i in [0, *(sc["driven"] + 1)]:
             # disk prefilter: only rectangles whose circumcircles touch go to the exact test
-            r = np.hypot(ln, wd) / 2
             near = np.flatnonzero(np.hypot(*(pos - pos[i]).T) <= r + r[i])
             near = near[near != i]
             if len(near) == 0:
