@@ -49,8 +49,9 @@ def test_feasibility_check_catches_collisions_and_limits():
     n = 80
     parked = np.tile([40.0, 0.0], (1, n, 1))
     demo = make_demo(n=n, v=5.0, agents=make_agents(parked, n=n))
-    ss = sample(demo, SamplerConfig(), rng=0)
-    c = check_feasibility(demo, ss, SamplerConfig())
+    cfg = SamplerConfig(goal="free")   # the demonstration drives through the parked car: its goal is out of reach
+    ss = sample(demo, cfg, rng=0)
+    c = check_feasibility(demo, ss, cfg)
     assert c["start"].all() and c["limits"].all() and c["collision_free"].all()
     # drive straight through the parked car, and a 3 m/s jump in speed
     t = np.arange(n) * 0.1
@@ -59,5 +60,5 @@ def test_feasibility_check_catches_collisions_and_limits():
     jerky[40:, 0] += np.cumsum(np.full(n - 40, 0.3))
     bad = ss.subset(np.zeros(2, int))
     bad = type(ss)(**{**bad.__dict__, "xy": np.stack([through, jerky])})
-    c = check_feasibility(demo, bad, SamplerConfig())
+    c = check_feasibility(demo, bad, cfg)
     assert not c["collision_free"][0] and not c["limits"][1]

@@ -34,8 +34,9 @@ class PathConfig:
     target_spread: float = 2.0         # m: those offsets span +-this around the centre (clipped to the room)
     n_offset_paths: int = 5            # paths steering to constant offsets spread across the lane
     # paths towards the least-curvature line, scaled: drivers cut the ring a little, but full racing lines
-    # are faster and smoother than any driver in every feature (on SR NID they Pareto-dominated 55 % of the
-    # test demonstrations, against 9 % with 0.25 only; see the sampler issue's note)
+    # are faster and smoother than any driver in every feature. On the SR NID validation split (fit 64 -> val
+    # 16, paper protocol, benchmarks/bench_ablations.py) the choice barely moves MED: 0.274 m with 0.25, 0.270
+    # without racing lines, 0.269 with (0.25, 1.0); log-likelihood per demonstration -1.89, -1.32, -3.23
     racing_fractions: tuple[float, ...] = (0.25,)
     n_random_paths: int = 3            # paths of the randomised search: random target offsets ...
     random_target_every: int = 4       # ... drawn every this many stations (linear in between)
