@@ -40,7 +40,7 @@ class CIOCConfig:
     reg_start: float = 2e-4       # Levine: the first theta_r tried
     reg_tol: float = 1e-5         # Levine: theta_r below this counts as zero
     max_outer: int = 20           # augmented-Lagrangian iterations
-    max_inner: int = 200          # L-BFGS iterations in each
+    max_inner: int = 50           # L-BFGS iterations in each
     tau: float = 0.5              # Levine: mu x10 unless theta_r shrank below tau x its previous value
     max_doublings: int = 60
     banded: bool = True           # exploit the band of H in the free positions (False: always dense)
@@ -120,7 +120,7 @@ class CIOC:
         mu = float(np.clip(0.1 * np.mean(np.abs(g0)) / theta_r, 1e-2, 1e2))
         lam, prev_r = 0.0, theta_r
         curves: dict[str, list] = {"loglik": [], "theta_r": [], "theta": [], "mu": []}
-        iterations, evaluations, res = 0, 0, None
+        iterations, evaluations, res, stalled = 0, 0, None, False
         bar = tqdm(range(cfg.max_outer), desc="CIOC augmented Lagrangian", leave=False)
         for outer in bar:
             res = minimize_lbfgs(lambda z: total(z, mu, lam), x, max_iter=cfg.max_inner)
@@ -132,6 +132,9 @@ class CIOC:
             curves["mu"].append(mu)
             bar.set_postfix(theta_r=f"{theta_r:.3g}", loglik=f"{curves['loglik'][-1]:.4g}")
             if theta_r <= cfg.reg_tol and outer >= 1:
+                break
+            if outer >= 2 and abs(theta_r - prev_r) <= 1e-3 * prev_r:   # stalled on the boundary where some -H
+                stalled = True                                          # stops factoring: no smaller theta_r exists
                 break
             lam -= mu * theta_r
             if theta_r > cfg.tau * prev_r:
@@ -146,6 +149,7 @@ class CIOC:
             "max_rollout_error_m": float(max(s["rollout_error_m"] for s in stats)),
             "max_feature_rel_change_smoothing": float(max(s["feature_rel_change"] for s in stats)),
             "n_banded": int(sum(s["banded"] for s in stats)), "max_dim": int(max(s["dim"] for s in stats)),
+            "theta_r_stalled": stalled, "outer_iterations": len(curves["theta_r"]),
             "config": asdict(cfg)}
         reward = LinearReward(names, theta, scales, metadata=make_metadata("CIOC", theta_r=theta_r))
         converged = bool(theta_r <= cfg.reg_tol and res is not None and res.converged)

@@ -31,9 +31,9 @@ from roundabout_env.features import FeatureConfig, feature_array
 @dataclass(frozen=True)
 class OptIRLConfig:
     theta0: float = 1.0               # initial weight of every feature (normalised units); fixes the l1 norm
-    max_iter: int = 30                # IRL iterations (one batched forward solve each)
-    first_iterations: int = 100       # L-BFGS iterations of the first forward solve (from constant speed)
-    inner_iterations: int = 25        # ... of every later, warm-started one
+    max_iter: int = 20                # IRL iterations (one batched forward solve each)
+    first_iterations: int = 40        # L-BFGS iterations of the first forward solve (from constant speed)
+    inner_iterations: int = 10        # ... of every later, warm-started one
     learning_rate: float = 0.3        # step length relative to |theta| (decays as 1/sqrt(t))
     tol: float = 1e-3                 # gap |mean c_opt - mean c_D| (normalised units) that counts as matched
     forward: ForwardConfig = field(default_factory=ForwardConfig)

@@ -51,12 +51,12 @@ def main() -> None:
             demos, truth, sample_scales = drawn_demonstrations(demos, sets, args.known_reward)
         data = TrainingData.of(demos, sets)
         for method in [m.strip() for m in args.methods.split(",") if m.strip()]:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             reward, history = make_trainer(method).fit(data)
-            seconds = time.perf_counter() - t0
+            seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
             theta = reward.theta_array
             info = {k: v for k, v in history.info.items() if k not in ("config", "unevaluated")}
-            row = {"kind": kind, "method": method, "n_train": len(demos), "seconds": seconds,
+            row = {"kind": kind, "method": method, "n_train": len(demos), "seconds": seconds, "cpu_seconds": cpu,
                    "iterations": history.iterations, "evaluations": history.n_evaluations,
                    "converged": history.converged, "message": history.message,
                    "finite": bool(np.isfinite(theta).all()), "theta": dict(zip(reward.names, theta.tolist())),
@@ -67,7 +67,8 @@ def main() -> None:
                 row["cosine_to_theta_star"] = float(w @ truth / (np.linalg.norm(w) * np.linalg.norm(truth) + 1e-300))
                 print(f"   known reward {truth.tolist()}: cosine {row['cosine_to_theta_star']:.3f}")
             results[f"{kind}/{method}"] = row
-            print(f"{kind} {method}: {seconds:.1f} s, {history.iterations} iterations, {history.n_evaluations} "
+            print(f"{kind} {method}: {seconds:.1f} s wall ({cpu:.1f} s CPU of this process on a shared machine), "
+                  f"{history.iterations} iterations, {history.n_evaluations} "
                   f"evaluations, converged={history.converged} ({history.message}), finite={row['finite']}")
             print("   weights (a_lon = 1):", {k: round(v, 4) for k, v in row["normalized_weights"].items()})
             print("   info:", json.dumps(info, default=json_default))
