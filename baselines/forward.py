@@ -5,7 +5,7 @@ Parameterisation along the demonstration's route (Frenet s, d on its reference p
 - longitudinal: one acceleration per step, a_t = lo + (hi - lo) sigmoid(z_t) inside the sampler's limits
   [-a_dec_max, a_acc_max] (irl.sampler.config.SpeedConfig); speed v_(t+1) = v_t + a_t dt from the initial
   speed, a quadratic penalty keeps it >= 0 and the arc length only grows (s_(t+1) = s_t + relu(v) dt);
-- lateral: the offset d(t) = d0 + B(t) c: a natural cubic spline through a few knots in time, zero at
+- lateral: the offset d(t) = d0 + B(t) c: a natural cubic spline through knots every 2 s, zero at
   t = 0 (the initial offset is kept); |d - d0| beyond ``max_lateral_offset`` is penalised quadratically (a
   tanh bound was tried: saturated, it lets the offset jump, and SG velocities turn the jump into speed);
 - goal (paper protocol, ``goal=True``): the final station within ``goal_tolerance`` of the demonstration's
@@ -26,19 +26,21 @@ from typing import Sequence
 import numpy as np
 import torch
 from scipy.interpolate import CubicSpline
+from scipy.ndimage import gaussian_filter1d
 
 from irl.sampler.config import SpeedConfig
 from irl.sampler.paths import extend_reference
 from roundabout_env.features import FeatureConfig, FeatureContext, compute_features
 from roundabout_env.kinematics import DT
+from roundabout_env.reference import ReferencePath
 
 _T = torch.float64
 
 
 @dataclass(frozen=True)
 class ForwardConfig:
-    n_lateral_knots: int = 4          # spline knots of the lateral offset after t = 0
-    max_lateral_offset: float = 1.0   # m from the initial offset ...
+    lateral_knot_interval: float = 2.0   # s between the spline knots of the lateral offset (at least one)
+    max_lateral_offset: float = 1.5   # m from the initial offset ...
     lateral_weight: float = 10.0      # ... penalty per m^2 beyond it, summed over steps
     goal: bool = True                 # paper protocol: end at the demonstration's final station ...
     goal_tolerance: float = 2.0       # m ... within this
@@ -46,13 +48,27 @@ class ForwardConfig:
     speed_weight: float = 10.0        # penalty per (m/s)^2 of negative speed, summed over steps
     limits: SpeedConfig = field(default_factory=SpeedConfig)   # a_acc_max, a_dec_max
     iterations: int = 200             # L-BFGS iterations of one solve from scratch (predictions)
+    # The route is followed along a smoothed copy of the reference path: lanelet centrelines are polylines
+    # whose kinks (linearly interpolated) gave the optimum 20x the demonstrations' jerk and 6x their a_lat.
+    route_smoothing: float = 2.0      # m, Gaussian sigma along the path
+    route_step: float = 0.25          # m between the stations of the smoothed path
 
     def __post_init__(self) -> None:
-        if self.n_lateral_knots < 1:
-            raise ValueError(f"ForwardConfig.n_lateral_knots must be >= 1, got {self.n_lateral_knots}")
+        if not self.lateral_knot_interval > 0:
+            raise ValueError(f"ForwardConfig.lateral_knot_interval must be > 0, got {self.lateral_knot_interval!r}")
         for name in ("max_lateral_offset", "lateral_weight", "goal_tolerance", "goal_weight", "speed_weight"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"ForwardConfig.{name} must be >= 0, got {getattr(self, name)!r}")
+
+
+def smooth_route(ref: ReferencePath, sigma: float, step: float) -> ReferencePath:
+    """The reference path smoothed (Gaussian along its arc length) and resampled every ``step`` metres by a
+    cubic spline, so that positions interpolated along it have continuous heading and curvature."""
+    xy = gaussian_filter1d(ref.xy, sigma / max(np.diff(ref.s).mean(), 1e-6), axis=0, mode="nearest") if sigma > 0 else ref.xy
+    grid = np.arange(0.0, ref.length, step)
+    fine = CubicSpline(ref.s, xy, axis=0)(grid)
+    left, right = ref.width_at(grid)
+    return ReferencePath(fine, left, right, ref.lanelet_ids)
 
 
 @lru_cache(maxsize=256)
@@ -79,9 +95,12 @@ class ForwardProblem:
         s0, d0, v0, s_goal, refs = [], [], [], [], []
         for d in self.demos:
             init = d.initial_state
-            s_a, d_a = d.reference.project(np.stack([init["xy"], d.kin.xy[-1]]))
+            s_a, _ = d.reference.project(np.stack([init["xy"], d.kin.xy[-1]]))
             reach = max(lim.speed_limit_factor * d.v_des, init["speed"] + lim.initial_speed_margin) * d.duration
-            refs.append(extend_reference(d.reference, s_a[0] + reach + 10.0))
+            ref = smooth_route(extend_reference(d.reference, s_a[0] + reach + 10.0), config.route_smoothing,
+                               config.route_step)
+            s_a, d_a = ref.project(np.stack([init["xy"], d.kin.xy[-1]]))
+            refs.append(ref)
             s0.append(s_a[0]), d0.append(d_a[0]), v0.append(init["speed"]), s_goal.append(s_a[1])
         r_max = max(len(r.s) for r in refs)
         pad = lambda a: np.r_[a, np.full(r_max - len(a), a[-1])]                        # noqa: E731
@@ -93,12 +112,13 @@ class ForwardProblem:
         self.s0, self.d0, self.v0, self.s_goal = (torch.as_tensor(np.asarray(a, dtype=np.float64))
                                                   for a in (s0, d0, v0, s_goal))
         self.lo, self.hi = -lim.a_dec_max, lim.a_acc_max
-        self.basis = torch.zeros(m, n_max, config.n_lateral_knots, dtype=_T)
-        for i, k in enumerate(self.n):
-            self.basis[i, :k] = _lateral_basis(int(k), config.n_lateral_knots)
+        knots = np.maximum(1, np.round((self.n - 1) * DT / config.lateral_knot_interval)).astype(int)
+        self.basis = torch.zeros(m, n_max, int(knots.max()), dtype=_T)       # unused knots stay zero columns
+        for i, (k, nk) in enumerate(zip(self.n, knots)):
+            self.basis[i, :k, :nk] = _lateral_basis(int(k), int(nk))
         z0 = float(np.log(-self.lo / self.hi))                                           # a = 0: constant speed
         self.z = torch.full((m, n_max - 1), z0, dtype=_T)
-        self.c = torch.zeros(m, config.n_lateral_knots, dtype=_T)
+        self.c = torch.zeros(m, int(knots.max()), dtype=_T)
         self.contexts = [FeatureContext.of(d) for d in self.demos]
         groups: dict = {}
         for i, d in enumerate(self.demos):

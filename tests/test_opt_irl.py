@@ -49,7 +49,7 @@ def test_speed_tracking_cost_gives_constant_speed_at_v_des(v0):
         speed = kinematics(xy).speed
         # from v0 the limits allow 3 m/s^2 up and 5 down: after 1.5 s the speed is v_des, and stays there
         assert np.abs(speed[15:-6] - d.v_des).max() < 0.1    # 1 %: the weave of the first second echoes
-        assert np.abs(xy[:, 1] - 0.3).max() < 1.0 + 0.05   # the lateral bound (a weaving path adds speed)
+        assert np.abs(xy[:, 1] - 0.3).max() < ForwardConfig().max_lateral_offset + 0.05   # a weave adds speed
 
 
 def test_goal_penalty_brings_the_final_station_to_the_demonstration():
