@@ -56,12 +56,12 @@ def dense_of(band: np.ndarray) -> np.ndarray:
 
 
 def band_matvec(band: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """A v for (..., w, d) bands and a (d,) vector."""
+    """A v for (..., w, d) bands and (..., d) vectors (broadcast)."""
     w, d = band.shape[-2:]
     out = band[..., 0, :] * v
     for l in range(1, w):
-        out[..., l:] += band[..., l, : d - l] * v[: d - l]
-        out[..., : d - l] += band[..., l, : d - l] * v[l:]
+        out[..., l:] += band[..., l, : d - l] * v[..., : d - l]
+        out[..., : d - l] += band[..., l, : d - l] * v[..., l:]
     return out
 
 
@@ -109,14 +109,19 @@ def selected_inverse(chol: np.ndarray) -> np.ndarray:
     z = np.zeros((m, d + w, d + w))                 # dense window, filled only inside the band
     lpad = np.zeros((m, w, d + w))
     lpad[:, :, :d] = chol
+    out = np.zeros((m, w, d))
     for j in range(d - 1, -1, -1):
         ljj, col = lpad[:, 0, j], lpad[:, 1:, j]    # (M,), (M, w-1) = L[j+1 .. j+w-1, j]
-        sub = z[:, j + 1:j + w, j + 1:j + w]
-        zc = -np.einsum("mik,mk->mi", sub, col) / ljj[:, None]
+        zc = -(z[:, j + 1:j + w, j + 1:j + w] @ col[:, :, None])[:, :, 0] / ljj[:, None]
+        zjj = 1.0 / ljj ** 2 - (col * zc).sum(axis=1) / ljj
         z[:, j + 1:j + w, j] = zc
         z[:, j, j + 1:j + w] = zc
-        z[:, j, j] = 1.0 / ljj ** 2 - np.einsum("mk,mk->m", col, zc) / ljj
-    return band_of(z[:, :d, :d], w)
+        z[:, j, j] = zjj
+        out[:, 0, j] = zjj
+        out[:, 1:, j] = zc
+    for l in range(1, w):                           # entries beyond the matrix's own end are not in the band
+        out[:, l, d - l:] = 0.0
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -164,11 +169,11 @@ class BandedBatch:
             return value, grad, grad_r
         inv = selected_inverse(chol)
         inv[:, 1:] *= 2.0
-        quad_k = np.stack([band_matvec(self.a[i], hh) @ hh for i, hh in zip(idx, h)])      # h^T A_k h
+        quad_k = np.einsum("mfd,md->mf", band_matvec(self.a[idx], h[:, None, :]), h)      # h^T A_k h
         trace_k = np.einsum("mfwd,mwd->mf", self.a[idx], inv)
         grad[idx] = -np.einsum("mfd,md->mf", self.b[idx], h) + 0.5 * quad_k + 0.5 * trace_k
         reg = self.reg[idx].copy()
         reg[:, 0] *= ~pad[idx]                                                 # padding is not regulariser
-        quad_r = np.stack([hh @ band_matvec(r, hh) for r, hh in zip(reg, h)])
+        quad_r = (band_matvec(reg, h) * h).sum(axis=1)
         grad_r[idx] = 0.5 * quad_r + 0.5 * (reg * inv).sum(axis=(1, 2))
         return value, grad, grad_r
