@@ -61,7 +61,7 @@ class OptIRL:
         problem = ForwardProblem(demos, names, scales, cfg.forward, data.feature_config)
         theta = np.full(len(names), cfg.theta0)
         norm = theta.sum()
-        curves: dict[str, list] = {"gap": [], "theta": [], "reward_gap": []}
+        curves: dict[str, list] = {"gap": [], "theta": [], "reward_gap": [], "cost_opt": []}
         best, best_gap, unevaluated = theta.copy(), np.inf, {}
         bar = tqdm(range(cfg.max_iter), desc="Opt-IRL", leave=False)
         for it in bar:
@@ -75,6 +75,7 @@ class OptIRL:
             curves["gap"].append(g)
             curves["theta"].append(theta.copy())
             curves["reward_gap"].append(float((c_opt[finite] - c_demo[finite]).sum(axis=1).mean()))
+            curves["cost_opt"].append(c_opt[finite].mean(axis=0))   # mean normalised costs of the optima
             bar.set_postfix(gap=f"{g:.3g}")
             if g < best_gap:
                 best, best_gap = theta.copy(), g
@@ -84,7 +85,8 @@ class OptIRL:
             theta = np.maximum(theta + step, 0.0)
             theta = theta * (norm / theta.sum()) if theta.sum() > 0 else np.full_like(theta, cfg.theta0)
         iterations = len(curves["gap"])
-        info: dict[str, Any] = {"best_gap": best_gap, "n_unevaluated": len(unevaluated), "unevaluated": unevaluated,
+        info: dict[str, Any] = {"best_gap": best_gap, "cost_demo": dict(zip(names, c_demo.mean(axis=0).tolist())),
+                                "cost_opt_at_best": dict(zip(names, curves["cost_opt"][int(np.argmin(curves["gap"]))].tolist())), "n_unevaluated": len(unevaluated), "unevaluated": unevaluated,
                                 "goal": cfg.forward.goal, "config": asdict(cfg)}
         reward = LinearReward(names, best, scales, metadata=make_metadata("Opt-IRL", gap=best_gap))
         history = FitHistory({k: np.asarray(v) for k, v in curves.items()}, iterations, time.perf_counter() - t0,
