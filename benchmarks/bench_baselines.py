@@ -6,6 +6,10 @@ what each fit produced: wall time, iterations, finiteness, weights, CIOC's theta
 
 Sampling (needed only to build the TrainingData the seam requires) is cached on disk and not timed.
 
+``--score``: also fit SMIRL and score every method on the test split's samples (the runner's ``score``: the
+same samples for all), with win counts, and each baseline's own forward-optimised prediction (its MED).
+``--rewards-from FILE``: take the weights of a previous run's JSON instead of fitting again.
+
 ``--known-reward 40,10,30,60``: instead of the recorded drives, train on trajectories drawn Boltzmann-rationally
 from each demonstration's sample set for that theta* (as irl.learning.recovery does for SMIRL) and print the
 cosine between the learned and the true weights (both expressed on the samples' scales).
@@ -21,9 +25,11 @@ from pathlib import Path
 import numpy as np
 
 from irl.data.demonstrations import load_demonstrations
+from irl.evaluation.experiments import score
+from irl.evaluation.metrics import trajectory_errors, win_counts
 from irl.learning.sample_features import sample_features
 from irl.learning.trainer import TrainingData, available_methods, make_trainer
-from irl.model.reward import json_default
+from irl.model.reward import LinearReward, json_default
 from irl.sampler import sample_split
 
 SEEN = {"NID": "DR_USA_Roundabout_SR", "ID": "DR_USA_Roundabout_FT"}
@@ -38,6 +44,8 @@ def main() -> None:
     p.add_argument("--out", type=Path, default=None, help="also write the figures as JSON here")
     p.add_argument("--known-reward", default=None, metavar="THETA", help="comma-separated theta* (one per feature)")
     p.add_argument("--limit", type=int, default=None, help="only the first this many training demonstrations")
+    p.add_argument("--score", action="store_true", help="also fit SMIRL and score all on the test split")
+    p.add_argument("--rewards-from", type=Path, default=None, help="weights of a previous run (its --out JSON)")
     args = p.parse_args()
     if not {"CIOC", "Opt-IRL"} <= set(available_methods()):   # entry points missing: not installed from here
         import baselines
@@ -50,10 +58,17 @@ def main() -> None:
         if args.known_reward:
             demos, truth, sample_scales = drawn_demonstrations(demos, sets, args.known_reward)
         data = TrainingData.of(demos, sets)
+        rewards = {}
+        previous = json.loads(args.rewards_from.read_text()) if args.rewards_from else {}
         for method in [m.strip() for m in args.methods.split(",") if m.strip()]:
+            if f"{kind}/{method}" in previous:
+                rewards[method] = LinearReward(data.names, [previous[f"{kind}/{method}"]["theta"][n] for n in data.names],
+                                               data.scales, {"method": method, "from": str(args.rewards_from)})
+                continue
             t0, c0 = time.perf_counter(), time.process_time()
             reward, history = make_trainer(method).fit(data)
             seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
+            rewards[method] = reward
             theta = reward.theta_array
             info = {k: v for k, v in history.info.items() if k not in ("config", "unevaluated")}
             row = {"kind": kind, "method": method, "n_train": len(demos), "seconds": seconds, "cpu_seconds": cpu,
@@ -72,9 +87,38 @@ def main() -> None:
                   f"evaluations, converged={history.converged} ({history.message}), finite={row['finite']}")
             print("   weights (a_lon = 1):", {k: round(v, 4) for k, v in row["normalized_weights"].items()})
             print("   info:", json.dumps(info, default=json_default))
+        if args.score:
+            results[f"{kind}/scores"] = score_on_test(args, kind, data, rewards)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(results, indent=2, default=json_default))
+
+
+def score_on_test(args, kind: str, data: TrainingData, rewards: dict) -> dict:
+    """SMIRL fitted beside the given rewards; all scored on the same test samples, and the baselines' own
+    predictions."""
+    t0 = time.perf_counter()
+    rewards = {"SMIRL": make_trainer("SMIRL").fit(data)[0], **rewards}
+    smirl_seconds = time.perf_counter() - t0
+    test = load_demonstrations(args.root, SEEN[kind], kind, progress=False).split("test")
+    sf = sample_features(test, sample_split(test, workers=args.workers, progress=True), data.names, data.redistribution)
+    evals = {m: score(r, sf, test, m) for m, r in rewards.items()}
+    wins = win_counts(evals)["wins"]
+    out = {"smirl_seconds": smirl_seconds, "n_test": len(test)}
+    for m, ev in evals.items():
+        s = ev.summary()
+        out[m] = {"med_best_sample": s["med"], "ade": s["ade"], "log_likelihood": s["log_likelihood"],
+                  "wins": wins.get(m), "feature_deviation": s.get("feature_deviation"),
+                  "normalized_weights": rewards[m].normalized_weights()}
+        trainer = make_trainer(m)
+        if callable(getattr(trainer, "predict", None)):
+            med, ade, fde = trajectory_errors([d.xy for d in test], trainer.predict(rewards[m], test))
+            out[m]["own_prediction"] = {"med": float(med.mean()), "med_std": float(med.std()),
+                                        "ade": float(ade.mean()), "fde": float(fde.mean())}
+        print(f"{kind} {m} on {len(test)} test demonstrations: MED (highest-reward sample) "
+              f"{s['med']['mean']:.3f} ± {s['med']['std']:.3f}, log-lik {s['log_likelihood']:.1f}, wins {wins.get(m)}"
+              + (f", own prediction MED {out[m]['own_prediction']['med']:.3f}" if "own_prediction" in out[m] else ""))
+    return out
 
 
 def drawn_demonstrations(demos, sets, theta_text: str, seed: int = 0):
