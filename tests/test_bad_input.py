@@ -244,3 +244,145 @@ def test_cut_or_missing_synthetic_files_are_regenerated(tmp_path, monkeypatch):
     with pytest.warns(CacheWarning, match="is missing"):
         default_root()
     assert (root / "maps" / f"{SYNTHETIC_SCENARIO}.osm").is_file()
+
+
+# --- the environment: configs and actions --------------------------------------------------------
+
+def _obs_finite(obs) -> bool:
+    parts = obs.values() if isinstance(obs, dict) else [obs]
+    return all(np.isfinite(np.asarray(p, float)).all() for p in parts)
+
+
+@pytest.mark.parametrize("over,match", [
+    ({"reward": {"progress": float("nan")}}, "progress must be a finite number"),
+    ({"goal_tolerance": float("inf")}, "goal_tolerance must be a finite number"),
+    ({"observation": {"features": []}}, "observation.features is empty"),
+    ({"agents": {"idm_min_gap": -3}}, "idm_min_gap must be >= 0"),
+    ({"observation": {"features_range": {"speed": [0, 1]}}}, "unknown keys \\['speed'\\]"),
+    ({"reward": {"features": ["bogus"]}}, "reward.features: unknown \\['bogus'\\]"),
+    ({"action": {"acceleration_range": ["a", "b"]}}, "acceleration_range must be two finite numbers"),
+    ({"reward": {"features": ["fut_dist"]}}, "need the interacting vehicle of ID episodes"),
+])
+def test_bad_env_configs_are_refused_at_construction(over, match):
+    from roundabout_env.env import ConfigError
+    from test_env import toy_env
+    with pytest.raises(ConfigError, match=match):
+        toy_env(config=over)
+
+
+config_values = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-10, 10 ** 6),
+                          st.booleans(), st.text(max_size=3), st.none(),
+                          st.lists(st.one_of(st.floats(), st.text(max_size=2)), max_size=3),
+                          st.dictionaries(st.sampled_from(["x", "vx", "speed"]), st.lists(st.floats(), max_size=3),
+                                          max_size=2))
+config_keys = st.sampled_from([("reward", "progress"), ("goal_tolerance",), ("agents", "idm_min_gap"),
+                               ("observation", "features"), ("observation", "features_range"), ("reward", "features"),
+                               ("action", "acceleration_range"), ("horizon",), ("offroad_margin",),
+                               ("agents", "handover_distance"), ("observation", "vehicles_count"),
+                               ("action", "n_proposals")])
+
+
+@PROPERTY
+@given(key=config_keys, value=config_values)
+def test_random_env_configs_are_refused_or_sane(key, value):
+    from roundabout_env.env import ConfigError
+    from roundabout_env.env.config import EnvConfig, merge_config
+    over: dict = {key[-1]: value}
+    for k in reversed(key[:-1]):
+        over = {k: over}
+    try:
+        cfg = merge_config(EnvConfig(), over)
+    except ConfigError as e:
+        assert key[-1] in str(e)
+        return
+
+    def numbers(x):
+        if isinstance(x, dict):
+            return [v for y in x.values() for v in numbers(y)]
+        if isinstance(x, (list, tuple)):
+            return [v for y in x for v in numbers(y)]
+        return [x] if isinstance(x, (int, float)) and not isinstance(x, bool) else []
+    assert all(math.isfinite(v) for v in numbers(cfg.to_dict()))
+
+
+@pytest.fixture(scope="module")
+def continuous_env():
+    from test_env import toy_env
+    return toy_env()
+
+
+@pytest.fixture(scope="module")
+def proposal_env():
+    from test_env import toy_env
+
+    def proposer(req):
+        s0 = float(req.demonstration.reference.project(req.xy)[0])
+        s = s0 + np.linspace(2.0, 8.0, req.k)[:, None] * 0.1 * np.arange(1, req.horizon + 1)
+        return req.demonstration.reference.point(s)[0]
+    return toy_env(config={"action": {"type": "proposal", "n_proposals": 4, "decision_period": 2}}, proposer=proposer)
+
+
+actions = st.one_of(
+    st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=0, max_size=4),
+    st.floats(allow_nan=True, allow_infinity=True), st.integers(-5, 20), st.text(max_size=2), st.none(),
+    st.lists(st.lists(st.floats(-2, 2), min_size=2, max_size=2), min_size=1, max_size=2))
+
+
+@pytest.mark.parametrize("mode", ["continuous", "proposal"])
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(action=actions)
+def test_random_actions_are_refused_or_give_finite_steps(request, mode, action):
+    env = request.getfixturevalue(f"{mode}_env")
+    env.reset(seed=0)
+    try:
+        obs, reward, terminated, truncated, info = env.step(action)
+    except ValueError as e:
+        assert "action" in str(e)
+        return
+    assert _obs_finite(obs) and env.observation_space.contains(obs) and math.isfinite(reward)
+    assert np.isfinite(env.vehicle.position).all()
+
+
+@pytest.mark.parametrize("action,match", [([float("nan"), 0.0], "NaN"), (np.zeros(3), "shape \\(3,\\)"),
+                                          (["a", "b"], "expected two numbers")])
+def test_bad_continuous_actions(continuous_env, action, match):
+    continuous_env.reset(seed=0)
+    with pytest.raises(ValueError, match=match):
+        continuous_env.step(action)
+
+
+@pytest.mark.parametrize("action", [3.7, [1, 2], "1", True])
+def test_bad_proposal_actions(proposal_env, action):
+    proposal_env.reset(seed=0)
+    with pytest.raises(ValueError, match="proposal action"):
+        proposal_env.step(action)
+
+
+def test_reset_episode_option_must_be_an_index(continuous_env):
+    from roundabout_env.env import ConfigError
+    with pytest.raises(ConfigError, match="episode='abc'"):
+        continuous_env.reset(options={"episode": "abc"})
+    with pytest.raises(ConfigError, match="outside"):
+        continuous_env.reset(options={"episode": 99})
+    continuous_env.reset(options={"episode": 1})
+    assert continuous_env.episode == 1
+
+
+def test_an_id_reward_wraps_an_id_episode_env():
+    import gymnasium
+    import roundabout_env  # noqa: F401  (registers SMIRLRoundabout-v0)
+    from roundabout_env.features import ID_FEATURES
+    from irl.rl.wrappers import LearnedRewardWrapper
+    reward = LinearReward(ID_FEATURES, (1.0,) * 6, (1.0,) * 6)
+    with pytest.raises(ValueError, match="need ID episodes"):
+        LearnedRewardWrapper(gymnasium.make("SMIRLRoundabout-v0"), reward)
+    with pytest.raises(ValueError, match="make it with config"):
+        LearnedRewardWrapper(gymnasium.make("SMIRLRoundabout-v0", config={"episodes": "ID"}), reward)
+    env = LearnedRewardWrapper(gymnasium.make("SMIRLRoundabout-v0", config={
+        "episodes": "ID", "reward": {"features": list(ID_FEATURES)}}), reward)
+    env.reset(seed=0)
+    for _ in range(int(env.unwrapped.demonstration.n) + 5):   # past the log's end too
+        obs, r, terminated, truncated, info = env.step(np.zeros(2))
+        assert math.isfinite(r) and r <= 0 and _obs_finite(obs)
+        if terminated or truncated:
+            break
