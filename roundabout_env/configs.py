@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import types
 import typing
 from typing import Any, Literal, Sequence
@@ -81,6 +82,8 @@ def _coerce(value: Any, hint: Any, where: str) -> Any:
     if hint is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where}: expected a number, got {value!r}")
+        if not math.isfinite(value):   # NaN passes every comparison check silently
+            raise ConfigError(f"{where}: expected a finite number, got {float(value)}")
         return float(value)
     if hint is str:
         if not isinstance(value, str):

@@ -254,8 +254,8 @@ def _obs_finite(obs) -> bool:
 
 
 @pytest.mark.parametrize("over,match", [
-    ({"reward": {"progress": float("nan")}}, "progress must be a finite number"),
-    ({"goal_tolerance": float("inf")}, "goal_tolerance must be a finite number"),
+    ({"reward": {"progress": float("nan")}}, "progress: expected a finite number"),
+    ({"goal_tolerance": float("inf")}, "goal_tolerance: expected a finite number"),
     ({"observation": {"features": []}}, "observation.features is empty"),
     ({"agents": {"idm_min_gap": -3}}, "idm_min_gap must be >= 0"),
     ({"observation": {"features_range": {"speed": [0, 1]}}}, "unknown keys \\['speed'\\]"),
