@@ -15,7 +15,7 @@ import json
 import sys
 import warnings
 
-from roundabout_env.cache import check_writable, check_writable_dir, write_text
+from roundabout_env.cache import check_writable, write_text
 from roundabout_env.errors import DataError
 
 from irl.model.reward import json_default
@@ -42,7 +42,7 @@ def check_outputs(args) -> None:
             check_writable(getattr(args, attr), option)
     for attr, option in OUTPUT_DIRS.items():
         if getattr(args, attr, None) is not None:
-            check_writable_dir(getattr(args, attr), option)
+            check_writable(getattr(args, attr), option, folder=True)
     if getattr(args, "seed", None) is not None and args.seed < 0:
         raise ValueError(f"--seed {args.seed}: must be >= 0")
 

@@ -87,26 +87,15 @@ def write_text(path: str | os.PathLike, text: str) -> Path:
     return Path(path)
 
 
-def check_writable(path: str | os.PathLike, option: str = "output") -> Path:
-    """Refuse, before any work, an output file that could not be written: a folder, or a file in a
-    folder that is not writable (or cannot be created)."""
+def check_writable(path: str | os.PathLike, option: str = "output", folder: bool = False) -> Path:
+    """Refuse, before any work, an output that could not be written: a folder where a file is expected
+    (or a file where a folder is), or a place in a folder that is not writable or cannot be created."""
     path = Path(path).expanduser()
-    if path.is_dir():
+    if not folder and path.is_dir():
         raise ValueError(f"{option} {path}: is a folder, expected a file name")
-    parent = path.parent
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
-        raise ValueError(f"{option} {path}: cannot write in {parent}")
-    return path
-
-
-def check_writable_dir(path: str | os.PathLike, option: str = "--out") -> Path:
-    """Refuse, before any work, an output folder that is a file or cannot be created/written."""
-    path = Path(path).expanduser()
-    if path.exists() and not path.is_dir():
+    if folder and path.exists() and not path.is_dir():
         raise ValueError(f"{option} {path}: is a file, expected a folder")
-    parent = path
+    parent = path if folder else path.parent
     while not parent.exists():
         parent = parent.parent
     if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
