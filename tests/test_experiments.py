@@ -84,3 +84,20 @@ def test_a_demonstration_without_samples_is_masked(nid_set):
     sf = sample_features(demos, sets, redistribution=RedistributionConfig(n_samples=50))
     assert not sf.mask[0].any() and sf.mask[1:].all()
     assert isinstance(ss, SampleSet)
+
+
+def test_seeds_table_is_the_mean_and_std_over_seeds(nid_set):
+    from irl.evaluation.tables import seeds_table
+    train, test = nid_set.split("train")[:6], nid_set.split("test")[:3]
+    runs = {seed: [run_study("NID", SYNTHETIC_SCENARIO, train, test, {}, ExperimentConfig(seed=seed), progress=False,
+                             log=lambda s: None)] for seed in (0, 1)}
+    text = seeds_table(runs)
+    meds = [runs[seed][0].seen["SMIRL"].summary()["med"]["mean"] for seed in (0, 1)]
+    assert meds[0] != meds[1]   # the seed changes the samples
+    assert f"| NID | SMIRL | {SYNTHETIC_SCENARIO} test | {np.mean(meds):.3g} ± {np.std(meds):.2g} |" in text
+
+
+def test_seeds_option_refuses_bad_lists(capsys):
+    from irl.cli import main
+    assert main(["compare", "--seeds", "0,x", "--quiet"]) == 2
+    assert capsys.readouterr().err.strip() == "smirl: error: --seeds '0,x': expected comma-separated integers, e.g. 0,1,2"

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from irl.model.reward import json_default
@@ -44,6 +45,8 @@ def _options(p) -> None:
                    help="comma-separated unseen scenarios (default: every other roundabout of the root)")
     p.add_argument("--methods", default=None, help=argparse_methods_help())
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seeds", default=None, metavar="S,S,...",
+                   help="run the study for each seed; the tables add mean ± std over them (default: --seed)")
     p.add_argument("--out", type=Path, default=Path("results/compare"), help="folder for tables, JSON and figures")
     add_config_options(p, plugins=True)
 
@@ -74,6 +77,7 @@ def compare(args) -> dict:
     cfg = ExperimentConfig(methods=methods, sampler=over["sampler"], method_configs=over["methods"],
                            redistribution=over["redistribution"], seed=args.seed,
                            executor=executor_config(args))
+    seeds = _seeds(args)
     synthetic = SYNTHETIC_SCENARIO in scenarios
 
     def seen_for(kind):
@@ -90,7 +94,7 @@ def compare(args) -> dict:
             loaded[name] = load_scenario(ds, name, progress=not args.quiet)
         return loaded[name]
 
-    studies, skipped = [], {}
+    inputs, skipped = [], {}
     for kind in kinds:
         seen = seen_for(kind)
         unseen_names = ([u.strip() for u in args.unseen.split(",")] if args.unseen
@@ -108,16 +112,21 @@ def compare(args) -> dict:
                 unseen[u] = demos
             else:
                 skipped[f"{kind}:{u}"] = f"no {kind} demonstrations under the Foundation rules"
-        maps = {name: scenario(name).map for name in (seen, *unseen)}
-        res = run_study(kind, seen, dset.split("train"), dset.split("test"), unseen, cfg, progress=not args.quiet,
-                        log=(lambda s: None) if args.quiet else print, road_maps=maps)
-        studies.append(res)
+        inputs.append((kind, seen, dset, unseen, {name: scenario(name).map for name in (seen, *unseen)}))
+    runs = {}
+    for seed in seeds:
+        runs[seed] = [run_study(kind, seen, dset.split("train"), dset.split("test"), unseen, replace(cfg, seed=seed),
+                                progress=not args.quiet, log=(lambda s: None) if args.quiet else print, road_maps=maps)
+                      for kind, seen, dset, unseen, maps in inputs]
+    studies = runs[seeds[0]]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     for s in studies:   # every reward saves itself (JSON; a network also its torch state beside it)
         for m, r in s.rewards.items():
             s.reward_files[m] = str(r.save(out / f"reward_{s.kind}_{m}.json"))
     md = tables.all_tables(studies)
+    if len(seeds) > 1:
+        md += "\n\n" + tables.seeds_table(runs)
     if skipped:
         md += "\n\nNot evaluated: " + "; ".join(f"{k} ({v})" for k, v in skipped.items())
     write_text(out / "tables.md", md + "\n")
@@ -126,14 +135,27 @@ def compare(args) -> dict:
     for s in studies:
         figs.append(figures.predictions_on_map(s, loaded[s.scenario].map, out / f"predictions_{s.kind}.png"))
     result = {"data_root": str(ds.root),
-              "config": {"methods": list(methods), "seed": args.seed, "set": list(args.set),
+              "config": {"methods": list(methods), "seed": seeds[0], "seeds": seeds, "set": list(args.set),
                          "method_configs": over["methods"]},
               "studies": [s.to_dict() for s in studies], "skipped": skipped,
+              "other_seeds": {seed: [s.to_dict() for s in runs[seed]] for seed in seeds[1:]},
               "figures": [str(f) for f in figs], "seconds": time.perf_counter() - t_start}
     write_text(out / "results.json", json.dumps(result, indent=2, default=json_default))
     print(md)
     print(f"\nwrote {out}/tables.md, results.json, rewards and figures ({time.perf_counter() - t_start:.0f} s)")
     return result
+
+
+def _seeds(args) -> list[int]:
+    if not getattr(args, "seeds", None):
+        return [args.seed]
+    try:
+        seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+    except ValueError:
+        raise ValueError(f"--seeds {args.seeds!r}: expected comma-separated integers, e.g. 0,1,2") from None
+    if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:
+        raise ValueError(f"--seeds {args.seeds!r}: expected distinct non-negative integers, e.g. 0,1,2")
+    return seeds
 
 
 def demo(args) -> dict:

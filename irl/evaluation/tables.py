@@ -126,3 +126,28 @@ def all_tables(studies) -> str:
         parts += [main_table(s), redistribution_table(s)]
     parts += [weights_table(studies), generalization_table(studies), time_table(studies)]
     return "\n\n".join(p for p in parts if p)
+
+
+def seeds_table(runs: dict[int, list]) -> str:
+    """Every study's headline figures as mean ± std over seeds (``runs``: seed -> that seed's studies, in
+    the same order): per method, MED, ADE and log-likelihood on the seen test split and on each unseen set."""
+    import numpy as np
+    seeds = list(runs)
+    header = ["kind", "method", "tested on", "MED (paper's)", "ADE m", "log-lik."]
+    rows = []
+    for i, first in enumerate(runs[seeds[0]]):
+        studies = [runs[s][i] for s in seeds]
+        for m in first.seen:
+            for where, pick in (("seen", lambda st: st.seen[m]),
+                                *((u, lambda st, u=u: st.unseen[u][m]) for u in first.unseen)):
+                sums = [pick(st).summary() for st in studies]
+
+                def over(key):
+                    if any(x.get(key) is None for x in sums):
+                        return "-"
+                    v = np.array([x[key]["mean"] if isinstance(x[key], dict) else x[key] for x in sums], float)
+                    return _pm({"mean": v.mean(), "std": v.std()})
+                rows.append([first.kind, m, f"{first.scenario} test" if where == "seen" else where,
+                             over("med"), over("ade"), over("log_likelihood")])
+    return (f"**Over seeds {', '.join(map(str, seeds))}**: each figure's mean over the demonstrations, then "
+            "mean ± std over the seeds (the tables above are those of the first seed).\n\n" + _table(header, rows))
