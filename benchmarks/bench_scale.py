@@ -7,7 +7,7 @@
 In one process, back to back (the machine may be shared: the load average is printed beside each
 figure), uncached: both executors sample the same demonstrations ``--repeats`` times, alternating,
 with Ray's start and its workers' first imports done by a warm-up run before the clock starts;
-Ray's overhead is its median time over the pool's. Then the pool samples the first 10, 20, 40, 80
+Ray's overhead is its best time over the pool's best (and the same for the medians). Then the pool samples the first 10, 20, 40, 80
 demonstrations, and the time per demonstration shows whether the cost grows linearly. Every Ray run
 is checked to give the same samples as the pool.
 """
@@ -87,17 +87,17 @@ def main() -> None:
             else:
                 assert same(reference, sets), "Ray's samples differ from the pool's"
             print(f"  run {r + 1} {name:4s}: {wall:6.1f} s  {len(demos) / wall:5.2f} demonstrations/s  ({load_avg()})")
-    med = {k: float(np.median(v)) for k, v in times.items()}
+    best = {k: min(v) for k, v in times.items()}   # the run least disturbed by other jobs
     for k in ("pool", "ray"):
-        print(f"throughput {k:4s}: {len(demos) / med[k]:.2f} demonstrations/s (median of {args.repeats}), "
-              f"{med[k] * args.workers / len(demos):.2f} core-s per demonstration")
-    print(f"Ray overhead at {args.workers} CPUs: {100 * (med['ray'] / med['pool'] - 1):+.1f} % "
-          f"(samples identical to the pool's)")
+        print(f"throughput {k:4s}: {len(demos) / best[k]:.2f} demonstrations/s (best of {args.repeats}; median "
+              f"{len(demos) / np.median(times[k]):.2f}), {best[k] * args.workers / len(demos):.2f} core-s per demonstration")
+    print(f"Ray overhead at {args.workers} CPUs: {100 * (best['ray'] / best['pool'] - 1):+.1f} % best of {args.repeats}, "
+          f"{100 * (np.median(times['ray']) / np.median(times['pool']) - 1):+.1f} % median (samples identical to the pool's)")
 
     print("cost growth (pool):")
     rows = []
     for n in (s for s in sizes if s <= len(demos)):
-        wall = min(times["pool"]) if n == len(demos) else timed(demos[:n], pool)[0]
+        wall = timed(demos[:n], pool)[0]
         rows.append((n, wall))
         print(f"  {n:4d} demonstrations: {wall:6.1f} s  {wall / n:.3f} s/demonstration  ({load_avg()})")
     if len(rows) >= 2:

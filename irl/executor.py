@@ -13,6 +13,7 @@ to share a filesystem with the driver; the driver writes the cache.
 """
 from __future__ import annotations
 
+import copy
 import math
 import os
 import signal
@@ -161,7 +162,9 @@ class RayExecutor:
             while pending:
                 finished, _ = ray.wait(list(pending), num_returns=1)
                 for ref in finished:
-                    for i, res in zip(pending.pop(ref), ray.get(ref)):
+                    # copied out of the object store: it is freed at once (a whole dataset's samples do not
+                    # fit it), and the arrays are writable, as the pool's are
+                    for i, res in zip(pending.pop(ref), copy.deepcopy(ray.get(ref))):
                         yield i, res
         finally:  # Ctrl-C or the caller stopping early: stop the tasks still queued or running
             for ref in pending:
