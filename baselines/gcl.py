@@ -61,7 +61,7 @@ def cost_objective(r_demo: torch.Tensor, r_background: torch.Tensor, log_q: torc
 # --------------------------------------------------------------------------- configuration
 @dataclass(frozen=True)
 class GCLConfig:
-    total_timesteps: int = 200_000   # environment steps of the policy (the budget)
+    total_timesteps: int = 40_960    # environment steps of the policy (the budget): 20 iterations of 2 x 1024
     n_envs: int = 2
     vec_env: Literal["subproc", "dummy"] = "subproc"
     n_steps: int = 1024              # PPO rollout length per env = steps of one iteration per env

@@ -1,0 +1,254 @@
+"""Learn SMIRL and GCL rewards from the same demonstrations, train a PPO agent against each, compare them.
+
+    PYTHONPATH=$PWD python examples/compare_gcl_smirl.py                      # embedded synthetic roundabout
+    PYTHONPATH=$PWD python examples/compare_gcl_smirl.py --data-root ../shared/interaction \\
+        --scenario DR_USA_Roundabout_SR --episodes NID
+
+1. SMIRL (irl.learning.smirl.learn_reward: sampling, re-distribution, L-BFGS) and GCL (baselines.gcl: a
+   per-step reward network and its own PPO generator) on the training demonstrations.
+2. The IRL metrics on the test demonstrations' sample sets, the same samples for both: MED of the
+   highest-reward sample, log-likelihood, wins; and MED of GCL's own policy rollout (labelled).
+3. One PPO agent per learned reward in SMIRLRoundabout-v0 (continuous actions), the same warm start
+   (behaviour cloning + DAgger on the demonstrations), budget and seed: only the reward differs.
+4. The agents on the test episodes: collision and off-road rates, progress, ADE to the human, and the
+   reward of the agent's and of the human's trajectories under each learned reward.
+5. ``<out>/comparison.md`` (table), ``comparison.json``, ``trajectories.png`` (each agent over the human on
+   the map), ``episode_SMIRL.gif`` / ``episode_GCL.gif`` and GCL's ``gcl_learning_curves.png``.
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
+os.environ.setdefault("OMP_NUM_THREADS", "1")   # one BLAS thread per process: the vector envs parallelise
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from train_rl_on_learned_reward import record   # noqa: E402  (examples/ is the script's directory)
+
+AGENTS = ("SMIRL", "GCL")
+
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--data-root", default=None, help="INTERACTION root (default: the embedded synthetic roundabout)")
+    ap.add_argument("--scenario", default="DR_USA_Roundabout_SR", help="scenario under --data-root")
+    ap.add_argument("--episodes", default="NID", choices=("NID", "ID"))
+    ap.add_argument("--gcl-timesteps", type=int, default=12288, help="GCL's environment-step budget")
+    ap.add_argument("--timesteps", type=int, default=12288, help="PPO steps of each agent after its warm start")
+    ap.add_argument("--n-envs", type=int, default=2)
+    ap.add_argument("--max-demos", type=int, default=None, help="use at most this many training demonstrations")
+    ap.add_argument("--eval-episodes", type=int, default=None, help="test episodes per agent (default: all)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default="runs/compare_gcl_smirl")
+    return ap.parse_args(argv)
+
+
+def load(args):
+    from irl.data.demonstrations import load_demonstrations
+    from roundabout_env.dataset import InteractionDataset
+    if args.data_root is None:
+        from roundabout_env.synthetic import SYNTHETIC_SCENARIO, default_root
+        root, scenario = default_root(), SYNTHETIC_SCENARIO
+    else:
+        root, scenario = Path(args.data_root), args.scenario
+    ds = InteractionDataset(root)
+    dset = load_demonstrations(ds, scenario, kind=args.episodes)
+    train, test = dset.split("train")[: args.max_demos], dset.split("test")
+    if not train or not test:
+        raise SystemExit(f"need {args.episodes} training and test demonstrations in {scenario} under {root}")
+    return train, test, ds.load_map(scenario), scenario
+
+
+def irl_metrics(smirl, gcl, test, road_map, args) -> dict:
+    """Both rewards on the same re-distributed test samples; GCL's policy rollouts beside them."""
+    from baselines.gcl_policy import predict, rollout_med
+    from irl.evaluation.metrics import evaluate, win_counts
+    from irl.learning.sample_features import RedistributionConfig, sample_features
+    from irl.sampler import SamplerConfig, sample_split
+    from roundabout_env.features import FeatureContext
+    sets = sample_split(test, SamplerConfig(), seed=args.seed, progress=True)
+    sf = sample_features(test, sets, smirl.names, RedistributionConfig())
+    by_key = {d.key: d for d in test}
+    ctx = [FeatureContext.of(by_key[k]) for k in sf.keys]
+    evs = {"SMIRL": evaluate(smirl, sf.f_demo, sf.f_samples, sf.mask, sf.xy_demo, sf.xy_samples, method="SMIRL"),
+           "GCL": evaluate(None, sf.f_demo, sf.f_samples, sf.mask, sf.xy_demo, sf.xy_samples, names=sf.names,
+                           rewards_demo=np.array([gcl.score(x[None], c)[0] for x, c in zip(sf.xy_demo, ctx)]),
+                           rewards_samples=[gcl.score(x, c) for x, c in zip(sf.xy_samples, ctx)], method="GCL")}
+    wins = win_counts(evs)
+    out = {m: {"med": float(e.med.mean()), "med_std": float(e.med.std()), "ade": float(e.ade.mean()),
+               "log_likelihood": float(e.log_likelihood.sum()), "wins": wins["wins"][m]} for m, e in evs.items()}
+    demos = [by_key[k] for k in sf.keys]
+    med = rollout_med(predict(gcl, demos, road_map), demos)
+    out["GCL"]["med_policy_rollout"], out["GCL"]["med_policy_rollout_std"] = float(med.mean()), float(med.std())
+    out["ties"] = wins["ties"]
+    return out
+
+
+def train_agent(name, reward, train, road_map, interactive, args):
+    """PPO against one learned reward, after the same warm start as GCL's generator."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+    from baselines.gcl import GCLConfig
+    from baselines.gcl_policy import NetRewardVecEnv, replay_demonstrations, warm_start
+    cfg = GCLConfig(seed=args.seed)
+    make = agent_env_fn(name, reward, train, road_map, interactive)
+    venv = make_vec_env(make, n_envs=args.n_envs, seed=args.seed,
+                        vec_env_cls=SubprocVecEnv if args.n_envs > 1 else DummyVecEnv)
+    if name == "GCL":
+        venv = NetRewardVecEnv(venv, reward)
+    venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=cfg.gamma)
+    model = PPO("MlpPolicy", venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.n_epochs,
+                learning_rate=cfg.learning_rate, gamma=cfg.gamma, seed=args.seed, device="cpu", verbose=0,
+                policy_kwargs={"log_std_init": cfg.log_std_init, "net_arch": list(cfg.policy_hidden)})
+    warm_start(model.policy, replay_demonstrations(train, road_map, interactive, seed=args.seed), train, road_map,
+               interactive, cfg.dagger_rounds, cfg.bc_steps, args.seed)
+    model.learn(total_timesteps=args.timesteps, progress_bar=True)
+    venv.close()
+    return model
+
+
+def agent_env_fn(name, reward, demos, road_map, interactive, order="random", render_mode=None):
+    """GCL: the network's per-step reward is applied by NetRewardVecEnv; SMIRL: LinearRewardWrapper on the
+    env's per-step feature terms."""
+    from baselines.gcl_policy import make_env_fn
+    if name == "GCL":
+        return make_env_fn(demos, road_map, interactive, order, render_mode=render_mode)
+    from irl.rl.wrappers import LearnedRewardWrapper
+    base = make_env_fn(demos, road_map, interactive, order, {"reward": {"features": list(reward.names)}}, render_mode)
+    return lambda: LearnedRewardWrapper(base(), reward)
+
+
+def rollouts(model, test, road_map, interactive, rewards, args) -> tuple[dict, list]:
+    """The agent on each test episode: env metrics, its trajectory's and the human's learned rewards."""
+    from baselines.gcl_policy import make_env_fn
+    from roundabout_env.features import feature_array
+    env = make_env_fn(test, road_map, interactive, "sequential")()
+    n = min(args.eval_episodes or len(test), len(test))
+    rows, paths = [], []
+    env.reset(seed=args.seed)
+    for i in range(n):
+        obs, _ = env.reset(options={"episode": i})
+        done = False
+        while not done:
+            obs, _, term, trunc, info = env.step(model.predict(obs, deterministic=True)[0])
+            done = term or trunc
+        demo, xy = test[i], np.asarray(env.unwrapped.ego_xy)
+        row = {k: float(info["metrics"][k]) for k in ("collision", "offroad", "progress", "ade")}
+        for m, r in rewards.items():
+            for who, path in (("agent", xy), ("human", demo.xy)):
+                ctx = context_for(demo, len(path))
+                row[f"R_{m}_{who}"] = float(r.score(path[None], ctx)[0] if m == "GCL"
+                                            else r(feature_array(path, ctx, r.names)))
+        rows.append(row)
+        paths.append(xy)
+    env.close()
+    return {k: float(np.mean([r[k] for r in rows])) for k in rows[0]}, paths
+
+
+def context_for(demo, n: int):
+    """The demonstration's feature context cut to a trajectory of its first ``n`` frames."""
+    from roundabout_env.features import FeatureContext
+    c = FeatureContext.of(demo)
+    if c.other_xy is None:
+        return c
+    return FeatureContext(c.v_des, c.other_xy[:n], c.other_s[:n], c.ego_s0)
+
+
+def figure(paths: dict, test, road_map, path: Path, n: int = 4) -> None:
+    from roundabout_env.plotting import draw_map, figure as subplots, zoom_to
+    fig, axes = subplots(1, len(paths), figsize=(6 * len(paths), 6))
+    for ax, (name, xys) in zip(np.atleast_1d(axes), paths.items()):
+        draw_map(ax, road_map, labels=False)
+        for i, xy in enumerate(xys[:n]):
+            ax.plot(*test[i].xy.T, color="k", lw=2, alpha=0.6, label="human" if i == 0 else None)
+            ax.plot(*xy.T, color="tab:green" if name == "SMIRL" else "tab:orange", lw=1.5,
+                    label=f"PPO on {name} reward" if i == 0 else None)
+        zoom_to(ax, np.concatenate([test[i].xy for i in range(min(n, len(xys)))]), 15)
+        ax.set_title(f"PPO on the {name} reward: {min(n, len(xys))} test episodes")
+        ax.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def markdown(res: dict) -> str:
+    irl, rl, sec = res["irl"], res["rl"], res["seconds"]
+    lines = ["| | SMIRL | GCL |", "| --- | --- | --- |"]
+    fmt = lambda x: "-" if x is None else (f"{x:.3g}" if isinstance(x, float) else str(x))   # noqa: E731
+    rows = [("MED, highest-reward sample (m)", lambda m: f"{irl[m]['med']:.3g} ± {irl[m]['med_std']:.2g}"),
+            ("MED, own policy rollout (m)", lambda m: f"{irl[m]['med_policy_rollout']:.3g} ± "
+                                                      f"{irl[m]['med_policy_rollout_std']:.2g}" if m == "GCL" else "-"),
+            ("log-likelihood (test)", lambda m: f"{irl[m]['log_likelihood']:.1f}"),
+            (f"wins /{res['n_test']}", lambda m: fmt(irl[m]["wins"])),
+            ("reward learning (s)", lambda m: f"{sec['learn_' + m]:.0f}")]
+    rows += [(f"PPO agent: {k}", lambda m, k=k: fmt(rl[m][k])) for k in ("collision", "offroad", "progress", "ade")]
+    rows += [(f"R_{r} of agent / human", lambda m, r=r: f"{rl[m]['R_' + r + '_agent']:.3g} / {rl[m]['R_' + r + '_human']:.3g}")
+             for r in AGENTS]
+    rows.append(("PPO agent training (s)", lambda m: f"{sec['agent_' + m]:.0f}"))
+    lines += [f"| {label} | " + " | ".join(f(m) for m in AGENTS) + " |" for label, f in rows]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> dict:
+    from baselines.gcl import GCL, GCLConfig
+    from irl.learning.sample_features import RedistributionConfig
+    from irl.learning.smirl import learn_reward
+    from irl.learning.trainer import TrainingData
+    from irl.sampler import SamplerConfig, sample_split
+    from roundabout_env.features import ID_FEATURES, NID_FEATURES
+    args = parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
+    train, test, road_map, scenario = load(args)
+    interactive = args.episodes == "ID"
+    names = ID_FEATURES if interactive else NID_FEATURES
+    sec = {}
+    print(f"== 1. rewards from {len(train)} {args.episodes} demonstrations of {scenario}")
+    t0 = time.perf_counter()
+    smirl, _ = learn_reward(train, names=names, seed=args.seed, progress=True)
+    sec["learn_SMIRL"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    sets = sample_split(train, SamplerConfig(), seed=args.seed, progress=False)   # cached by learn_reward
+    data = TrainingData(train, sets, names, np.asarray(smirl.scales), {scenario: road_map}, RedistributionConfig(),
+                        seed=args.seed)
+    gcl, history = GCL(GCLConfig(total_timesteps=args.gcl_timesteps, n_envs=args.n_envs, seed=args.seed,
+                                 figure=str(out / "gcl_learning_curves.png"))).fit(data)
+    sec["learn_GCL"] = time.perf_counter() - t0
+    gcl.save(out / "gcl_reward.json")
+    smirl.save(out / "smirl_reward.json")
+    print("== 2. IRL metrics on the test samples")
+    irl = irl_metrics(smirl, gcl, test, road_map, args)
+    rewards = {"SMIRL": smirl, "GCL": gcl}
+    rl, paths = {}, {}
+    for name in AGENTS:
+        print(f"== 3. PPO on the {name} reward ({args.timesteps} steps)")
+        t0 = time.perf_counter()
+        model = train_agent(name, rewards[name], train, road_map, interactive, args)
+        sec[f"agent_{name}"] = time.perf_counter() - t0
+        rl[name], paths[name] = rollouts(model, test, road_map, interactive, rewards, args)
+        env = agent_env_fn(name, rewards[name], test, road_map, interactive, "sequential", "rgb_array")()
+        record(env, lambda e, o: model.predict(o, deterministic=True)[0], out / f"episode_{name}.gif",
+               out / f"frame_{name}.png", args.seed)
+        env.close()
+    figure(paths, test, road_map, out / "trajectories.png")
+    sec["total"] = time.perf_counter() - t_start
+    res = {"args": vars(args), "scenario": scenario, "n_train": len(train), "n_test": len(test), "irl": irl,
+           "rl": rl, "seconds": sec, "gcl_fit": history.to_dict(), "load_average": os.getloadavg()}
+    (out / "comparison.json").write_text(json.dumps(res, indent=1, default=float))
+    table = markdown(res)
+    (out / "comparison.md").write_text(table + "\n")
+    print(table)
+    print(f"wall time {sec['total']:.0f} s (load average {os.getloadavg()[0]:.1f}); {out}/comparison.md, "
+          f"comparison.json, trajectories.png, episode_SMIRL.gif, episode_GCL.gif")
+    return res
+
+
+if __name__ == "__main__":
+    main()
