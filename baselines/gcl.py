@@ -15,7 +15,13 @@ Each iteration (until a budget of environment steps):
    effective sample size of the normalised weights is logged; GCL's regularisers (local constancy of the
    rate, monotonicity) are options.
 
-The paper does not give GCL's hyper-parameters; the defaults here are ours (PPO's usual ones, a small MLP).
+Before the first iteration the policy is warm-started on the demonstrations (behaviour cloning, then DAgger
+rounds labelled by the env's inverse model), and it observes where it is on its route
+(:class:`baselines.gcl_policy.RouteObservation`): from a random Gaussian policy, or from plain cloning, every
+rollout leaves the road within a second or two and the background batch says nothing about driving.
+
+The paper does not give GCL's hyper-parameters; the defaults here are ours (PPO's usual ones, a small MLP,
+a budget of 40,960 environment steps).
 The validation curve (MED of the highest-reward sample on a validation split carved from the training
 demonstrations) and the final policy rollouts on it are reported; the test data is never looked at.
 """
@@ -113,6 +119,23 @@ class GCL:
 
     def __init__(self, config: GCLConfig | None = None):
         self.config = config or GCLConfig()
+        self.road_maps: dict = {}
+
+    def predict(self, reward: GCLReward, demos) -> list[np.ndarray]:
+        """The runner's optional capability: GCL's own prediction, its policy's rollout from each
+        demonstration's initial state ((N_i, 2) each), in the scenarios this trainer was fitted on."""
+        demos = list(demos)
+        by_scenario: dict[str, list[int]] = {}
+        for i, d in enumerate(demos):
+            by_scenario.setdefault(d.scenario, []).append(i)
+        missing = sorted(set(by_scenario) - set(self.road_maps))
+        if missing:
+            raise ValueError(f"GCL.predict: no road map of {missing} (fitted on {sorted(self.road_maps)})")
+        out: list = [None] * len(demos)
+        for scenario, idx in by_scenario.items():
+            for i, xy in zip(idx, predict(reward, [demos[i] for i in idx], self.road_maps[scenario])):
+                out[i] = xy
+        return out
 
     def fit(self, data: TrainingData) -> tuple[GCLReward, FitHistory]:
         threads = torch.get_num_threads()
@@ -123,7 +146,6 @@ class GCL:
             torch.set_num_threads(threads)
 
     def _fit(self, data: TrainingData) -> tuple[GCLReward, FitHistory]:
-        from stable_baselines3 import PPO
         from stable_baselines3.common.env_util import make_vec_env
         from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
         cfg = self.config
@@ -134,10 +156,11 @@ class GCL:
             raise ValueError(f"GCL trains in one scenario's env: demonstrations of {scenarios}, road maps of "
                              f"{sorted(data.road_maps)}")
         road_map = data.road_maps[scenarios[0]]
+        self.road_maps = dict(data.road_maps)
         interactive = demos[0].interaction is not None
         train, val = _validation_split(demos, cfg, data.seed)
 
-        demo_eps = replay_demonstrations(train, road_map, interactive, seed=cfg.seed)
+        demo_eps = replay_demonstrations(train, road_map, interactive, seed=cfg.seed, progress=cfg.progress)
         reward = GCLReward.create(interactive, cfg.hidden, cfg.seed, make_metadata(
             "GCL", config=asdict(cfg), n_train=len(train), n_validation=len(val), scenario=scenarios[0]))
         demo_in = [reward.inputs(d.xy[: len(e.xy)][None], data.context(d))[0] for d, e in zip(train, demo_eps)]
@@ -150,11 +173,9 @@ class GCL:
         # the summed per-step reward is R(tau), hundreds per episode and drifting: PPO sees it rescaled
         venv = VecNormalize(NetRewardVecEnv(venv, reward, cfg.penalty), norm_obs=False, norm_reward=True,
                             gamma=cfg.gamma)
-        model = PPO("MlpPolicy", venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.n_epochs,
-                    learning_rate=cfg.learning_rate, gamma=cfg.gamma, seed=cfg.seed, device="cpu", verbose=0,
-                    policy_kwargs={"log_std_init": cfg.log_std_init, "net_arch": list(cfg.policy_hidden)})
+        model = make_ppo(venv, cfg)
         bc_mse, warm_steps = (warm_start(model.policy, demo_eps, train, road_map, interactive, cfg.dagger_rounds,
-                                         cfg.bc_steps, cfg.seed) if cfg.bc_steps else (None, 0))
+                                         cfg.bc_steps, cfg.seed, cfg.progress) if cfg.bc_steps else (None, 0))
         controller = LinearGaussianController.fit(demo_eps) if cfg.demo_controller else None
         collector = RolloutCollector()
         opt = torch.optim.Adam(reward.net.parameters(), lr=cfg.cost_lr, weight_decay=cfg.weight_decay)
@@ -237,6 +258,14 @@ class GCL:
             loss.backward()
             opt.step()
         return float(loss.detach()), effective_sample_size(lw), ret
+
+
+def make_ppo(venv, cfg: GCLConfig):
+    """GCL's generator: stable-baselines3 PPO with a Gaussian MLP policy over continuous actions."""
+    from stable_baselines3 import PPO
+    return PPO("MlpPolicy", venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.n_epochs,
+               learning_rate=cfg.learning_rate, gamma=cfg.gamma, seed=cfg.seed, device="cpu", verbose=0,
+               policy_kwargs={"log_std_init": cfg.log_std_init, "net_arch": list(cfg.policy_hidden)})
 
 
 def _pad_to(a: torch.Tensor, other: torch.Tensor) -> torch.Tensor:

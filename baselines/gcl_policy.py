@@ -23,6 +23,7 @@ import numpy as np
 import torch
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnvWrapper
+from tqdm.auto import tqdm
 
 import roundabout_env  # noqa: F401  (registers SMIRLRoundabout-v0)
 from baselines.gcl_reward import GCLReward, step_inputs
@@ -139,14 +140,14 @@ class Episode:
 
 
 def replay_demonstrations(demos: Sequence, road_map, interactive: bool, overrides: dict | None = None,
-                          seed: int = 0) -> list[Episode]:
+                          seed: int = 0, progress: bool = True) -> list[Episode]:
     """The demonstrations' actions in the env's action space by closed-loop inverse kinematics, with the
     observations they are taken in and the replayed positions (ADE to the log: millimetres)."""
     env = make_env_fn(demos, road_map, interactive, "sequential", overrides)()
     u = env.unwrapped
     out = []
     env.reset(seed=seed)
-    for i in range(len(demos)):
+    for i in tqdm(range(len(demos)), desc="GCL: demonstrations' actions", unit="demo", disable=not progress):
         obs, _ = env.reset(options={"episode": i})
         observations, actions, done = [], [], False
         while not done:
@@ -264,7 +265,7 @@ def behaviour_clone(policy, episodes: Sequence[Episode], steps: int, lr: float =
 
 
 def warm_start(policy, demo_episodes: Sequence[Episode], demos: Sequence, road_map, interactive: bool,
-               rounds: int, steps: int, seed: int = 0) -> tuple[float, int]:
+               rounds: int, steps: int, seed: int = 0, progress: bool = True) -> tuple[float, int]:
     """Behaviour cloning of the demonstrations' actions, then ``rounds`` of DAgger: the policy drives every
     training episode, the env's inverse model labels each state it reaches with the action that returns
     to the logged trajectory, and the policy is cloned on everything so far. Plain cloning learns no
@@ -275,8 +276,8 @@ def warm_start(policy, demo_episodes: Sequence[Episode], demos: Sequence, road_m
     u = env.unwrapped
     used = 0
     env.reset(seed=seed)
-    for _ in range(rounds):
-        for i in range(len(demos)):
+    for r in range(rounds):
+        for i in tqdm(range(len(demos)), desc=f"GCL: DAgger round {r + 1}/{rounds}", unit="demo", disable=not progress):
             obs, _ = env.reset(options={"episode": i})
             observations, labels, done = [], [], False
             while not done:

@@ -90,25 +90,32 @@ def irl_metrics(smirl, gcl, test, road_map, args) -> dict:
     return out
 
 
-def train_agent(name, reward, train, road_map, interactive, args):
-    """PPO against one learned reward, after the same warm start as GCL's generator."""
-    from stable_baselines3 import PPO
+def warm_policy(train, road_map, interactive, args) -> dict:
+    """The policy parameters after GCL's warm start (cloning + DAgger), computed once for both agents."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+    from baselines.gcl import GCLConfig, make_ppo
+    from baselines.gcl_policy import make_env_fn, replay_demonstrations, warm_start
+    cfg = GCLConfig(seed=args.seed)
+    model = make_ppo(DummyVecEnv([make_env_fn(train, road_map, interactive)]), cfg)
+    warm_start(model.policy, replay_demonstrations(train, road_map, interactive, seed=args.seed), train, road_map,
+               interactive, cfg.dagger_rounds, cfg.bc_steps, args.seed)
+    return model.policy.state_dict()
+
+
+def train_agent(name, reward, warm, train, road_map, interactive, args):
+    """PPO against one learned reward, from the shared warm start."""
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
-    from baselines.gcl import GCLConfig
-    from baselines.gcl_policy import NetRewardVecEnv, replay_demonstrations, warm_start
-    cfg = GCLConfig(seed=args.seed)
+    from baselines.gcl import GCLConfig, make_ppo
+    from baselines.gcl_policy import NetRewardVecEnv
     make = agent_env_fn(name, reward, train, road_map, interactive)
     venv = make_vec_env(make, n_envs=args.n_envs, seed=args.seed,
                         vec_env_cls=SubprocVecEnv if args.n_envs > 1 else DummyVecEnv)
     if name == "GCL":
         venv = NetRewardVecEnv(venv, reward)
-    venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=cfg.gamma)
-    model = PPO("MlpPolicy", venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.n_epochs,
-                learning_rate=cfg.learning_rate, gamma=cfg.gamma, seed=args.seed, device="cpu", verbose=0,
-                policy_kwargs={"log_std_init": cfg.log_std_init, "net_arch": list(cfg.policy_hidden)})
-    warm_start(model.policy, replay_demonstrations(train, road_map, interactive, seed=args.seed), train, road_map,
-               interactive, cfg.dagger_rounds, cfg.bc_steps, args.seed)
+    venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=GCLConfig().gamma)
+    model = make_ppo(venv, GCLConfig(seed=args.seed))
+    model.policy.load_state_dict(warm)
     model.learn(total_timesteps=args.timesteps, progress_bar=True)
     venv.close()
     return model
@@ -161,18 +168,29 @@ def context_for(demo, n: int):
     return FeatureContext(c.v_des, c.other_xy[:n], c.other_s[:n], c.ego_s0)
 
 
+def sp_color(name: str) -> str:
+    return "tab:green" if name == "SMIRL" else "tab:orange"
+
+
 def figure(paths: dict, test, road_map, path: Path, n: int = 4) -> None:
+    from roundabout_env.kinematics import kinematics
     from roundabout_env.plotting import draw_map, figure as subplots, zoom_to
-    fig, axes = subplots(1, len(paths), figsize=(6 * len(paths), 6))
-    for ax, (name, xys) in zip(np.atleast_1d(axes), paths.items()):
+    fig, axes = subplots(2, len(paths), figsize=(6 * len(paths), 8), gridspec_kw={"height_ratios": [3, 1.3]})
+    for ax, sp, (name, xys) in zip(axes[0], axes[1], paths.items()):
         draw_map(ax, road_map, labels=False)
         for i, xy in enumerate(xys[:n]):
             ax.plot(*test[i].xy.T, color="k", lw=2, alpha=0.6, label="human" if i == 0 else None)
-            ax.plot(*xy.T, color="tab:green" if name == "SMIRL" else "tab:orange", lw=1.5,
+            ax.plot(*xy.T, color=sp_color(name), lw=1.5,
                     label=f"PPO on {name} reward" if i == 0 else None)
         zoom_to(ax, np.concatenate([test[i].xy for i in range(min(n, len(xys)))]), 15)
         ax.set_title(f"PPO on the {name} reward: {min(n, len(xys))} test episodes")
         ax.legend(loc="upper right", fontsize=8)
+        for i, xy in enumerate(xys[:n]):   # the paths overlap on the map: the speeds tell them apart
+            for p, style in ((test[i].xy, dict(color="k", alpha=0.6)), (xy, dict(color=sp_color(name)))):
+                sp.plot(np.arange(len(p)) * 0.1, kinematics(p).speed, lw=1.2, **style)
+        sp.set_xlabel("t [s]")
+        sp.set_ylabel("speed [m/s]")
+        sp.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
@@ -227,10 +245,13 @@ def main(argv=None) -> dict:
     irl = irl_metrics(smirl, gcl, test, road_map, args)
     rewards = {"SMIRL": smirl, "GCL": gcl}
     rl, paths = {}, {}
+    t0 = time.perf_counter()
+    warm = warm_policy(train, road_map, interactive, args)
+    sec["agents_warm_start"] = time.perf_counter() - t0
     for name in AGENTS:
         print(f"== 3. PPO on the {name} reward ({args.timesteps} steps)")
         t0 = time.perf_counter()
-        model = train_agent(name, rewards[name], train, road_map, interactive, args)
+        model = train_agent(name, rewards[name], warm, train, road_map, interactive, args)
         sec[f"agent_{name}"] = time.perf_counter() - t0
         rl[name], paths[name] = rollouts(model, test, road_map, interactive, rewards, args)
         env = agent_env_fn(name, rewards[name], test, road_map, interactive, "sequential", "rgb_array")()

@@ -110,7 +110,8 @@ def test_short_run_scores_demonstrations_above_the_initial_policy(synthetic):
     cfg = {"total_timesteps": 1024, "n_envs": 1, "vec_env": "dummy", "n_steps": 512, "batch_size": 128,
            "bc_steps": 100, "dagger_rounds": 1, "val_fraction": 0.0, "cost_steps": 30, "hidden": (32, 32),
            "progress": False}
-    reward, history = make_trainer(cfg).fit(data)
+    trainer = make_trainer(cfg)
+    reward, history = trainer.fit(data)
     assert history.iterations == 2 and len(history.curves["cost_loss"]) >= 1
     assert np.isfinite(history.curves["ess"]).all() and (history.curves["ess"] >= 1 - 1e-9).all()
 
@@ -130,5 +131,6 @@ def test_short_run_scores_demonstrations_above_the_initial_policy(synthetic):
         return float(np.mean(demo - roll))
     assert gap(reward) > 0
     assert gap(reward) > gap(untrained)
-    xy = predict(reward, demos[:2], road_map)
+    xy = trainer.predict(reward, demos[:2])
     assert [p.shape for p in xy] == [d.xy.shape for d in demos[:2]]
+    assert np.allclose(xy[0][0], demos[0].initial_state["xy"])
