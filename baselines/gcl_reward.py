@@ -172,7 +172,8 @@ class GCLReward:
         if self.policy is not None:
             policy_file = path.with_suffix(".policy.zip")
             self.policy.save(policy_file)
-        doc = {"format_version": FORMAT_VERSION, "method": "GCL", "inputs": list(self.names),
+        doc = {"format_version": FORMAT_VERSION, "method": "GCL", "reward_type": "baselines.gcl_reward:GCLReward",
+               "inputs": list(self.names),
                "interactive": self.interactive, "hidden": list(self.hidden), "state": path.with_suffix(".pt").name,
                "policy": policy_file.name if policy_file else None, "metadata": self.metadata}
         path.write_text(json.dumps(doc, indent=2, sort_keys=True, default=json_default) + "\n", encoding="utf-8")

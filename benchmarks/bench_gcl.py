@@ -27,7 +27,6 @@ def run(kind: str, root: Path, overrides: dict, seed: int, out: Path) -> dict:
     from irl.data.demonstrations import load_demonstrations
     from irl.evaluation.metrics import evaluate
     from irl.learning.sample_features import RedistributionConfig, sample_features
-    from irl.learning.smirl import _demo_scales
     from irl.learning.trainer import TrainingData
     from irl.sampler import SamplerConfig, sample_split
     from roundabout_env.dataset import InteractionDataset
@@ -40,9 +39,7 @@ def run(kind: str, root: Path, overrides: dict, seed: int, out: Path) -> dict:
     t0 = time.perf_counter()
     sets = sample_split(train + test, SamplerConfig(), seed=seed, progress=True)
     t_sampling = time.perf_counter() - t0
-    f_train = sample_features(train, sets, names, RedistributionConfig())
-    data = TrainingData(train, sets, names, _demo_scales(f_train.f_demo), {scenario: ds.load_map(scenario)},
-                        RedistributionConfig(), seed=seed)
+    data = TrainingData.of(train, sets, names, road_maps={scenario: ds.load_map(scenario)}, seed=seed)
     trainer = make_trainer({**overrides, "seed": seed, "figure": str(out / f"gcl_curves_{kind}.png")})
     t0 = time.perf_counter()
     reward, history = trainer.fit(data)

@@ -215,7 +215,6 @@ def markdown(res: dict) -> str:
 
 def main(argv=None) -> dict:
     from baselines.gcl import GCL, GCLConfig
-    from irl.learning.sample_features import RedistributionConfig
     from irl.learning.smirl import learn_reward
     from irl.learning.trainer import TrainingData
     from irl.sampler import SamplerConfig, sample_split
@@ -234,8 +233,7 @@ def main(argv=None) -> dict:
     sec["learn_SMIRL"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     sets = sample_split(train, SamplerConfig(), seed=args.seed, progress=False)   # cached by learn_reward
-    data = TrainingData(train, sets, names, np.asarray(smirl.scales), {scenario: road_map}, RedistributionConfig(),
-                        seed=args.seed)
+    data = TrainingData.of(train, sets, names, road_maps={scenario: road_map}, seed=args.seed)
     gcl, history = GCL(GCLConfig(total_timesteps=args.gcl_timesteps, n_envs=args.n_envs, seed=args.seed,
                                  figure=str(out / "gcl_learning_curves.png"))).fit(data)
     sec["learn_GCL"] = time.perf_counter() - t0

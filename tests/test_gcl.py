@@ -73,6 +73,8 @@ def test_reward_scores_saves_and_loads(synthetic, tmp_path):
     path = reward.save(tmp_path / "gcl.json")
     again = GCLReward.load(path)
     np.testing.assert_allclose(again.score(xy, ctx), r)
+    from irl.model.reward import load_reward
+    np.testing.assert_allclose(load_reward(path).score(xy, ctx), r)
     assert again.names == reward.names == ("speed", "speed_gap", "a_lon", "a_lat")
     (tmp_path / "other.json").write_text('{"format_version": 1, "features": []}')
     with pytest.raises(DataError, match="other.json.*not a GCL reward"):
