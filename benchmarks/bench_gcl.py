@@ -16,7 +16,6 @@ import json
 import time
 from pathlib import Path
 
-import numpy as np
 
 SPLITS = {"NID": "DR_USA_Roundabout_SR", "ID": "DR_USA_Roundabout_FT"}
 
@@ -25,12 +24,12 @@ def run(kind: str, root: Path, overrides: dict, seed: int, out: Path) -> dict:
     from baselines.gcl import make_trainer
     from baselines.gcl_policy import predict, rollout_med
     from irl.data.demonstrations import load_demonstrations
-    from irl.evaluation.metrics import evaluate
+    from irl.evaluation.experiments import score
     from irl.learning.sample_features import RedistributionConfig, sample_features
     from irl.learning.trainer import TrainingData
     from irl.sampler import SamplerConfig, sample_split
     from roundabout_env.dataset import InteractionDataset
-    from roundabout_env.features import ID_FEATURES, NID_FEATURES, FeatureContext
+    from roundabout_env.features import ID_FEATURES, NID_FEATURES
     scenario = SPLITS[kind]
     ds = InteractionDataset(root)
     dset = load_demonstrations(ds, scenario, kind=kind)
@@ -47,11 +46,8 @@ def run(kind: str, root: Path, overrides: dict, seed: int, out: Path) -> dict:
     reward.save(out / f"gcl_{kind}.json")
     sf = sample_features(test, sets, names, RedistributionConfig())
     by_key = {d.key: d for d in test}
-    ctx = [FeatureContext.of(by_key[k]) for k in sf.keys]
-    ev = evaluate(None, sf.f_demo, sf.f_samples, sf.mask, sf.xy_demo, sf.xy_samples, names=sf.names,
-                  rewards_demo=np.array([reward.score(x[None], c)[0] for x, c in zip(sf.xy_demo, ctx)]),
-                  rewards_samples=[reward.score(x, c) for x, c in zip(sf.xy_samples, ctx)], method="GCL")
     demos = [by_key[k] for k in sf.keys]
+    ev = score(reward, sf, demos, "GCL")   # the runner's scoring: the same samples as every method
     med_rollout = rollout_med(predict(reward, demos, data.road_maps[scenario]), demos)
     return {"kind": kind, "scenario": scenario, "n_train": len(train), "n_test": len(test),
             "sampling_seconds": t_sampling, "fit_seconds": t_fit, "iterations": history.iterations,

@@ -4,7 +4,7 @@
     PYTHONPATH=$PWD python examples/compare_gcl_smirl.py --data-root ../shared/interaction \\
         --scenario DR_USA_Roundabout_SR --episodes NID
 
-1. SMIRL (irl.learning.smirl.learn_reward: sampling, re-distribution, L-BFGS) and GCL (baselines.gcl: a
+1. SMIRL (irl.learning.pipeline.learn_reward: sampling, re-distribution, L-BFGS) and GCL (baselines.gcl: a
    per-step reward network and its own PPO generator) on the training demonstrations.
 2. The IRL metrics on the test demonstrations' sample sets, the same samples for both: MED of the
    highest-reward sample, log-likelihood, wins; and MED of GCL's own policy rollout (labelled).
@@ -68,22 +68,18 @@ def load(args):
 def irl_metrics(smirl, gcl, test, road_map, args) -> dict:
     """Both rewards on the same re-distributed test samples; GCL's policy rollouts beside them."""
     from baselines.gcl_policy import predict, rollout_med
-    from irl.evaluation.metrics import evaluate, win_counts
+    from irl.evaluation.experiments import score
+    from irl.evaluation.metrics import win_counts
     from irl.learning.sample_features import RedistributionConfig, sample_features
     from irl.sampler import SamplerConfig, sample_split
-    from roundabout_env.features import FeatureContext
     sets = sample_split(test, SamplerConfig(), seed=args.seed, progress=True)
     sf = sample_features(test, sets, smirl.names, RedistributionConfig())
     by_key = {d.key: d for d in test}
-    ctx = [FeatureContext.of(by_key[k]) for k in sf.keys]
-    evs = {"SMIRL": evaluate(smirl, sf.f_demo, sf.f_samples, sf.mask, sf.xy_demo, sf.xy_samples, method="SMIRL"),
-           "GCL": evaluate(None, sf.f_demo, sf.f_samples, sf.mask, sf.xy_demo, sf.xy_samples, names=sf.names,
-                           rewards_demo=np.array([gcl.score(x[None], c)[0] for x, c in zip(sf.xy_demo, ctx)]),
-                           rewards_samples=[gcl.score(x, c) for x, c in zip(sf.xy_samples, ctx)], method="GCL")}
+    demos = [by_key[k] for k in sf.keys]
+    evs = {"SMIRL": score(smirl, sf, demos, "SMIRL"), "GCL": score(gcl, sf, demos, "GCL")}
     wins = win_counts(evs)
     out = {m: {"med": float(e.med.mean()), "med_std": float(e.med.std()), "ade": float(e.ade.mean()),
                "log_likelihood": float(e.log_likelihood.sum()), "wins": wins["wins"][m]} for m, e in evs.items()}
-    demos = [by_key[k] for k in sf.keys]
     med = rollout_med(predict(gcl, demos, road_map), demos)
     out["GCL"]["med_policy_rollout"], out["GCL"]["med_policy_rollout_std"] = float(med.mean()), float(med.std())
     out["ties"] = wins["ties"]
@@ -133,9 +129,9 @@ def agent_env_fn(name, reward, demos, road_map, interactive, order="random", ren
 
 
 def rollouts(model, test, road_map, interactive, rewards, args) -> tuple[dict, list]:
-    """The agent on each test episode: env metrics, its trajectory's and the human's learned rewards."""
+    """The agent on each test episode: env metrics, its trajectory's and the human's rewards R(tau) under each
+    learned reward (the Reward protocol's score: SMIRL's -theta^T f / scale, GCL's summed network)."""
     from baselines.gcl_policy import make_env_fn
-    from roundabout_env.features import feature_array
     env = make_env_fn(test, road_map, interactive, "sequential")()
     n = min(args.eval_episodes or len(test), len(test))
     rows, paths = [], []
@@ -150,9 +146,7 @@ def rollouts(model, test, road_map, interactive, rewards, args) -> tuple[dict, l
         row = {k: float(info["metrics"][k]) for k in ("collision", "offroad", "progress", "ade")}
         for m, r in rewards.items():
             for who, path in (("agent", xy), ("human", demo.xy)):
-                ctx = context_for(demo, len(path))
-                row[f"R_{m}_{who}"] = float(r.score(path[None], ctx)[0] if m == "GCL"
-                                            else r(feature_array(path, ctx, r.names)))
+                row[f"R_{m}_{who}"] = float(r.score(path[None], context_for(demo, len(path)))[0])
         rows.append(row)
         paths.append(xy)
     env.close()
@@ -215,7 +209,7 @@ def markdown(res: dict) -> str:
 
 def main(argv=None) -> dict:
     from baselines.gcl import GCL, GCLConfig
-    from irl.learning.smirl import learn_reward
+    from irl.learning.pipeline import learn_reward
     from irl.learning.trainer import TrainingData
     from irl.sampler import SamplerConfig, sample_split
     from roundabout_env.features import ID_FEATURES, NID_FEATURES

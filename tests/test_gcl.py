@@ -83,6 +83,21 @@ def test_reward_scores_saves_and_loads(synthetic, tmp_path):
         GCLReward.load(tmp_path / "missing.json")
 
 
+def test_the_runner_scores_a_gcl_reward_on_the_shared_samples(synthetic):
+    from irl.evaluation.experiments import score
+    from irl.learning.sample_features import RedistributionConfig, sample_features
+    from irl.sampler import SamplerConfig, sample_split
+    from roundabout_env.features import NID_FEATURES
+    demos = synthetic[0][:2]
+    sf = sample_features(demos, sample_split(demos, SamplerConfig(), seed=0, progress=False), NID_FEATURES,
+                         RedistributionConfig(n_samples=50))
+    reward = GCLReward.create(False, (8,))
+    ev = score(reward, sf, demos, "GCL")
+    expected = reward.score(sf.xy_samples[0], FeatureContext.of(demos[0]))
+    np.testing.assert_allclose(ev.rewards_samples[0, : len(expected)], expected)
+    assert np.isfinite(ev.log_likelihood).all() and (ev.log_likelihood < 0).all()
+
+
 def test_interactive_inputs_need_the_other_vehicle(synthetic):
     demos, _, _ = synthetic
     reward = GCLReward.create(True)
