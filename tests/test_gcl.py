@@ -73,12 +73,29 @@ def test_reward_scores_saves_and_loads(synthetic, tmp_path):
     path = reward.save(tmp_path / "gcl.json")
     again = GCLReward.load(path)
     np.testing.assert_allclose(again.score(xy, ctx), r)
+    from irl.model.reward import load_reward
+    np.testing.assert_allclose(load_reward(path).score(xy, ctx), r)
     assert again.names == reward.names == ("speed", "speed_gap", "a_lon", "a_lat")
     (tmp_path / "other.json").write_text('{"format_version": 1, "features": []}')
     with pytest.raises(DataError, match="other.json.*not a GCL reward"):
         GCLReward.load(tmp_path / "other.json")
     with pytest.raises(DataError, match="not found"):
         GCLReward.load(tmp_path / "missing.json")
+
+
+def test_the_runner_scores_a_gcl_reward_on_the_shared_samples(synthetic):
+    from irl.evaluation.experiments import score
+    from irl.learning.sample_features import RedistributionConfig, sample_features
+    from irl.sampler import SamplerConfig, sample_split
+    from roundabout_env.features import NID_FEATURES
+    demos = synthetic[0][:2]
+    sf = sample_features(demos, sample_split(demos, SamplerConfig(), seed=0, progress=False), NID_FEATURES,
+                         RedistributionConfig(n_samples=50))
+    reward = GCLReward.create(False, (8,))
+    ev = score(reward, sf, demos, "GCL")
+    expected = reward.score(sf.xy_samples[0], FeatureContext.of(demos[0]))
+    np.testing.assert_allclose(ev.rewards_samples[0, : len(expected)], expected)
+    assert np.isfinite(ev.log_likelihood).all() and (ev.log_likelihood < 0).all()
 
 
 def test_interactive_inputs_need_the_other_vehicle(synthetic):
@@ -110,7 +127,8 @@ def test_short_run_scores_demonstrations_above_the_initial_policy(synthetic):
     cfg = {"total_timesteps": 1024, "n_envs": 1, "vec_env": "dummy", "n_steps": 512, "batch_size": 128,
            "bc_steps": 100, "dagger_rounds": 1, "val_fraction": 0.0, "cost_steps": 30, "hidden": (32, 32),
            "progress": False}
-    reward, history = make_trainer(cfg).fit(data)
+    trainer = make_trainer(cfg)
+    reward, history = trainer.fit(data)
     assert history.iterations == 2 and len(history.curves["cost_loss"]) >= 1
     assert np.isfinite(history.curves["ess"]).all() and (history.curves["ess"] >= 1 - 1e-9).all()
 
@@ -130,5 +148,6 @@ def test_short_run_scores_demonstrations_above_the_initial_policy(synthetic):
         return float(np.mean(demo - roll))
     assert gap(reward) > 0
     assert gap(reward) > gap(untrained)
-    xy = predict(reward, demos[:2], road_map)
+    xy = trainer.predict(reward, demos[:2])
     assert [p.shape for p in xy] == [d.xy.shape for d in demos[:2]]
+    assert np.allclose(xy[0][0], demos[0].initial_state["xy"])
