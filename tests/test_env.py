@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import os
-import time
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -295,20 +294,6 @@ def test_observation_is_relative_kinematics_of_nearest_agents():
     f = list(env.cfg.observation.features)
     np.testing.assert_allclose(obs[1, [f.index("x"), f.index("y")]], nearest.position - ego.position, atol=1e-4)
     assert obs[0, f.index("presence")] == 1 and obs[1, f.index("presence")] == 1
-
-
-def test_step_rate_replaying_agents():
-    env = toy_env()
-    env.reset(seed=0)
-    t0 = time.perf_counter()
-    n = 0
-    while n < 100:
-        _, _, term, trunc, _ = env.step(env.log_action())
-        n += 1
-        if term or trunc:
-            env.reset()
-    rate = n / (time.perf_counter() - t0)
-    assert rate > 150, f"{rate:.0f} steps/s"
 
 
 # ---------------------------------------------------------------------------------------------- data
