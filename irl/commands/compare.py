@@ -25,7 +25,8 @@ def register(sub) -> None:
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--methods", default=None, help=argparse_methods_help())
     add_config_options(d, plugins=True)
-    d.set_defaults(func=demo, data_root=None, kinds="NID,ID", seen_nid=None, seen_id=None, unseen=None)
+    d.set_defaults(func=demo, data_root=None, kinds="NID,ID", seen_nid=None, seen_id=None, unseen=None,
+                   protocols="station,free")
 
 
 def argparse_methods_help() -> str:
@@ -35,6 +36,8 @@ def argparse_methods_help() -> str:
 
 def _options(p) -> None:
     p.add_argument("--kinds", default="NID,ID", help="NID, ID or both (default)")
+    p.add_argument("--protocols", default="station,free",
+                   help="sampler protocols, the paper's goal-conditioned 'station' and/or 'free' end (default both)")
     p.add_argument("--seen-nid", default=None, help="scenario for NID (default: SR, or the synthetic roundabout)")
     p.add_argument("--seen-id", default=None, help="scenario for ID (default: FT, or the synthetic roundabout)")
     p.add_argument("--unseen", default=None,
@@ -66,8 +69,9 @@ def compare(args) -> dict:
     if unknown:
         raise ValueError(f"--methods: unknown {', '.join(unknown)}; available: {', '.join(available_methods())}")
     over = config_overrides(args, methods)
+    protocols = tuple(p.strip() for p in args.protocols.split(",") if p.strip())
     cfg = ExperimentConfig(methods=methods, sampler=over["sampler"], method_configs=over["methods"],
-                           redistribution=over["redistribution"], seed=args.seed)
+                           redistribution=over["redistribution"], seed=args.seed, protocols=protocols)
     synthetic = SYNTHETIC_SCENARIO in scenarios
 
     def seen_for(kind):

@@ -144,7 +144,9 @@ class SamplerConfig:
     """
 
     goal: str = "station"
-    goal_tolerance: float = 2.5        # m, half width of the band around the final station the samples end in
+    # m, half width of the band around the final station the samples end in (about half a car length each
+    # way). SR NID validation MED: 0.274 m at 2.5, 0.307 at 5, 0.322 at 10 (benchmarks/bench_ablations.py)
+    goal_tolerance: float = 2.5
     paths: PathConfig = field(default_factory=PathConfig)
     smoothing: SmoothingConfig = field(default_factory=SmoothingConfig)
     speed: SpeedConfig = field(default_factory=SpeedConfig)

@@ -87,10 +87,22 @@ class SampleSet:
 
 
 def sample(demo, config: SamplerConfig | None = None, rng: np.random.Generator | int | None = 0) -> SampleSet:
-    """Feasible trajectory samples for one demonstration (deterministic for a given seed / generator state)."""
+    """Feasible trajectory samples for one demonstration (deterministic for a given seed / generator state).
+
+    Under the goal-conditioned protocol a demonstration whose goal no feasible sample reaches (a few FT
+    pairs) gets the free-end set instead, marked ``stats["goal"] = "free (goal unreachable)"``, so that
+    every demonstration keeps a prediction."""
     cfg = config or SamplerConfig()
     seed = int(rng) if isinstance(rng, (int, np.integer)) else None
     rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+    ss = _sample(demo, cfg, rng, seed)
+    if len(ss) == 0 and cfg.goal == "station":
+        ss = _sample(demo, replace(cfg, goal="free"), rng, seed)
+        ss = replace(ss, config_hash=cfg.hash, stats={**ss.stats, "goal": "free (goal unreachable)"})
+    return ss
+
+
+def _sample(demo, cfg: SamplerConfig, rng: np.random.Generator, seed: int | None) -> SampleSet:
     n = demo.n
     if n < 2:
         raise ValueError(f"demonstration {demo.key}: needs at least 2 frames, has {n}")
