@@ -26,7 +26,7 @@ from typing import Callable
 import numpy as np
 import torch
 
-from baselines.laplace import Expansion, band_matvec, band_of
+from baselines.laplace import Expansion, band_matvec, band_of, dense_of
 from roundabout_env.kinematics import DT, SG_WINDOW
 
 CostFn = Callable[[torch.Tensor], torch.Tensor]   # (d,) variables -> (F,) normalised cost features
@@ -42,19 +42,23 @@ def expand(cost: CostFn, q: torch.Tensor, half_band: int | None = HALF_BAND, reg
     grads = [torch.autograd.grad(f[k], q, create_graph=True, allow_unused=True)[0] for k in range(len(f))]
     grad = torch.stack([torch.zeros_like(q) if g is None else g for g in grads])          # (F, d)
 
-    def hvp(directions: torch.Tensor) -> np.ndarray:
-        """(P, F, d) products H_k v of every feature with every direction, in one batched backward pass."""
-        gv = (grad @ directions.T).reshape(-1)                                           # (F * P,)
-        if not gv.requires_grad:                                                         # all features linear
-            return np.zeros((len(directions), len(f), d))
+    def hvp(directions: torch.Tensor, features: np.ndarray | None = None) -> np.ndarray:
+        """(P, F', d) products H_k v of the features (all, or those indexed) with every direction, in one
+        batched backward pass."""
+        g = grad if features is None else grad[torch.as_tensor(features)]
+        gv = (g @ directions.T).reshape(-1)                                              # (F' * P,)
+        if not gv.requires_grad:                                                         # all linear
+            return np.zeros((len(directions), len(g), d))
         eye = torch.eye(gv.numel(), dtype=torch.float64)
         out = torch.autograd.grad(gv, q, grad_outputs=eye, is_grads_batched=True, retain_graph=True,
                                   allow_unused=True)[0]
         out = torch.zeros(gv.numel(), d, dtype=torch.float64) if out is None else out
-        return out.reshape(len(f), len(directions), d).transpose(0, 1).detach().numpy()
+        return out.reshape(len(g), len(directions), d).transpose(0, 1).detach().numpy()
 
-    banded = half_band is not None and 2 * half_band + 1 < d
-    if banded:
+    n_f = len(f)
+    dense = np.arange(n_f)                                   # features whose Hessian is taken in full
+    # short horizons (d within twice the colouring period, e.g. most ID windows) are taken dense at once
+    if half_band is not None and 2 * (2 * half_band + 1) < d:
         period = 2 * half_band + 1
         colours = np.arange(d) % period
         y = hvp(torch.as_tensor((colours[None] == np.arange(period)[:, None]).astype(np.float64)))
@@ -64,11 +68,14 @@ def expand(cost: CostFn, q: torch.Tensor, half_band: int | None = HALF_BAND, reg
         a = np.where(j + l < d, np.moveaxis(y[colours[j], :, rows], -1, 0), 0.0)        # (F, w, d)
         v = np.random.default_rng(check_seed).standard_normal(d)
         exact = hvp(torch.as_tensor(v)[None])[0]
-        banded = bool(np.abs(exact - band_matvec(a, v)).max() <= 1e-8 * (np.abs(exact).max() + 1e-300))
-    if not banded:
-        full = hvp(torch.eye(d, dtype=torch.float64))                                    # (d, F, d)
-        full = np.moveaxis(full, 1, 0)
-        a = band_of(0.5 * (full + full.transpose(0, 2, 1)), d)                           # symmetrise round-off
+        err = np.abs(exact - band_matvec(a, v)).max(axis=1)
+        dense = np.flatnonzero(err > 1e-8 * (np.abs(exact).max(axis=1) + 1e-300))       # the band did not hold
+    banded = len(dense) == 0
+    if not banded:   # only the features that are not banded (fut_int_dist) need d products, not 2 w + 1
+        full = np.moveaxis(hvp(torch.eye(d, dtype=torch.float64), dense), 1, 0)          # (F', d, d)
+        wide = np.zeros((n_f, d, d)) if len(dense) == n_f else np.stack([dense_of(b) for b in a])
+        wide[dense] = 0.5 * (full + full.transpose(0, 2, 1))                             # symmetrise round-off
+        a = band_of(wide, d)
     w = a.shape[1]
     reg_band = np.zeros((w, d)) if reg is None else _widen(reg, w)
     return Expansion(grad.detach().numpy(), a, reg_band, const), banded

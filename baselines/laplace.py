@@ -19,7 +19,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import LinAlgError, cho_solve_banded, cholesky_banded
+from scipy.linalg import LinAlgError, cho_solve, cho_solve_banded, cholesky_banded
 
 
 @dataclass(frozen=True, eq=False)
@@ -82,6 +82,8 @@ def loglik(exp: Expansion, theta: np.ndarray, theta_r: float = 0.0, gradient: bo
            ) -> tuple[float, np.ndarray | None, float | None]:
     """(L, dL/dtheta (F,), dL/dtheta_r); (-inf, None, None) when -H is not positive definite."""
     theta = np.asarray(theta, dtype=np.float64)
+    if exp.a.shape[1] == exp.dim:   # a full band: dense LAPACK (blocked) is far faster than the band routines
+        return _dense_loglik(exp, theta, theta_r, gradient)
     chol = factor(curvature(exp, theta, theta_r))
     if chol is None:
         return -math.inf, None, None
@@ -99,6 +101,25 @@ def loglik(exp: Expansion, theta: np.ndarray, theta_r: float = 0.0, gradient: bo
     quad_r = float(h @ band_matvec(exp.reg, h))
     grad_r = 0.5 * quad_r + 0.5 * float((exp.reg * inv).sum())
     return float(value), grad, grad_r
+
+
+def _dense_loglik(exp: Expansion, theta: np.ndarray, theta_r: float, gradient: bool):
+    curv = dense_of(curvature(exp, theta, theta_r))
+    try:
+        chol = np.linalg.cholesky(curv)
+    except np.linalg.LinAlgError:
+        return -math.inf, None, None
+    b = theta @ exp.b
+    h = cho_solve((chol, True), b, check_finite=False)
+    value = -0.5 * b @ h + np.log(np.diag(chol)).sum() - 0.5 * exp.dim * math.log(2 * math.pi) + exp.const
+    if not gradient:
+        return float(value), None, None
+    inv = cho_solve((chol, True), np.eye(exp.dim), check_finite=False)
+    a = np.stack([dense_of(x) for x in exp.a])
+    reg = dense_of(exp.reg)
+    grad = -exp.b @ h + 0.5 * np.einsum("i,kij,j->k", h, a, h) + 0.5 * np.einsum("ij,kij->k", inv, a)
+    grad_r = 0.5 * h @ reg @ h + 0.5 * float((inv * reg).sum())
+    return float(value), grad, float(grad_r)
 
 
 def selected_inverse(chol: np.ndarray) -> np.ndarray:
