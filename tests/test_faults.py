@@ -2,6 +2,7 @@
 interrupted entries are recovered from (discarded with a warning, recomputed), never trusted, never fatal."""
 from __future__ import annotations
 
+import json
 import multiprocessing as mp
 import os
 import shutil
@@ -57,7 +58,19 @@ def drop_array(p: Path):
             z.writestr(n, b)
 
 
+def wrong_shape(p: Path):
+    """A well-formed entry (right key, version and checksums) whose largest array lost its last row:
+    only the caller's validation (shapes, track ids and lengths) can tell."""
+    with np.load(p) as z:
+        header = json.loads(str(z["__header__"]))
+    arrays, meta = load_entry(p, header["key"], header["version"])
+    name = max(arrays, key=lambda k: arrays[k].size)
+    arrays[name] = arrays[name][:-1]
+    save_entry(p, header["key"], header["version"], arrays, meta)
+
+
 FAULTS = [truncate, empty, garbage, shuffle_array, drop_array]
+VALIDATED = FAULTS + [wrong_shape]   # the caches also validate what a well-formed entry holds
 
 
 # --- the entry format ----------------------------------------------------------------------------
@@ -121,7 +134,7 @@ def test_cached_sets_are_identical_to_fresh_ones(sample_setup):
     assert all(cached[k].key == k and cached[k].stats == fresh[k].stats for k in fresh)
 
 
-@pytest.mark.parametrize("fault", FAULTS + ["swapped"], ids=lambda f: getattr(f, "__name__", f))
+@pytest.mark.parametrize("fault", VALIDATED + ["swapped"], ids=lambda f: getattr(f, "__name__", f))
 def test_sample_cache_recovers(sample_setup, fault):
     from irl.sampler import sample_split
     demos, cfg, folder, fresh = sample_setup
@@ -174,7 +187,7 @@ def test_match_cache_recovers(small_root):
     clear_cache(("matches",))
     fresh = _lanelets(load_scenario(root, name, progress=False, workers=1, cache=False))
     load_scenario(root, name, progress=False, workers=1)
-    for fault in FAULTS:
+    for fault in VALIDATED:
         (entry,) = _match_entries()
         fault(entry)
         with pytest.warns(CacheWarning, match="discarding cache entry"):
