@@ -144,9 +144,11 @@ class RayExecutor:
         self.config = config
         if not ray.is_initialized():
             address = config.resolved_address()
-            local = {"num_cpus": config.workers} if address is None and config.workers else {}
+            # a new local instance takes these; a cluster (or the Ray client) refuses them
+            local = {"include_dashboard": False, **({"num_cpus": config.workers} if config.workers else {})}
             # Ray sets OMP_NUM_THREADS to a task's CPUs (1 here), which torch and BLAS read at import
-            ray.init(address=address, include_dashboard=False, log_to_driver=False, **local)
+            # "local": a new instance even when `ray start` left a cluster running on this machine
+            ray.init(address=address or "local", log_to_driver=False, **(local if address is None else {}))
         self.workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
         self._task = ray.remote(num_cpus=1, max_retries=config.max_retries)(run_batch)
 

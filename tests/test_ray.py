@@ -31,7 +31,7 @@ def demos():
 @pytest.fixture(scope="module")
 def ray_local():
     ray = pytest.importorskip("ray", reason='Ray is optional: pip install -e ".[ray]" to run these tests')
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
     yield ray
     ray.shutdown()
 
