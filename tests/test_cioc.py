@@ -84,7 +84,7 @@ def test_cholesky_rejects_an_indefinite_hessian_with_positive_determinant():
 
 
 def test_banded_expansion_in_positions_equals_the_control_space_likelihood():
-    xy = _curve(30)
+    xy = _curve(60)   # long enough for the banded path (shorter horizons are taken dense at once)
     exp, st = demonstration_expansion(xy, CTX, NID_FEATURES, SCALES)
     assert st["banded"]
     ct = inverse_dynamics(xy)
