@@ -86,6 +86,7 @@ def main() -> None:
                   f"{history.iterations} iterations, {history.n_evaluations} "
                   f"evaluations, converged={history.converged} ({history.message}), finite={row['finite']}")
             print("   weights (a_lon = 1):", {k: round(v, 4) for k, v in row["normalized_weights"].items()})
+            print("   theta (raw):", row["theta"])
             print("   info:", json.dumps(info, default=json_default))
         if args.score:
             results[f"{kind}/scores"] = score_on_test(args, kind, data, rewards)
