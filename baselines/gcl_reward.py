@@ -28,7 +28,8 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-from irl.model.reward import json_default
+from irl.model.reward import json_default, read_reward_json
+from roundabout_env.cache import write_text
 from roundabout_env.errors import DataError
 from roundabout_env.features import FeatureContext, batch_kinematics
 from roundabout_env.kinematics import smooth
@@ -176,20 +177,14 @@ class GCLReward:
                "inputs": list(self.names),
                "interactive": self.interactive, "hidden": list(self.hidden), "state": path.with_suffix(".pt").name,
                "policy": policy_file.name if policy_file else None, "metadata": self.metadata}
-        path.write_text(json.dumps(doc, indent=2, sort_keys=True, default=json_default) + "\n", encoding="utf-8")
-        return path
+        return write_text(path, json.dumps(doc, indent=2, sort_keys=True, default=json_default) + "\n")
 
     @classmethod
     def load(cls, path: str | Path) -> "GCLReward":
         """Read a reward written by :meth:`save`; DataError naming the file on anything malformed."""
         path = Path(path).with_suffix(".json")
-        try:
-            doc = json.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise DataError(path, "GCL reward file not found") from None
-        except (OSError, json.JSONDecodeError) as exc:
-            raise DataError(path, f"cannot read GCL reward file: {exc}") from None
-        if not isinstance(doc, dict) or doc.get("method") != "GCL":
+        doc = read_reward_json(path)
+        if doc.get("method") != "GCL":
             raise DataError(path, "not a GCL reward file (no \"method\": \"GCL\")")
         if doc.get("format_version") != FORMAT_VERSION:
             raise DataError(path, f"GCL reward format version {doc.get('format_version')!r}, "

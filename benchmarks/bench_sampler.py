@@ -21,8 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from irl.sampler import SamplerConfig, sample, sample_split
-from roundabout_env.kinematics import DT
+from irl.sampler import SamplerConfig, sample_split
 
 HERE = Path(__file__).resolve().parent
 

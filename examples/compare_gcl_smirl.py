@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from train_rl_on_learned_reward import record   # noqa: E402  (examples/ is the script's directory)
+from train_rl_on_learned_reward import load_data, record   # noqa: E402  (examples/ is the script's directory)
 
 AGENTS = ("SMIRL", "GCL")
 
@@ -50,15 +50,8 @@ def parse_args(argv=None):
 
 
 def load(args):
-    from irl.data.demonstrations import load_demonstrations
-    from roundabout_env.dataset import InteractionDataset
-    if args.data_root is None:
-        from roundabout_env.synthetic import SYNTHETIC_SCENARIO, default_root
-        root, scenario = default_root(), SYNTHETIC_SCENARIO
-    else:
-        root, scenario = Path(args.data_root), args.scenario
-    ds = InteractionDataset(root)
-    dset = load_demonstrations(ds, scenario, kind=args.episodes)
+    ds, scenario, dset = load_data(args)
+    root = ds.root
     train, test = dset.split("train")[: args.max_demos], dset.split("test")
     if not train or not test:
         raise SystemExit(f"need {args.episodes} training and test demonstrations in {scenario} under {root}")

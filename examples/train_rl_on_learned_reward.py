@@ -94,11 +94,10 @@ def make_env_fn(args, reward, split: str, data, render_mode=None):
     return make
 
 
-def learn(args):
-    """SMIRL weights on the training demonstrations of the chosen data."""
+def load_data(args):
+    """The chosen data: (dataset, scenario, its demonstrations of ``args.episodes``) — the embedded
+    synthetic roundabout unless ``args.data_root`` is given."""
     from irl.data.demonstrations import load_demonstrations
-    from roundabout_env.features import ID_FEATURES
-    from irl.learning.pipeline import learn_reward
     from roundabout_env.dataset import InteractionDataset
     if args.data_root is None:
         from roundabout_env.synthetic import SYNTHETIC_SCENARIO, default_root
@@ -106,7 +105,15 @@ def learn(args):
     else:
         root, scenario = Path(args.data_root), args.scenario
     ds = InteractionDataset(root)
-    dset = load_demonstrations(ds, scenario, kind=args.episodes)
+    return ds, scenario, load_demonstrations(ds, scenario, kind=args.episodes)
+
+
+def learn(args):
+    """SMIRL weights on the training demonstrations of the chosen data."""
+    from roundabout_env.features import ID_FEATURES
+    from irl.learning.pipeline import learn_reward
+    ds, scenario, dset = load_data(args)
+    root = ds.root
     train = dset.split("train")[: args.max_demos]
     test = dset.split("test") or dset.split("train")
     if not train:

@@ -168,18 +168,7 @@ class LinearReward:
         file, another format version, a missing key, or feature names outside ``known_features``
         (pass None to accept any name)."""
         path = Path(path)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise DataError(path, "reward file not found") from None
-        except OSError as exc:
-            raise DataError(path, f"cannot read reward file: {exc}") from None
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise DataError(path, f"not valid JSON: {exc}") from None
-        if not isinstance(data, dict):
-            raise DataError(path, f"expected a JSON object, found {type(data).__name__}")
+        data = read_reward_json(path)
         if "format_version" not in data:
             raise DataError(path, "missing key 'format_version' (not a LinearReward file?)")
         if data["format_version"] != FORMAT_VERSION:
@@ -221,18 +210,30 @@ class LinearReward:
             raise DataError(path, str(exc)) from None
 
 
+def read_reward_json(path: Path) -> dict:
+    """The JSON object of a reward file; DataError naming the file when it is missing, unreadable, not JSON
+    or not an object (every reward type's ``load`` starts here)."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise DataError(path, "reward file not found") from None
+    except OSError as exc:
+        raise DataError(path, f"cannot read reward file: {exc}") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise DataError(path, f"not valid JSON: {exc}") from None
+    if not isinstance(data, dict):
+        raise DataError(path, f"expected a JSON object, found {type(data).__name__}")
+    return data
+
+
 def load_reward(path: str | Path):
     """Any reward saved by its own ``save(path)``: the JSON file names its class (``"reward_type":
     "module:QualName"``, a LinearReward when absent), whose ``load(path)`` reads it (a network reads its
     torch state from the file the JSON names)."""
     path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise DataError(path, "reward file not found") from None
-    except (OSError, json.JSONDecodeError) as exc:
-        raise DataError(path, f"cannot read reward file: {exc}") from None
-    kind = data.get("reward_type", LINEAR_TYPE) if isinstance(data, dict) else LINEAR_TYPE
+    kind = read_reward_json(path).get("reward_type", LINEAR_TYPE)
     if kind == LINEAR_TYPE:
         return LinearReward.load(path)
     module, _, name = str(kind).partition(":")
