@@ -27,7 +27,8 @@ def register(sub) -> None:
     d.add_argument("--quiet", action="store_true")
     d.add_argument("--out", type=Path, default=Path("results/demo"), help="folder for tables, JSON and figures")
     d.add_argument("--seed", type=int, default=0)
-    d.add_argument("--methods", default=None, help=argparse_methods_help())
+    # SMIRL alone by default: the baselines' fits (GCL trains a PPO policy) take minutes, not seconds
+    d.add_argument("--methods", default="SMIRL", help=argparse_methods_help().replace("default: all", "default: SMIRL"))
     add_config_options(d, plugins=True)
     d.set_defaults(func=demo, data_root=None, kinds="NID,ID", seen_nid=None, seen_id=None, unseen=None,
                    protocols="station,free")
