@@ -7,10 +7,9 @@ driver styles, see ``SpeedConfig``).
 """
 from __future__ import annotations
 
-import hashlib
-import json
 from dataclasses import asdict, dataclass, field
 
+from roundabout_env.cache import key_of
 from roundabout_env.configs import merge_config
 
 
@@ -174,5 +173,4 @@ class SamplerConfig:
     @property
     def hash(self) -> str:
         """A short stable digest of every parameter (part of the sample cache key)."""
-        blob = json.dumps({"algorithm": ALGORITHM_VERSION, **asdict(self)}, sort_keys=True, default=list).encode()
-        return hashlib.sha1(blob).hexdigest()[:16]
+        return key_of({"algorithm": ALGORITHM_VERSION, **asdict(self)})

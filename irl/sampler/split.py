@@ -7,7 +7,6 @@ change of data, parameters or seed never serves stale ones.
 """
 from __future__ import annotations
 
-import hashlib
 import os
 import re
 import zlib
@@ -21,19 +20,19 @@ from tqdm.auto import tqdm
 from irl.executor import ExecutorConfig, Failure, make_executor, raise_failures
 from irl.sampler.config import SamplerConfig
 from irl.sampler.sampleset import FORMAT_VERSION, SampleSet, sample
+from roundabout_env.cache import array_digest, key_of
+from roundabout_env.cache import cache_dir as project_cache
 
 
 def cache_dir(path=None) -> Path:
     """The sample cache directory: ``path``, else ``samples/`` in the project cache ($SMIRL_CACHE)."""
     if path is None:
-        from roundabout_env.cache import cache_dir as project_cache
         return project_cache("samples")
     return Path(path)
 
 
 def demo_digest(demo) -> str:
     """A hash of everything the sampler reads from a demonstration."""
-    h = hashlib.sha1(demo.key.encode())
     arrays = [demo.xy, demo.reference.xy, demo.reference.left_width, demo.reference.right_width,
               demo.agents.xy, demo.agents.heading, demo.agents.valid, demo.agents.length, demo.agents.width,
               np.array([demo.length, demo.width, demo.v_des])]
@@ -41,11 +40,7 @@ def demo_digest(demo) -> str:
         it = demo.interaction
         arrays += [it.other_xy, it.conflict_xy, it.other_s,
                    np.array([it.other_id, it.other_length, it.other_width, it.ego_s0, it.ego_first], float)]
-    for a in arrays:
-        a = np.ascontiguousarray(a)
-        h.update(str((a.dtype.str, a.shape)).encode())
-        h.update(a.tobytes())
-    return h.hexdigest()[:16]
+    return key_of([demo.key, *map(array_digest, arrays)])
 
 
 def demo_seed(seed: int, key: str) -> np.random.Generator:
@@ -55,8 +50,7 @@ def demo_seed(seed: int, key: str) -> np.random.Generator:
 
 def entry_key(demo, config: SamplerConfig, seed: int) -> str:
     """What a cached sample set is for: the demonstration (key and content), the sampler config, the seed."""
-    return f"{demo.key}|" + hashlib.sha1(f"{demo_digest(demo)}|{config.hash}|{seed}|v{FORMAT_VERSION}".encode()
-                                         ).hexdigest()[:20]
+    return f"{demo.key}|" + key_of([demo_digest(demo), config.hash, int(seed), FORMAT_VERSION])
 
 
 def cache_path(demo, config: SamplerConfig, seed: int, directory=None) -> Path:
