@@ -107,7 +107,7 @@ def test_seeds_table_is_the_mean_and_std_over_seeds(nid_set):
     text = seeds_table(runs)
     meds = [runs[seed][0].seen["SMIRL"].summary()["med"]["mean"] for seed in (0, 1)]
     assert meds[0] != meds[1]   # the seed changes the samples
-    assert f"| NID | SMIRL | {SYNTHETIC_SCENARIO} test | {np.mean(meds):.3g} ± {np.std(meds):.2g} |" in text
+    assert f"| {runs[0][0].label} | SMIRL | {SYNTHETIC_SCENARIO} test | {np.mean(meds):.3g} ± {np.std(meds):.2g} |" in text
 
 
 def test_seeds_option_refuses_bad_lists(capsys):

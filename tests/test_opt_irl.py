@@ -89,13 +89,15 @@ def test_study_runner_reports_the_own_prediction_of_a_method_that_offers_one():
     from irl.data.demonstrations import load_demonstrations
     from irl.evaluation.experiments import ExperimentConfig, run_study
     from irl.evaluation.tables import all_tables
+    from irl.executor import ExecutorConfig
     from irl.learning.sample_features import RedistributionConfig
     from roundabout_env.synthetic import SYNTHETIC_SCENARIO, default_root
     baselines.register()
     dset = load_demonstrations(default_root(), SYNTHETIC_SCENARIO, "NID", progress=False)
     small = {"max_iter": 2, "first_iterations": 10, "inner_iterations": 3, "forward": {"iterations": 10}}
     cfg = ExperimentConfig(methods=("Opt-IRL",), method_configs={"Opt-IRL": small},
-                           redistribution=RedistributionConfig(n_samples=50), workers=1)
+                           redistribution=RedistributionConfig(n_samples=50),
+                           executor=ExecutorConfig(workers=1))
     test = dset.split("test")[:2]
     res = run_study("NID", SYNTHETIC_SCENARIO, dset.split("train")[:3], test, {}, cfg, progress=False,
                     log=lambda s: None)
