@@ -178,7 +178,7 @@ def run_study(kind: str, scenario: str, train: list, test: list, unseen: dict[st
         res.rewards[method], res.histories[method] = reward, history
         res.seen[method] = score(reward, res.test, test, method)
         if callable(getattr(trainer, "predict", None)):   # optional capability: the method's own prediction
-            log(f"[{kind}] {method}: its own predictions of the test split")
+            log(f"[{tag}] {method}: its own predictions of the test split")
             t0 = time.perf_counter()
             med, ade, fde = trajectory_errors([np.asarray(d.xy) for d in test], trainer.predict(reward, test))
             res.own_predictions[method] = {"med": med, "ade": ade, "fde": fde}
