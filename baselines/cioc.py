@@ -31,6 +31,7 @@ from baselines.laplace import BandedBatch, Expansion, curvature, dense_of, facto
 from baselines.lbfgs import minimize_lbfgs
 from irl.learning.trainer import FitHistory, TrainingData
 from irl.model.reward import LinearReward, make_metadata
+from roundabout_env.configs import merge_config
 from roundabout_env.features import FeatureConfig, FeatureContext, compute_features, feature_array
 
 
@@ -231,9 +232,4 @@ def _trim(band: np.ndarray) -> np.ndarray:
 
 def make_cioc(overrides: Mapping[str, Any] | None = None) -> CIOC:
     """The registered factory (``smirl.methods``: CIOC)."""
-    overrides = dict(overrides or {})
-    forward = overrides.pop("forward", None)
-    cfg = CIOCConfig(**overrides)
-    if forward is not None:
-        cfg = replace(cfg, forward=forward if isinstance(forward, ForwardConfig) else ForwardConfig(**forward))
-    return CIOC(cfg)
+    return CIOC(merge_config(CIOCConfig(), overrides, "CIOC"))

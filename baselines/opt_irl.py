@@ -16,7 +16,7 @@ smallest gap is returned. It stops when |mean(c_opt) - mean(c_D)| < ``tol`` or a
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -25,6 +25,7 @@ from tqdm import tqdm
 from baselines.forward import ForwardConfig, ForwardProblem, predict_trajectories
 from irl.learning.trainer import FitHistory, TrainingData
 from irl.model.reward import LinearReward, make_metadata
+from roundabout_env.configs import merge_config
 from roundabout_env.features import FeatureConfig, feature_array
 
 
@@ -102,9 +103,4 @@ class OptIRL:
 
 def make_opt_irl(overrides: Mapping[str, Any] | None = None) -> OptIRL:
     """The registered factory (``smirl.methods``: Opt-IRL)."""
-    overrides = dict(overrides or {})
-    forward = overrides.pop("forward", None)
-    cfg = OptIRLConfig(**overrides)
-    if forward is not None:
-        cfg = replace(cfg, forward=forward if isinstance(forward, ForwardConfig) else ForwardConfig(**forward))
-    return OptIRL(cfg)
+    return OptIRL(merge_config(OptIRLConfig(), overrides, "Opt-IRL"))

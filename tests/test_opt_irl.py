@@ -80,7 +80,8 @@ def test_fit_returns_finite_weights_with_fixed_norm(synthetic_training):
 def test_factory_reads_nested_overrides():
     trainer = make_opt_irl({"max_iter": 4, "forward": {"goal": False}})
     assert trainer.config.max_iter == 4 and trainer.config.forward.goal is False
-    with pytest.raises(TypeError):
+    from roundabout_env.configs import ConfigError
+    with pytest.raises(ConfigError, match="no_such_option"):   # the one typed merge names the unknown field
         make_opt_irl({"no_such_option": 1})
 
 
