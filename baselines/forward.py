@@ -9,8 +9,8 @@ Parameterisation along the demonstration's route (Frenet s, d on its reference p
   t = 0 (the initial offset is kept); |d - d0| beyond ``max_lateral_offset`` is penalised quadratically (a
   tanh bound was tried: saturated, it lets the offset jump, and SG velocities turn the jump into speed);
 - goal (paper protocol, ``goal=True``): the final station within ``goal_tolerance`` of the demonstration's
-  final station along its route, as a quadratic penalty beyond the tolerance. The SMIRL sampler has no goal
-  (its samples end wherever their speed profile takes them): ``goal=False`` matches it.
+  final station along its route, as a quadratic penalty beyond the tolerance, as the sampler's default
+  ``goal="station"`` protocol; ``goal=False`` matches its free-end protocol (``goal="free"``).
 
 Variables of all M demonstrations are padded to the longest horizon (masked); the rollout, route mapping and
 penalties are batched; the features (roundabout_env.features, the one implementation) are evaluated per
