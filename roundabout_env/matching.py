@@ -4,11 +4,14 @@ Candidates are the lanelets within ``radius`` of a position (an STRtree query ov
 all positions of a file at once). The emission cost favours a small lateral offset
 from the lanelet's centreline and agreement of the driving direction with the
 lanelet's heading; the transition cost favours staying, then stepping to a
-successor (or over one short successor), and charges a large penalty for any other
-jump, which is how tracks that leave the graph (cutting across an island, say) are
-found; a track with a position farther than ``off_map_distance`` from every lanelet
-is off the map and does not follow the graph either. The Viterbi recursion runs for all tracks of a file at once, with the
-successor minimum as a gather over a padded predecessor table.
+successor (or over one short successor), then changing lanes to a side neighbour
+(cheaper where the routing graph allows the change than across a solid line; also
+diagonally, onto a neighbour's successor or a successor's neighbour), and charges a
+large penalty for any other jump, which is how tracks that leave the graph (cutting
+across an island, say) are found; a track with a position farther than
+``off_map_distance`` from every lanelet is off the map and does not follow the graph
+either. The Viterbi recursion runs for all tracks of a file at once, with the best
+predecessor as a gather over one padded table of (predecessor, step cost).
 """
 from __future__ import annotations
 
@@ -29,12 +32,14 @@ class MatchConfig:
     min_speed_heading: float = 1.0  # m/s: below this the heading says nothing
     cost_successor: float = 2.0
     cost_skip: float = 6.0         # stepping over one lanelet (short lanelets at 10 Hz)
+    cost_lane_change: float = 5.0  # to a side neighbour the routing graph allows changing into
+    cost_solid_change: float = 10.0  # to a side neighbour across a bound the graph does not let one cross
     cost_jump: float = 40.0        # any step the routing graph does not contain
     parked_speed: float = 0.5      # m/s: a track that never exceeds this is parked
     off_map_distance: float = 5.0  # m: a position farther than this from every lanelet is off the map
 
 
-VERSION = 3  # bump when the matcher changes, so that caches are rebuilt
+VERSION = 4  # bump when the matcher changes, so that caches are rebuilt
 _FAR = 1e4   # emission cost of a lanelet that is not a candidate
 
 
@@ -45,12 +50,17 @@ class Match:
     track_id: int
     lanelet: np.ndarray          # (T,) lanelet id per frame
     sequence: tuple[int, ...]    # lanelets in driving order (consecutive repeats removed)
-    follows_graph: bool          # every step is a successor step
+    follows_graph: bool          # every step is a successor step or a lane change to a side neighbour
     entry: str | None            # entry arm the track starts on (None: started in the ring or elsewhere)
     exit: str | None             # exit arm it ends on
     starts_outer: bool           # first lanelet is the outermost lanelet of its entry arm
     ends_outer: bool             # last lanelet is the outermost lanelet of its exit arm
     parked: bool
+    # (frame index, from lanelet, to lanelet) of every change to a side neighbour, in driving order
+    lane_changes: tuple[tuple[int, int, int], ...] = ()
+    # why it does not follow the graph: "off_map", or "no_connection" (a step the map does not contain)
+    off_graph_reason: str | None = None
+    jumps: tuple[tuple[int, int], ...] = ()   # the steps the map does not contain
 
     @property
     def route(self) -> tuple[str, str] | None:
@@ -69,13 +79,7 @@ class MapMatcher:
                                      config.radius)
         self._tree = shapely.STRtree(self._polys)
         self._area = shapely.STRtree(shapely.polygons([shapely.linearrings(l.polygon) for l in lanes]))
-        n = len(self.ids)
-        # predecessor tables (padded with a self index; the pad is masked by cost)
-        preds = [[self.index[p] for p in l.predecessors if p in self.index] for l in lanes]
-        skips = [sorted({self.index[q] for p in l.predecessors for q in roadmap.lanelets[p].predecessors
-                         if q in self.index}) for l in lanes]
-        self._pred = _pad(preds, n)
-        self._skip = _pad(skips, n)
+        self._pred, self._step_cost = _transitions(roadmap, self.index, config)
 
     def emissions(self, xy: np.ndarray, vel: np.ndarray) -> np.ndarray:
         """(P, L) emission costs for positions and velocities of P frames."""
@@ -140,13 +144,11 @@ class MapMatcher:
         back = np.empty((T, B, L), dtype=np.int16)
         back[0] = ar
         for t in range(1, T):
-            best, src = cost, ar
-            for table, step_cost in ((self._pred, c.cost_successor), (self._skip, c.cost_skip)):
-                cand = cost[:, table]                                   # (B, L, P)
-                k = cand.argmin(2)
-                val = np.take_along_axis(cand, k[..., None], 2)[..., 0] + step_cost
-                better = val < best
-                best, src = np.where(better, val, best), np.where(better, table[rows, k], src)
+            cand = cost[:, self._pred] + self._step_cost                # (B, L, P)
+            k = cand.argmin(2)
+            val = np.take_along_axis(cand, k[..., None], 2)[..., 0]
+            better = val < cost
+            best, src = np.where(better, val, cost), np.where(better, self._pred[rows, k], ar)
             jump = cost.min(1, keepdims=True) + c.cost_jump
             better = jump < best
             best = np.where(better, jump, best)
@@ -163,28 +165,84 @@ class MapMatcher:
 
     def _result(self, track: Track, lanelet: np.ndarray, off_map: bool = False) -> Match:
         m = self.map
-        seq = tuple(int(v) for k, v in enumerate(lanelet) if k == 0 or v != lanelet[k - 1])
-        follows, filled = not off_map, [seq[0]]
-        for a, b in zip(seq, seq[1:]):
-            succ = m.lanelets[a].successors
-            if b in succ:
+        first = np.r_[0, np.flatnonzero(lanelet[1:] != lanelet[:-1]) + 1]   # frame where each lanelet begins
+        seq = [int(v) for v in lanelet[first]]
+        filled, changes, jumps = [seq[0]], [], []
+        for frame, a, b in zip(first[1:], seq, seq[1:]):
+            via = _connection(m, a, b)
+            if via is None:
+                jumps.append((a, b))
                 filled.append(b)
                 continue
-            mid = [x for x in succ if b in m.lanelets[x].successors]
-            if mid:  # stepped over a short lanelet between two frames
-                filled += [mid[0], b]
-            else:
-                follows = False
-                filled.append(b)
+            for x, y in zip((a,) + via, via + (b,)):
+                if y in m.lanelets[x].neighbours:
+                    changes.append((int(frame), x, y))
+            filled += [*via, b]
         seq = tuple(filled)
+        reason = "off_map" if off_map else ("no_connection" if jumps else None)
         entry, exit_ = _arms(m, seq)
         return Match(
-            track_id=track.track_id, lanelet=lanelet, sequence=seq, follows_graph=follows,
+            track_id=track.track_id, lanelet=lanelet, sequence=seq, follows_graph=reason is None,
             entry=entry, exit=exit_,
             starts_outer=entry is not None and m.entries[entry][0] == seq[0],
             ends_outer=exit_ is not None and m.exits[exit_][-1] == seq[-1],
             parked=bool(track.kin.speed.max() < self.config.parked_speed),
+            lane_changes=tuple(changes), off_graph_reason=reason, jumps=tuple(jumps),
         )
+
+
+def _connection(m: RoadMap, a: int, b: int) -> tuple[int, ...] | None:
+    """The lanelets between a and b of a graph step a -> b: () for a successor or a lane change, one
+    lanelet for a step over a short successor or a diagonal lane change (changing on the first pair
+    that are neighbours), None when the map has no such step."""
+    la = m.lanelets[a]
+    if b in la.successors or b in la.neighbours:
+        return ()
+    for x in la.successors:
+        if b in m.lanelets[x].successors or b in m.lanelets[x].neighbours:
+            return (x,)
+    for x in la.neighbours:
+        if b in m.lanelets[x].successors:
+            return (x,)
+    return None
+
+
+def _transitions(m: RoadMap, index: dict[int, int], c: MatchConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(L, P) predecessor indices of every lanelet and the cost of each step, padded with an infinite cost.
+
+    Predecessors: successor steps, steps over one lanelet, lane changes to a side neighbour (at the
+    cost of the neighbour kind) and diagonal lane changes (a neighbour's successor or a successor's
+    neighbour, at successor plus lane change cost); the cheapest step counts when several coincide.
+    """
+    steps: list[dict[int, float]] = [{} for _ in index]
+
+    def add(a: int, b: int, cost: float) -> None:
+        if a in index and b in index and a != b:
+            row = steps[index[b]]
+            row[index[a]] = min(cost, row.get(index[a], np.inf))
+
+    for a, la in m.lanelets.items():
+        sides = [(n, c.cost_lane_change) for n in la.lane_changes] + [(n, c.cost_solid_change) for n in la.adjacent]
+        for x in la.successors:
+            add(a, x, c.cost_successor)
+            for y in m.lanelets[x].successors:
+                add(a, y, c.cost_skip)
+            for y in m.lanelets[x].lane_changes:
+                add(a, y, c.cost_successor + c.cost_lane_change)
+            for y in m.lanelets[x].adjacent:
+                add(a, y, c.cost_successor + c.cost_solid_change)
+        for n, side_cost in sides:
+            add(a, n, side_cost)
+            for y in m.lanelets[n].successors:
+                add(a, y, c.cost_successor + side_cost)
+    width = max(1, max(len(r) for r in steps))
+    pred = np.zeros((len(index), width), np.int64)
+    cost = np.full((len(index), width), np.inf)
+    for b, row in enumerate(steps):
+        pred[b] = b
+        pred[b, :len(row)] = list(row)
+        cost[b, :len(row)] = list(row.values())
+    return pred, cost
 
 
 def _arms(m: RoadMap, seq: tuple[int, ...]) -> tuple[str | None, str | None]:
@@ -193,7 +251,7 @@ def _arms(m: RoadMap, seq: tuple[int, ...]) -> tuple[str | None, str | None]:
     Tracks often start inside an arm (the recorded area is smaller than the map), so the arm is
     the chain containing the last lanelet before the ring, not the track's first lanelet.
     """
-    ring = set(m.ring)
+    ring = m.ring_lanelets
     on_ring = [k for k, lid in enumerate(seq) if lid in ring]
     if not on_ring:
         return m.arm_of(seq[0])[0], m.arm_of(seq[-1])[1]
@@ -201,12 +259,6 @@ def _arms(m: RoadMap, seq: tuple[int, ...]) -> tuple[str | None, str | None]:
     entry = m.arm_of(before[-1])[0] if before else None
     exit_ = m.arm_of(after[0])[1] if after else None
     return entry, exit_
-
-
-def _pad(rows: list[list[int]], n: int) -> np.ndarray:
-    width = max(1, max(len(r) for r in rows))
-    # pad with the row's own index: "from itself" at successor cost never beats staying
-    return np.array([r + [i] * (width - len(r)) for i, r in enumerate(rows)], dtype=np.int64)
 
 
 def _points(xy: np.ndarray):

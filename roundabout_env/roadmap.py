@@ -34,6 +34,14 @@ class Lane:
     right: np.ndarray
     successors: tuple[int, ...]
     predecessors: tuple[int, ...]
+    # side neighbours driving the same way: those the routing graph lets a vehicle change into, and
+    # those that share a bound it may not cross (a solid line, which drivers still cross)
+    lane_changes: tuple[int, ...] = ()
+    adjacent: tuple[int, ...] = ()
+
+    @property
+    def neighbours(self) -> tuple[int, ...]:
+        return self.lane_changes + self.adjacent
 
     @cached_property
     def length(self) -> float:
@@ -114,11 +122,16 @@ class RoadMap:
         def xy(ls) -> np.ndarray:
             return np.array([[p.x, p.y] for p in ls], dtype=float)
 
+        def ids(*found) -> tuple[int, ...]:
+            return tuple(sorted({f.id for f in found if f is not None}))
+
         lanes = {}
         for ll in lmap.laneletLayer:
+            changes = ids(graph.left(ll), graph.right(ll))
             lanes[ll.id] = Lane(ll.id, xy(ll.centerline), xy(ll.leftBound), xy(ll.rightBound),
-                                tuple(sorted(f.id for f in graph.following(ll))),
-                                tuple(sorted(p.id for p in graph.previous(ll))))
+                                ids(*graph.following(ll)), ids(*graph.previous(ll)), changes,
+                                tuple(i for i in ids(graph.adjacentLeft(ll), graph.adjacentRight(ll))
+                                      if i not in changes))
         speed, rows = None, []
         for reg in lmap.regulatoryElementLayer:
             attrs = dict(reg.attributes)
@@ -151,6 +164,27 @@ class RoadMap:
         if not best:
             raise DataError(self.path, "no ring found: the successor graph has no cycle (not a roundabout map?)")
         return best
+
+    @cached_property
+    def ring_lanelets(self) -> frozenset[int]:
+        """Every lanelet circulating around the central island: the ring and the lanes beside it."""
+        return frozenset(self.ring).union(*(sum(self.side_neighbours(r), ()) for r in self.ring))
+
+    @cached_property
+    def ring_lanes(self) -> int:
+        """The most lanes side by side anywhere on the ring."""
+        return 1 + max(sum(len(s) for s in self.side_neighbours(r)) for r in self.ring)
+
+    def arm_lanes(self, arms: dict[str, tuple[int, ...]]) -> dict[str, list[str]]:
+        """Arms grouped into approaches: arms whose lanelets lie side by side are lanes of one approach,
+        named after its first arm."""
+        groups: list[list[str]] = []
+        for label, chain in arms.items():
+            beside = {n for lid in chain for n in self.lanelets[lid].neighbours}
+            hit = [g for g in groups if any(beside & set(arms[x]) for x in g)]
+            merged = [label] + [x for g in hit for x in g]
+            groups = [g for g in groups if g not in hit] + [sorted(merged, key=lambda x: (len(x), x))]
+        return {g[0]: g for g in sorted(groups)}
 
     @cached_property
     def ring_length(self) -> float:
@@ -291,29 +325,63 @@ class RoadMap:
                 out.append((e, x))
         return out
 
+    def side_neighbours(self, lanelet: int) -> tuple[tuple[int, ...], tuple[int, ...]]:
+        """(left, right) lanes beside a lanelet driving the same way, nearest first (transitively)."""
+        lane = self.lanelets[lanelet]
+        mid = len(lane.centerline) // 2
+        a, b = lane.centerline[max(mid - 1, 0)], lane.centerline[min(mid + 1, len(lane.centerline) - 1)]
+        sides: tuple[list[int], list[int]] = ([], [])
+        seen, todo = {lanelet}, list(lane.neighbours)
+        while todo:
+            n = todo.pop(0)
+            if n in seen:
+                continue
+            seen.add(n)
+            c = self.lanelets[n].centerline[len(self.lanelets[n].centerline) // 2] - a
+            sides[0 if (b - a)[0] * c[1] - (b - a)[1] * c[0] > 0 else 1].append(n)
+            todo += self.lanelets[n].neighbours
+        return tuple(sides[0]), tuple(sides[1])
+
     def reference_path(self, lanelets: tuple[int, ...] | list[int], step: float = 1.0) -> ReferencePath:
-        """The centreline of a lanelet sequence, resampled every ``step`` m, with lateral room per station."""
+        """The centreline of a lanelet sequence, resampled every ``step`` m, with lateral room per station.
+
+        A lane change (a step to a side neighbour) is a smooth blend from the first lane's centreline to
+        the second's over the first lane's length (quintic weights: heading and curvature stay
+        continuous). The room spans every lane beside the station's lanelet that drives the same way.
+        """
         from roundabout_env.geometry import distance_to_polyline
-        parts, left, right = [], [], []
-        for k, lid in enumerate(lanelets):
-            lane = self.lanelets[lid]
-            c = lane.centerline if k == 0 else lane.centerline[1:]
-            parts.append(c)
+        parts, k = [], 0
+        while k < len(lanelets):
+            j = k
+            while j + 1 < len(lanelets) and lanelets[j + 1] in self.lanelets[lanelets[j]].neighbours:
+                j += 1
+            c = self.lanelets[lanelets[k]].centerline
+            if j > k:
+                c = _blend(c, self.lanelets[lanelets[j]].centerline)
+            parts.append(c if k == 0 else c[1:])
+            k = j + 1
         xy = resample_polyline(np.concatenate(parts), step)
         # room to the bounds of the lanelet each station lies on (the nearest of the sequence)
-        s_ref, owner = _owner_lanelets(xy, [self.lanelets[i] for i in lanelets])
+        _, owner = _owner_lanelets(xy, [self.lanelets[i] for i in lanelets])
+        lw, rw = np.empty(len(xy)), np.empty(len(xy))
         for k, lid in enumerate(lanelets):
             sel = owner == k
             if sel.any():
                 lane = self.lanelets[lid]
-                left.append((np.flatnonzero(sel), distance_to_polyline(xy[sel], lane.left)))
-                right.append((np.flatnonzero(sel), distance_to_polyline(xy[sel], lane.right)))
-        lw, rw = np.empty(len(xy)), np.empty(len(xy))
-        for idx, d in left:
-            lw[idx] = d
-        for idx, d in right:
-            rw[idx] = d
+                left, right = self.side_neighbours(lid)
+                lw[sel] = distance_to_polyline(xy[sel], lane.left) + sum(self.lanelets[n].width for n in left)
+                rw[sel] = distance_to_polyline(xy[sel], lane.right) + sum(self.lanelets[n].width for n in right)
         return ReferencePath(xy, lw, rw, tuple(lanelets))
+
+
+def _blend(a: np.ndarray, b: np.ndarray, n: int = 50) -> np.ndarray:
+    """A path from the start of centreline a to the end of centreline b beside it: the same fraction of
+    each one's arc length, weighted by 10u^3 - 15u^4 + 6u^5 (zero slope and curvature change at both ends)."""
+    u = np.linspace(0.0, 1.0, n)
+    pa, pb = (np.c_[np.interp(u * s[-1], s, c[:, 0]), np.interp(u * s[-1], s, c[:, 1])]
+              for c, s in ((a, arc_length(a)), (b, arc_length(b))))
+    w = (u ** 3 * (10 - 15 * u + 6 * u ** 2))[:, None]
+    return (1 - w) * pa + w * pb
 
 
 def _owner_lanelets(xy: np.ndarray, lanes: list[Lane]) -> tuple[np.ndarray, np.ndarray]:

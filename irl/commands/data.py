@@ -43,8 +43,12 @@ def summary(args) -> dict:
             "map": {"lanelets": len(m.lanelets), "ring_lanelets": len(m.ring), "ring_length_m": m.ring_length,
                     "ring_center": m.center.tolist(), "ring_radius_m": m.ring_radius,
                     "entries": sorted(m.entries), "exits": sorted(m.exits), "speed_limit_mps": m.speed_limit,
-                    "merges": [g.arm for g in m.merges]},
+                    "merges": [g.arm for g in m.merges], "ring_lanes": m.ring_lanes,
+                    "entry_lanes": {k: len(v) for k, v in m.arm_lanes(m.entries).items()},
+                    "exit_lanes": {k: len(v) for k, v in m.arm_lanes(m.exits).items()},
+                    "approaches": {"entries": m.arm_lanes(m.entries), "exits": m.arm_lanes(m.exits)}},
             "off_graph_tracks": sum(not mt.follows_graph for f in sc.files for mt in f.matches),
+            "off_graph": _off_graph(sc),
             "parked_tracks": sum(mt.parked for f in sc.files for mt in f.matches),
             "load_seconds": t_load,
         }
@@ -82,13 +86,30 @@ def summary(args) -> dict:
     return out
 
 
+def _off_graph(sc) -> dict:
+    """The tracks that leave the routing graph, by reason, with the steps the map does not contain."""
+    matches = [mt for f in sc.files for mt in f.matches]
+    off = [mt for mt in matches if not mt.follows_graph]
+    steps = Counter(f"{a}->{b}" for mt in off for a, b in mt.jumps)
+    return {"tracks": len(off), "fraction": len(off) / max(len(matches), 1),
+            "by_reason": dict(Counter(mt.off_graph_reason for mt in off)),
+            "steps_not_in_map": dict(steps.most_common(20)),
+            "lane_changing_tracks": sum(bool(mt.lane_changes) for mt in matches if mt.follows_graph),
+            "lane_changes": sum(len(mt.lane_changes) for mt in matches if mt.follows_graph)}
+
+
 def _print_summary(name: str, e: dict) -> None:
     m = e["map"]
     print(f"{name}: {e['files']} files, {e['tracks']} tracks ({', '.join(f'{k} {v}' for k, v in e['agent_types'].items())})")
     print(f"  map: {m['lanelets']} lanelets, ring {m['ring_lanelets']} lanelets {m['ring_length_m']:.1f} m "
           f"(radius {m['ring_radius_m']:.1f} m), entries {' '.join(m['entries'])}, exits {' '.join(m['exits'])}, "
           f"speed limit {m['speed_limit_mps']:.2f} m/s")
-    print(f"  map matching: {e['off_graph_tracks']} tracks leave the routing graph, {e['parked_tracks']} parked; "
+    print(f"  roundabout: {m['ring_lanes']}-lane ring; entries " + ", ".join(f"{k} {n} lane(s)" for k, n in m["entry_lanes"].items())
+          + "; exits " + ", ".join(f"{k} {n} lane(s)" for k, n in m["exit_lanes"].items()))
+    og = e["off_graph"]
+    print(f"  map matching: {og['tracks']} tracks ({100 * og['fraction']:.1f} %) leave the routing graph ("
+          + ", ".join(f"{k} {v}" for k, v in og["by_reason"].items()) + f"), {og['lane_changing_tracks']} change lanes "
+          f"({og['lane_changes']} changes), {e['parked_tracks']} parked; "
           f"moving speeds p50/p85/p95/p99 " + "/".join(str(v) for v in e["speed_percentiles_moving"].values()) + " m/s")
     for kind in ("NID", "ID"):
         i = e[kind]

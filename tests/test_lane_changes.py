@@ -1,0 +1,86 @@
+"""Map matching and reference paths on a two-lane road: lane changes are matched, recorded and blended."""
+from dataclasses import replace
+
+import lanelet2
+import numpy as np
+import pytest
+from lanelet2.core import AttributeMap, Lanelet, LineString3d, Point3d, SpeedLimit, TrafficSignsWithType
+
+from roundabout_env.matching import MapMatcher
+from roundabout_env.roadmap import RoadMap
+from roundabout_env.synthetic.map import LANELET_TAGS, projector
+from roundabout_env.tracks import Track
+
+LANE = 3.5
+INNER, OUTER = 20.0, 20.0 + LANE   # centreline radii of the two ring lanes
+
+
+def two_lane_ring(path, divider: str) -> RoadMap:
+    """A two-lane ring (anticlockwise, centred at 0, 0) of four 90-degree lanelets per lane; the divider
+    between the lanes is a dashed line (lane changes allowed) or a solid one."""
+    ids = iter(range(1000, 5000))
+    corners: dict = {}
+
+    def arc(r, q, kind):
+        th = np.linspace(q * np.pi / 2, (q + 1) * np.pi / 2, 13)
+        pts = [corners.setdefault((r, (q + k // 12) % 4), Point3d(next(ids), r * np.cos(t), r * np.sin(t), 0.0))
+               if k in (0, 12) else Point3d(next(ids), r * np.cos(t), r * np.sin(t), 0.0) for k, t in enumerate(th)]
+        return LineString3d(next(ids), pts, AttributeMap({"type": "line_thin", "subtype": kind}))
+
+    speed = SpeedLimit(next(ids), AttributeMap({"sign_type": "25mph"}), TrafficSignsWithType([]))
+    speed.attributes["subtype"] = "speed_limit"
+    lanelets = []
+    for q in range(4):
+        inner, mid, outer = arc(INNER - LANE / 2, q, "solid"), arc(INNER + LANE / 2, q, divider), arc(OUTER + LANE / 2, q, "solid")
+        for left, right in ((inner, mid), (mid, outer)):   # anticlockwise: the left bound is the inner one
+            ll = Lanelet(next(ids), left, right, AttributeMap(LANELET_TAGS))
+            ll.addRegulatoryElement(speed)
+            lanelets.append(ll)
+    lanelet2.io.write(str(path), lanelet2.core.createMapFromLanelets(lanelets), projector())
+    return RoadMap.load(path)
+
+
+def lane_changing_track(change_at: float = 2.2, length: float = 0.6) -> Track:
+    """Anticlockwise on the outer lane, moving to the inner one between angles change_at and + length."""
+    th = np.arange(0.2, 5.8, 0.035)
+    u = np.clip((th - change_at) / length, 0, 1)
+    r = OUTER - LANE * u ** 3 * (10 - 15 * u + 6 * u ** 2)
+    xy = np.c_[r * np.cos(th), r * np.sin(th)]
+    v = np.gradient(xy, 0.1, axis=0)
+    return Track(1, "car", np.arange(len(th)), xy, v, np.arctan2(v[:, 1], v[:, 0]), 4.5, 1.8)
+
+
+@pytest.mark.parametrize("divider", ["dashed", "solid"])
+def test_a_lane_changing_track_follows_the_graph_and_records_the_change(tmp_path, divider):
+    m = two_lane_ring(tmp_path / "ring.osm", divider)
+    radius = {lid: np.hypot(*l.centerline.T).mean() for lid, l in m.lanelets.items()}
+    outer = [lid for lid in m.lanelets if radius[lid] > INNER + 1]
+    assert len(m.ring) == 4 and set(m.ring) == set(outer)          # the longest cycle: the outer lane
+    assert m.ring_lanes == 2 and m.ring_lanelets == set(m.lanelets)
+    side = m.lanelets[outer[0]].lane_changes if divider == "dashed" else m.lanelets[outer[0]].adjacent
+    assert len(side) == 1 and m.side_neighbours(outer[0]) == (side, ())   # the inner lane is on the left
+    track = lane_changing_track()
+    match = MapMatcher(m).match([track])[0]
+    assert match.follows_graph and match.off_graph_reason is None and match.jumps == ()
+    assert len(match.lane_changes) == 1
+    frame, a, b = match.lane_changes[0]
+    assert a in outer and b not in outer and b in m.lanelets[a].neighbours
+    assert 2.2 <= np.arctan2(*track.xy[frame, ::-1]) <= 2.8                 # during the manoeuvre
+    # the route's reference path is a smooth blend, not a kink, and its room spans both lanes
+    ref = m.reference_path(match.sequence)
+    r = np.hypot(*ref.xy.T)
+    assert abs(r[0] - OUTER) < 0.1 and abs(r[-1] - INNER) < 0.1
+    assert np.abs(np.diff(ref.heading)).max() < 0.1 and np.abs(ref.curvature).max() < 1.5 / INNER
+    assert ref.left_width[0] == pytest.approx(1.5 * LANE, abs=0.1)
+    assert ref.right_width[-1] == pytest.approx(1.5 * LANE, abs=0.1)
+
+
+def test_a_track_that_keeps_its_lane_has_no_lane_change(tmp_path):
+    """A change costs, so driving near the divider does not make the matcher weave between the lanes."""
+    m = two_lane_ring(tmp_path / "ring.osm", "dashed")
+    track = lane_changing_track(change_at=100.0)
+    drift = replace(track, xy=track.xy * (1 - 1.2 / OUTER))      # 1.2 m towards the divider
+    for t in (track, drift):
+        match = MapMatcher(m).match([t])[0]
+        assert match.follows_graph and match.lane_changes == ()
+        assert set(match.sequence) <= set(m.ring)
