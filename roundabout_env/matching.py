@@ -10,7 +10,8 @@ diagonally, onto a neighbour's successor or a successor's neighbour), and charge
 large penalty for any other jump, which is how tracks that leave the graph (cutting
 across an island, say) are found; a track with a position farther than
 ``off_map_distance`` from every lanelet is off the map and does not follow the graph
-either. The Viterbi recursion runs for all tracks of a file at once, with the best
+either, unless it is only before the first lanelet of an open end of the map or past
+the last one (where the recorded area reaches beyond the map). The Viterbi recursion runs for all tracks of a file at once, with the best
 predecessor as a gather over one padded table of (predecessor, step cost).
 """
 from __future__ import annotations
@@ -118,14 +119,21 @@ class MapMatcher:
         return self.results(tracks, out)  # type: ignore[arg-type]
 
     def off_map(self, tracks: list[Track]) -> np.ndarray:
-        """(B,) tracks with a position farther than ``off_map_distance`` from every lanelet."""
+        """(B, 3) per track: a position farther than ``off_map_distance`` from every lanelet between two
+        near ones (or no near position at all), such positions before the first near one, after the last."""
         if not tracks:
-            return np.zeros(0, bool)
+            return np.zeros((0, 3), bool)
         xy = np.concatenate([t.xy for t in tracks])
         near = np.zeros(len(xy), bool)
         near[self._area.query(_points(xy), predicate="dwithin", distance=self.config.off_map_distance)[0]] = True
-        owner = np.repeat(np.arange(len(tracks)), [len(t) for t in tracks])
-        return np.bincount(owner, weights=~near, minlength=len(tracks)) > 0
+        out = np.zeros((len(tracks), 3), bool)
+        for b, part in enumerate(np.split(near, np.cumsum([len(t) for t in tracks])[:-1])):
+            on = np.flatnonzero(part)
+            if not len(on):
+                out[b, 0] = True
+            else:
+                out[b] = (not part[on[0]:on[-1] + 1].all(), on[0] > 0, on[-1] < len(part) - 1)
+        return out
 
     def results(self, tracks: list[Track], lanelets: list[np.ndarray]) -> list[Match]:
         """The matches of ``tracks`` given their lanelet per frame (from :meth:`match` or a cache)."""
@@ -163,7 +171,10 @@ class MapMatcher:
             state = back[t, np.arange(B), state]
         return [path[:n, b] for b, n in enumerate(lengths)]
 
-    def _result(self, track: Track, lanelet: np.ndarray, off_map: bool = False) -> Match:
+    def _result(self, track: Track, lanelet: np.ndarray, off_map=(False, False, False)) -> Match:
+        """The match of a track from its lanelet per frame; ``off_map`` from :meth:`off_map`. A track may
+        begin before the map's first lanelet or drive on past its last (the recorded area is larger than
+        the map there), not leave the map anywhere else."""
         m = self.map
         first = np.r_[0, np.flatnonzero(lanelet[1:] != lanelet[:-1]) + 1]   # frame where each lanelet begins
         seq = [int(v) for v in lanelet[first]]
@@ -179,6 +190,8 @@ class MapMatcher:
                     changes.append((int(frame), x, y))
             filled += [*via, b]
         seq = tuple(filled)
+        inside, before, after = off_map
+        off_map = bool(inside or (before and m.lanelets[seq[0]].predecessors) or (after and m.lanelets[seq[-1]].successors))
         reason = "off_map" if off_map else ("no_connection" if jumps else None)
         entry, exit_ = _arms(m, seq)
         return Match(

@@ -84,3 +84,28 @@ def test_a_track_that_keeps_its_lane_has_no_lane_change(tmp_path):
         match = MapMatcher(m).match([t])[0]
         assert match.follows_graph and match.lane_changes == ()
         assert set(match.sequence) <= set(m.ring)
+
+
+def test_driving_past_an_open_end_of_the_map_is_not_leaving_it(tmp_path):
+    """The recorded area may reach beyond the map's last lanelet; leaving the map in the middle is off the map."""
+    m = two_lane_ring(tmp_path / "ring.osm", "dashed")
+    # the ring has no open end, so driving off it radially is leaving the map wherever it happens
+    track = lane_changing_track(change_at=100.0)
+    out = replace(track, xy=np.r_[track.xy[:-20], track.xy[-20:] * np.linspace(1.1, 2.0, 20)[:, None]])
+    assert MapMatcher(m).match([out])[0].off_graph_reason == "off_map"
+
+
+def test_a_track_that_begins_before_an_open_end_of_the_map_follows_the_graph():
+    from roundabout_env.dataset import read_tracks
+    from roundabout_env.synthetic import SYNTHETIC_SCENARIO, default_root
+    root = default_root()
+    matcher = MapMatcher(RoadMap.load(root / "maps" / f"{SYNTHETIC_SCENARIO}.osm"))
+    tracks = read_tracks(root / "recorded_trackfiles" / SYNTHETIC_SCENARIO / "vehicle_tracks_000.csv")[:20]
+    track, match = next((t, mt) for t, mt in zip(tracks, matcher.match(tracks)) if mt.starts_outer and mt.follows_graph)
+    back = track.xy[0] - (track.xy[1] - track.xy[0]) / np.hypot(*(track.xy[1] - track.xy[0])) * np.arange(20, 0, -1)[:, None]
+    n = len(back)
+    longer = Track(track.track_id, "car", np.arange(len(track) + n), np.r_[back, track.xy], np.r_[np.repeat(track.vxy[:1], n, 0), track.vxy],
+                   np.r_[np.repeat(track.psi[:1], n), track.psi], track.length, track.width)
+    assert matcher.off_map([longer])[0].tolist() == [False, True, False]     # 20 m before the map's first lanelet
+    again = matcher.match([longer])[0]
+    assert again.follows_graph and again.route == match.route
