@@ -35,7 +35,7 @@ def main() -> None:
     args = ap.parse_args()
     ds = InteractionDataset(args.data_root)
     print(f"load average {os.getloadavg()[0]:.1f}")
-    for name in args.scenarios or ds.scenarios:
+    for name in args.scenarios or [n for n in ds.scenarios if not n.startswith(".")]:
         t0, c0 = time.perf_counter(), cpu_seconds()
         sc = load_scenario(ds, name, progress=False, workers=args.workers, cache=False)
         wall, cpu = time.perf_counter() - t0, cpu_seconds() - c0

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from roundabout_env.errors import DataError
+from roundabout_env.geometry import project_to_polyline
 from roundabout_env.reference import ReferencePath, arc_length, resample_polyline
 
 COMPASS = ("E", "NE", "N", "NW", "W", "SW", "S", "SE")  # anticlockwise from east, 45 degrees apart
@@ -68,6 +69,9 @@ class Merge:
     ring_lanelet: int     # the ring lanelet it flows into (the merge lanelet)
     ring_predecessor: int  # the ring lanelet circulating traffic comes from
     xy: tuple[float, float]  # merge point: where the entry's centreline joins the ring's
+    # per ring lane: (a lanelet of that lane beside the merge lanelet, its conflict point: the point of its
+    # centreline nearest the merge point); the merge lanelet's own lane first
+    conflicts: tuple[tuple[int, tuple[float, float]], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -265,7 +269,14 @@ class RoadMap:
                 if r not in ring:
                     continue
                 pred = ring[ring.index(r) - 1]
-                out.append(Merge(arm, last, r, pred, tuple(float(v) for v in self.lanelets[r].centerline[0])))
+                xy = self.lanelets[r].centerline[0]
+                conflicts = [(r, tuple(float(v) for v in xy))]
+                for lane in sum(self.side_neighbours(r), ()):
+                    line = self.lanelets[lane].centerline
+                    s_q, s_line = project_to_polyline(xy[None], line)[1][0], arc_length(line)
+                    conflicts.append((lane, (float(np.interp(s_q, s_line, line[:, 0])),
+                                             float(np.interp(s_q, s_line, line[:, 1])))))
+                out.append(Merge(arm, last, r, pred, tuple(float(v) for v in xy), tuple(conflicts)))
         return tuple(out)
 
     def merge_into(self, ring_lanelet: int) -> list[Merge]:

@@ -84,10 +84,15 @@ class NIDRules:
     ``routes``: the (entry, exit) pairs to keep; the default is the paper's SR set
     (west <-> east, "travelling across the roundabout horizontally"). On a map
     without them, the routes between arms about 180 degrees apart are used.
+    A drive is the part of a track from where it is on the route's first lanelet to where
+    it is on its last (the recorded area may reach beyond the arms' chains, as in EP).
     """
 
     routes: tuple[tuple[str, str], ...] = (("W", "E"), ("E", "W"))
-    min_speed: float = 4.5          # m/s: never drops below (never yields or queues)
+    min_speed: float = 4.5          # m/s at the reference speed limit: never drops below (never yields or queues)
+    # scaled by the map's speed limit / reference_speed, so that it means the same share of the limit on a
+    # slower roundabout; SR's, FT's and the synthetic one's limit is the reference (25 mph)
+    reference_speed: float = 11.176  # m/s
     opposite_tolerance_deg: float = 30.0
     # a track covers an arm when it starts (ends) within this distance of where the recorded area
     # begins (ends) on the arm's outermost lanelet: the median first (last) position of all tracks there
@@ -101,7 +106,10 @@ class IDRules:
     merge_radius: float = 4.0       # m: both vehicles pass this close to the merge point
     max_distance: float = 20.0      # m: the interaction window has 0 < d <= this for both
     min_window: float = 2.0         # s
-    max_arrival_gap: float = 2.0    # s: between the two arrivals at the merge point
+    max_arrival_gap: float = 2.0    # s: between the two arrivals at the merge point, at the reference speed limit
+    # the gap scales by reference_speed / the map's speed limit, so that it is the same spacing (22.4 m at the
+    # limit) on a slower roundabout; SR's and FT's limit is the reference (25 mph), so there it is 2 s
+    reference_speed: float = 11.176  # m/s
 
 
 @dataclass(frozen=True)
@@ -162,21 +170,30 @@ def extract_nid(scenario, rules: NIDRules = NIDRules()) -> list[Demonstration]:
     routes = set(nid_routes(m, rules))
     refs = {r: m.reference_path(m.routes[r]) for r in routes}
     edges = recorded_edges(scenario)
+    min_speed = rules.min_speed * m.speed_limit / rules.reference_speed
     out = []
     for rec in scenario.files:
         for track, match in zip(rec.tracks, rec.matches):
-            if (match.route in routes and match.starts_outer and match.ends_outer
-                    and _covers(m, track, match, edges, rules.edge_margin)
-                    and track.kin.speed.min() >= rules.min_speed):
-                out.append(_demo("NID", scenario, rec, track, track.frames, match.route,
-                                 m.routes[match.route], refs[match.route]))
+            if match.route not in routes:
+                continue
+            lanes = m.routes[match.route]
+            on_first, on_last = np.flatnonzero(match.lanelet == lanes[0]), np.flatnonzero(match.lanelet == lanes[-1])
+            if not len(on_first) or not len(on_last) or on_first[0] >= on_last[-1]:
+                continue
+            span = slice(int(on_first[0]), int(on_last[-1]) + 1)
+            if (_covers(m, track.kin.xy[span], lanes, edges, rules.edge_margin)
+                    and track.kin.speed[span].min() >= min_speed):
+                out.append(_demo("NID", scenario, rec, track, track.frames[span], match.route, lanes,
+                                 refs[match.route]))
     return out
 
 
 def extract_id(scenario, rules: IDRules = IDRules()) -> list[Demonstration]:
-    """ID pairs of a loaded scenario (rules in :class:`IDRules`)."""
+    """ID pairs of a loaded scenario (rules in :class:`IDRules`): an ego entering the ring from a merge's entry
+    lanelet and a vehicle on any ring lane flowing through the merge's conflict point on its lane."""
     m = scenario.map
-    ring = set(m.ring)
+    ring = m.ring_lanelets
+    max_gap = rules.max_arrival_gap * rules.reference_speed / m.speed_limit
     out = []
     for rec in scenario.files:
         for merge in m.merges:
@@ -184,19 +201,20 @@ def extract_id(scenario, rules: IDRules = IDRules()) -> list[Demonstration]:
             egos = [(t, mt) for t, mt in zip(rec.tracks, rec.matches)
                     if _steps(mt.sequence, merge.entry_lanelet, merge.ring_lanelet)
                     and np.hypot(*(t.kin.xy - p).T).min() <= rules.merge_radius]
-            others = [(t, mt) for t, mt in zip(rec.tracks, rec.matches)
-                      if _steps(mt.sequence, merge.ring_predecessor, merge.ring_lanelet)
-                      and np.hypot(*(t.kin.xy - p).T).min() <= rules.merge_radius]
+            others = [(t, mt, np.array(q)) for lane, q in (merge.conflicts or ((merge.ring_lanelet, merge.xy),))
+                      for t, mt in zip(rec.tracks, rec.matches)
+                      if _enters(mt.sequence, lane, ring)
+                      and np.hypot(*(t.kin.xy - np.array(q)).T).min() <= rules.merge_radius]
             for ego, em in egos:
                 d_e, arr_e = _distance_left(ego, p)
-                for oth, om in others:
+                for oth, om, q in others:
                     if oth.track_id == ego.track_id:
                         continue
                     lo, hi = max(ego.first_frame, oth.first_frame), min(ego.last_frame, oth.last_frame) + 1
                     if hi - lo < 2:
                         continue
-                    d_o, arr_o = _distance_left(oth, p)
-                    if abs(arr_e - arr_o) * DT > rules.max_arrival_gap:
+                    d_o, arr_o = _distance_left(oth, q)
+                    if abs(arr_e - arr_o) * DT > max_gap:
                         continue
                     frames = np.arange(lo, hi)
                     de, do = d_e[frames - ego.first_frame], d_o[frames - oth.first_frame]
@@ -211,7 +229,7 @@ def extract_id(scenario, rules: IDRules = IDRules()) -> list[Demonstration]:
                     lanelets = lanelets or em.sequence
                     inter = Interaction(
                         other_id=oth.track_id, other_xy=oth.xy[win - oth.first_frame],
-                        other_length=oth.length, other_width=oth.width, conflict_xy=p,
+                        other_length=oth.length, other_width=oth.width, conflict_xy=q,
                         ego_s0=float(d_e[win[0] - ego.first_frame]),
                         other_s=d_o[win - oth.first_frame], ego_first=bool(arr_e < arr_o))
                     out.append(_demo("ID", scenario, rec, ego, win, em.route or (em.entry, em.exit),
@@ -286,12 +304,19 @@ def recorded_edges(scenario) -> dict[int, float]:
     return edges
 
 
-def _covers(m, track, match, edges: dict[int, float], margin: float) -> bool:
+def _covers(m, xy: np.ndarray, lanes: tuple[int, ...], edges: dict[int, float], margin: float) -> bool:
+    """The drive ``xy`` along ``lanes`` starts (ends) within ``margin`` of where the recorded area begins
+    (ends) on its first (last) lanelet."""
     from roundabout_env.geometry import project_to_polyline
-    first, last = match.sequence[0], match.sequence[-1]
-    s0 = project_to_polyline(track.kin.xy[:1], m.lanelets[first].centerline)[1][0]
-    s1 = project_to_polyline(track.kin.xy[-1:], m.lanelets[last].centerline)[1][0]
+    first, last = lanes[0], lanes[-1]
+    s0 = project_to_polyline(xy[:1], m.lanelets[first].centerline)[1][0]
+    s1 = project_to_polyline(xy[-1:], m.lanelets[last].centerline)[1][0]
     return s0 <= edges.get(first, np.inf) + margin and s1 >= edges.get(last, -np.inf) - margin
+
+
+def _enters(sequence: tuple[int, ...], lanelet: int, ring) -> bool:
+    """The sequence steps into ``lanelet`` from a ring lanelet (circulating, not entering)."""
+    return any(y == lanelet and x in ring for x, y in zip(sequence, sequence[1:]))
 
 
 def _steps(sequence: tuple[int, ...], a: int, b: int) -> bool:
