@@ -109,3 +109,30 @@ def test_a_track_that_begins_before_an_open_end_of_the_map_follows_the_graph():
     assert matcher.off_map([longer])[0].tolist() == [False, True, False]     # 20 m before the map's first lanelet
     again = matcher.match([longer])[0]
     assert again.follows_graph and again.route == match.route
+
+
+def test_the_env_road_network_has_the_ring_lanes_side_by_side(tmp_path):
+    from roundabout_env.env.road import MapRoadNetwork
+    m = two_lane_ring(tmp_path / "ring.osm", "dashed")
+    net = MapRoadNetwork(m)
+    for outer in m.ring:
+        (inner,), () = m.side_neighbours(outer)
+        a, b = net.index_of[inner], net.index_of[outer]
+        assert a[:2] == b[:2] and (a[2], b[2]) == (0, 1)          # one edge, the inner (left) lane first
+        assert net.side_lanes(b) == [a]
+    lanes = [net.index_of[r] for r in m.ring]
+    assert all(net.next_lane(x)[:2] == y[:2] for x, y in zip(lanes, lanes[1:] + lanes[:1]))
+
+
+def test_ep_map_two_lane_arms(real_root):
+    """EP: two-lane entries whose lanes are side neighbours across a solid line; its env road network builds
+    (it has a 0.96 m lanelet, shorter than highway-env's spline step) with those lanes side by side."""
+    from roundabout_env.env.road import MapRoadNetwork
+    m = RoadMap.load(real_root / "maps" / "DR_USA_Roundabout_EP.osm")
+    assert m.ring_lanes == 1
+    assert {k: len(v) for k, v in m.arm_lanes(m.entries).items()} == {"E": 2, "NW": 2, "S": 2, "W": 1}
+    left, right = m.side_neighbours(30029)
+    assert left == () and right == (30003,) and m.lanelets[30029].adjacent == (30003,)
+    net = MapRoadNetwork(m)
+    assert net.side_lanes(net.index_of[30029]) == [net.index_of[30003]]
+    assert min(m.lanelets[i].length for i in m.lanelets) < 1.0

@@ -1,9 +1,13 @@
 """highway-env road network built from a RoadMap's routing graph, with vectorised lane lookups.
 
-Every lanelet's centreline becomes one ``PolyLaneFixedWidth`` edge between two
+Every lanelet's centreline becomes one ``PolyLaneFixedWidth`` lane between two
 nodes of the routing graph: a node is a junction where a lanelet ends and its
 successors start, so lanelets with a common successor end in the same node
-(union-find over lanelet ends and starts). highway-env's own lookups are
+(union-find over lanelet ends and starts). Side neighbours (lanes beside each
+other driving the same way) start and end in the same nodes, so they are lanes of
+one edge, ordered from left to right: highway-env's ``side_lanes`` and lane changes
+(MOBIL for IDM agents) see them, and a replayed agent that changes lanes keeps a
+lane of its road. highway-env's own lookups are
 Python loops (``get_closest_lane_index`` scans every lane and every curve
 pose), so this module replaces them with numpy over all centreline segments.
 """
@@ -24,13 +28,22 @@ class MapLane(PolyLaneFixedWidth):
     instead of one fixed width, as highway-env's ``PolyLane`` does, but precomputed.
     """
 
+    MIN_SPLINE = 1.0  # m: highway-env's curve_sample_distance
+
     def __init__(self, lanelet_id: int, centerline: np.ndarray, widths: np.ndarray,
                  speed_limit: float, line_types=None):
-        super().__init__([tuple(p) for p in centerline], width=float(np.mean(widths)),
+        xy = np.asarray(centerline, float)
+        s = arc_length(xy)
+        spline = xy.copy()
+        if s[-1] < self.MIN_SPLINE:  # highway-env's spline samples every metre and refuses shorter curves
+            end = spline[-1] - spline[-2]
+            spline[-1] = spline[-2] + end * (np.hypot(*end) + self.MIN_SPLINE - s[-1]) / np.hypot(*end)
+        super().__init__([tuple(p) for p in spline], width=float(np.mean(widths)),
                          line_types=line_types or (LineType.NONE, LineType.NONE), speed_limit=speed_limit)
         self.lanelet_id = lanelet_id
-        self.xy = np.asarray(centerline, float)
-        self.s = arc_length(self.xy)
+        self.xy = xy
+        self.s = s
+        self.length = float(s[-1])
         seg = np.diff(self.xy, axis=0)
         self._seg = seg
         self._seg_len2 = np.maximum((seg ** 2).sum(1), 1e-12)
@@ -89,6 +102,10 @@ def _union_find_nodes(lanelets: dict) -> tuple[dict[int, str], dict[int, str]]:
         for succ in lane.successors:
             if succ in lanelets:
                 union(("end", lid), ("start", succ))
+        for side in lane.neighbours:
+            if side in lanelets:
+                union(("start", lid), ("start", side))
+                union(("end", lid), ("end", side))
     names: dict = {}
     start, end = {}, {}
     for lid in sorted(lanelets):
@@ -112,7 +129,7 @@ class MapRoadNetwork(RoadNetwork):
         seg_a, seg_b, seg_lane = [], [], []
         self.lane_indices: list[LaneIndex] = []
         polygons = []
-        for lid in sorted(road_map.lanelets):
+        for lid in _left_to_right(road_map):
             ll = road_map.lanelets[lid]
             c = np.asarray(ll.centerline, float)
             widths = _widths(c, np.asarray(ll.left, float), np.asarray(ll.right, float))
@@ -167,6 +184,23 @@ class MapRoadNetwork(RoadNetwork):
             area = self._buffered[margin]
         p = np.asarray(xy, float)
         return shapely.contains_xy(area, p[..., 0], p[..., 1])
+
+
+def _left_to_right(road_map) -> list[int]:
+    """Lanelet ids by id, except that side neighbours follow each other from the leftmost to the rightmost."""
+    out, seen = [], set()
+    for lid in sorted(road_map.lanelets):
+        if lid in seen:
+            continue
+        lane = road_map.lanelets[lid]
+        if lane.neighbours:
+            left, right = road_map.side_neighbours(lid)
+            group = [*reversed(left), lid, *right]
+        else:
+            group = [lid]
+        out += [g for g in group if g not in seen]
+        seen.update(group)
+    return out
 
 
 def _widths(c: np.ndarray, left: np.ndarray, right: np.ndarray) -> np.ndarray:
