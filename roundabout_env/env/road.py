@@ -102,7 +102,7 @@ def _union_find_nodes(lanelets: dict) -> tuple[dict[int, str], dict[int, str]]:
         for succ in lane.successors:
             if succ in lanelets:
                 union(("end", lid), ("start", succ))
-        for side in lane.neighbours:
+        for side in getattr(lane, "neighbours", ()):  # a minimal map may give successors only
             if side in lanelets:
                 union(("start", lid), ("start", side))
                 union(("end", lid), ("end", side))
@@ -193,7 +193,7 @@ def _left_to_right(road_map) -> list[int]:
         if lid in seen:
             continue
         lane = road_map.lanelets[lid]
-        if lane.neighbours:
+        if getattr(lane, "neighbours", ()):
             left, right = road_map.side_neighbours(lid)
             group = [*reversed(left), lid, *right]
         else:
