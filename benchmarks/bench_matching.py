@@ -6,7 +6,8 @@ Per scenario: wall and CPU seconds of reading and map-matching every track file 
 cache (the done-when figure of FT is < 15 s), the share of tracks that leave the routing graph, by reason
 (``off_map``: a position far from every lanelet inside the mapped area; ``no_connection``: a step the map
 does not contain, listed by lanelet pair), the share of those among tracks that use the ring, and the
-number of tracks that change lanes.
+number of tracks that change lanes. ``--plot DIR`` also draws, per scenario, the tracks that leave the graph
+(red) and those that change lanes (blue, a dot where the change is) on the map: ``DIR/matching_<scenario>.png``.
 """
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ import os
 import resource
 import time
 from collections import Counter
+from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -32,6 +34,7 @@ def main() -> None:
     ap.add_argument("--data-root", default="../shared/interaction")
     ap.add_argument("--scenarios", nargs="*", help="default: every scenario of the root")
     ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--plot", type=Path, default=None, help="folder for one PNG per scenario")
     args = ap.parse_args()
     ds = InteractionDataset(args.data_root)
     print(f"load average {os.getloadavg()[0]:.1f}")
@@ -54,6 +57,24 @@ def main() -> None:
         if steps:
             print("  steps not in the map: " + ", ".join(f"{k} x{v}" for k, v in steps.most_common(8)))
         print(f"  lane changes: {len(changing)} tracks, {sum(len(mt.lane_changes) for mt in changing)} changes")
+        if args.plot:
+            print(f"  wrote {plot(sc, args.plot / f'matching_{name}.png')}")
+
+
+def plot(sc, path: Path) -> Path:
+    from roundabout_env.plotting import draw_map, figure, save_figure
+    fig, ax = figure(figsize=(12, 9))
+    draw_map(ax, sc.map)
+    for f in sc.files:
+        for t, mt in zip(f.tracks, f.matches):
+            if not mt.follows_graph:
+                ax.plot(*t.xy.T, color="tab:red", lw=0.6, alpha=0.7)
+            elif mt.lane_changes:
+                ax.plot(*t.xy.T, color="tab:blue", lw=0.6, alpha=0.7)
+                ax.plot(*t.xy[[k for k, _, _ in mt.lane_changes]].T, "o", color="tab:blue", ms=3)
+    ax.set_title(f"{sc.name}: leaving the graph (red), changing lanes (blue)")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return save_figure(fig, path)
 
 
 if __name__ == "__main__":
