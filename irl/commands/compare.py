@@ -6,6 +6,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from irl.evaluation.whole_dataset import MIN_TRAINING_DEMONSTRATIONS
 from irl.model.reward import json_default
 from roundabout_env.cache import write_text
 from roundabout_env.errors import DataError
@@ -47,6 +48,12 @@ def _options(p) -> None:
     p.add_argument("--seen-id", default=None, help="scenario for ID (default: FT, or the synthetic roundabout)")
     p.add_argument("--unseen", default=None,
                    help="comma-separated unseen scenarios (default: every other roundabout of the root)")
+    p.add_argument("--all-files", action="store_true",
+                   help="the whole dataset: train each kind on every roundabout of the root that has "
+                        f"--min-demos demonstrations of it, each time with every other roundabout as unseen")
+    p.add_argument("--min-demos", type=int, default=None, metavar="N",
+                   help="with --all-files: demonstrations a roundabout needs to train a kind (default "
+                        f"{MIN_TRAINING_DEMONSTRATIONS}; fewer: it is only an unseen set)")
     p.add_argument("--methods", default=None, help=argparse_methods_help())
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--seeds", default=None, metavar="S,S,...",
@@ -56,10 +63,9 @@ def _options(p) -> None:
 
 
 def compare(args) -> dict:
-    from irl.data.demonstrations import load_demonstrations
     from irl.evaluation.experiments import ExperimentConfig, run_protocols
     from irl.learning.trainer import available_methods
-    from irl.evaluation import figures, tables
+    from irl.evaluation import figures, tables, whole_dataset
     from roundabout_env.scenario import load_scenario
     from roundabout_env.synthetic import SYNTHETIC_SCENARIO
 
@@ -90,9 +96,11 @@ def compare(args) -> dict:
     def seen_for(kind):
         chosen = args.seen_nid if kind == "NID" else args.seen_id
         default = SYNTHETIC_SCENARIO if synthetic else REAL[kind]
-        name = chosen or default
-        ds.map_path(name)
-        return name
+        if not chosen and default not in scenarios:
+            raise DataError(ds.root, f"no {default}, the paper's {kind} roundabout: choose one with "
+                                     f"--seen-{kind.lower()}, or train on every roundabout with --all-files")
+        ds.map_path(chosen or default)
+        return chosen or default
 
     loaded = {}
 
@@ -101,6 +109,65 @@ def compare(args) -> dict:
             loaded[name] = load_scenario(ds, name, progress=not args.quiet)
         return loaded[name]
 
+    plan = plan_text = None
+    if getattr(args, "all_files", False):
+        plan, plan_text = _plan(args, scenarios, kinds, scenario, seeds, methods, protocols)
+        inputs = [(t.kind, t.scenario, t.dset, t.unseen, {n: scenario(n).map for n in (t.scenario, *t.unseen)})
+                  for t in plan.trained]
+        skipped = plan.skipped
+    else:
+        if getattr(args, "min_demos", None) is not None:
+            raise ValueError("--min-demos goes with --all-files")
+        inputs, skipped = _paper_inputs(args, ds, scenarios, kinds, seen_for, scenario)
+    runs = {}
+    for seed in seeds:
+        runs[seed] = [st for kind, seen, dset, unseen, maps in inputs
+                      for st in run_protocols(kind, seen, dset.split("train"), dset.split("test"), unseen,
+                                              replace(cfg, seed=seed), progress=not args.quiet,
+                                              log=(lambda s: None) if args.quiet else print, road_maps=maps)]
+        if seed != seeds[0]:   # only the first seed's test samples are drawn (figures); the rest is memory
+            for st in runs[seed]:
+                st.test, st.test_demos = None, []
+    studies = runs[seeds[0]]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    # --all-files trains a kind on several roundabouts: their files are told apart by the roundabout
+    name = (lambda s: f"{s.kind}_{s.scenario}") if plan else (lambda s: s.kind)
+    for s in studies:   # every reward saves itself (JSON; a network also its torch state beside it)
+        for m, r in s.rewards.items():
+            s.reward_files[m] = str(r.save(out / f"reward_{name(s)}_{s.protocol}_{m}.json"))
+    if plan:
+        md = whole_dataset.dataset_tables(plan, runs, plan_text)
+    else:
+        md = tables.all_tables(studies)
+        if len(seeds) > 1:
+            md += "\n\n" + tables.seeds_table(runs)
+    if skipped:
+        md += "\n\nNot evaluated: " + "; ".join(f"{k} ({v})" for k, v in skipped.items())
+    write_text(out / "tables.md", md + "\n")
+    figs = []
+    for group in (whole_dataset.groups(studies).values() if plan else [studies]):
+        tag = f"_{name(group[0])}" if plan else ""
+        figs += [figures.learning_curves(group, out / f"learning_curves{tag}.png"),
+                 figures.med_per_demo(group, out / f"med_per_demo{tag}.png")]
+    for s in studies:
+        figs.append(figures.predictions_on_map(s, loaded[s.scenario].map, out / f"predictions_{name(s)}_{s.protocol}.png"))
+    result = {"data_root": str(ds.root),
+              "config": {"methods": list(methods), "seed": seeds[0], "seeds": seeds, "set": list(args.set),
+                         "method_configs": over["methods"]},
+              "studies": [s.to_dict() for s in studies], "skipped": skipped,
+              "other_seeds": {seed: [s.to_dict() for s in runs[seed]] for seed in seeds[1:]},
+              "plan": plan.to_dict() if plan else None,
+              "figures": [str(f) for f in figs], "seconds": time.perf_counter() - t_start}
+    write_text(out / "results.json", json.dumps(result, indent=2, default=json_default))
+    print(md)
+    print(f"\nwrote {out}/tables.md, results.json, rewards and figures ({time.perf_counter() - t_start:.0f} s)")
+    return result
+
+
+def _paper_inputs(args, ds, scenarios, kinds, seen_for, scenario):
+    """The paper's studies: each kind trained on its one seen roundabout, every other one (or --unseen) unseen."""
+    from irl.data.demonstrations import load_demonstrations
     inputs, skipped = [], {}
     for kind in kinds:
         seen = seen_for(kind)
@@ -120,38 +187,23 @@ def compare(args) -> dict:
             else:
                 skipped[f"{kind}:{u}"] = f"no {kind} demonstrations under the Foundation rules"
         inputs.append((kind, seen, dset, unseen, {name: scenario(name).map for name in (seen, *unseen)}))
-    runs = {}
-    for seed in seeds:
-        runs[seed] = [st for kind, seen, dset, unseen, maps in inputs
-                      for st in run_protocols(kind, seen, dset.split("train"), dset.split("test"), unseen,
-                                              replace(cfg, seed=seed), progress=not args.quiet,
-                                              log=(lambda s: None) if args.quiet else print, road_maps=maps)]
-    studies = runs[seeds[0]]
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    for s in studies:   # every reward saves itself (JSON; a network also its torch state beside it)
-        for m, r in s.rewards.items():
-            s.reward_files[m] = str(r.save(out / f"reward_{s.kind}_{s.protocol}_{m}.json"))
-    md = tables.all_tables(studies)
-    if len(seeds) > 1:
-        md += "\n\n" + tables.seeds_table(runs)
-    if skipped:
-        md += "\n\nNot evaluated: " + "; ".join(f"{k} ({v})" for k, v in skipped.items())
-    write_text(out / "tables.md", md + "\n")
-    figs = [figures.learning_curves(studies, out / "learning_curves.png"),
-            figures.med_per_demo(studies, out / "med_per_demo.png")]
-    for s in studies:
-        figs.append(figures.predictions_on_map(s, loaded[s.scenario].map, out / f"predictions_{s.kind}_{s.protocol}.png"))
-    result = {"data_root": str(ds.root),
-              "config": {"methods": list(methods), "seed": seeds[0], "seeds": seeds, "set": list(args.set),
-                         "method_configs": over["methods"]},
-              "studies": [s.to_dict() for s in studies], "skipped": skipped,
-              "other_seeds": {seed: [s.to_dict() for s in runs[seed]] for seed in seeds[1:]},
-              "figures": [str(f) for f in figs], "seconds": time.perf_counter() - t_start}
-    write_text(out / "results.json", json.dumps(result, indent=2, default=json_default))
-    print(md)
-    print(f"\nwrote {out}/tables.md, results.json, rewards and figures ({time.perf_counter() - t_start:.0f} s)")
-    return result
+    return inputs, skipped
+
+
+def _plan(args, scenarios, kinds, scenario, seeds, methods, protocols):
+    """The --all-files plan, said before any work (also with --quiet: it is what the run costs)."""
+    from irl.data.demonstrations import load_demonstrations
+    from irl.evaluation.whole_dataset import plan_dataset
+    chosen = [o for o, v in (("--seen-nid", args.seen_nid), ("--seen-id", args.seen_id), ("--unseen", args.unseen))
+              if v]
+    if chosen:
+        raise ValueError(f"--all-files trains on every roundabout with every other unseen: drop {', '.join(chosen)}")
+    plan = plan_dataset(scenarios, kinds, lambda name, kind: load_demonstrations(scenario(name), name, kind,
+                                                                                   progress=False),
+                        args.min_demos if args.min_demos is not None else MIN_TRAINING_DEMONSTRATIONS)
+    text = plan.describe(protocols, seeds, methods)
+    print(text, flush=True)
+    return plan, text
 
 
 def _seeds(args) -> list[int]:
