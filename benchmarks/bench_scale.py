@@ -27,6 +27,7 @@ from irl.sampler import SamplerConfig, sample_split
 
 HERE = Path(__file__).resolve().parent
 REAL_ROOT = HERE.parent.parent / "shared" / "interaction"
+OVERHEAD_TARGET = 15.0   # % of the pool's time that Ray may add at 2 CPUs (issue 14)
 
 
 def load(root: str, scenario: str, kind: str, split: str) -> list:
@@ -91,8 +92,10 @@ def main() -> None:
     for k in ("pool", "ray"):
         print(f"throughput {k:4s}: {len(demos) / best[k]:.2f} demonstrations/s (best of {args.repeats}; median "
               f"{len(demos) / np.median(times[k]):.2f}), {best[k] * args.workers / len(demos):.2f} core-s per demonstration")
-    print(f"Ray overhead at {args.workers} CPUs: {100 * (best['ray'] / best['pool'] - 1):+.1f} % best of {args.repeats}, "
-          f"{100 * (np.median(times['ray']) / np.median(times['pool']) - 1):+.1f} % median (samples identical to the pool's)")
+    overhead = 100 * (best['ray'] / best['pool'] - 1)
+    print(f"Ray overhead at {args.workers} CPUs: {overhead:+.1f} % best of {args.repeats}, "
+          f"{100 * (np.median(times['ray']) / np.median(times['pool']) - 1):+.1f} % median (samples identical to the "
+          f"pool's; target ≤ {OVERHEAD_TARGET:.0f} %: {'met' if overhead <= OVERHEAD_TARGET else 'NOT met'})")
 
     print("cost growth (pool):")
     rows = []
