@@ -104,7 +104,8 @@ def _study(scenario: str, other: str, med_seen: float, med_unseen: float):
     import numpy as np
 
     from irl.evaluation.experiments import StudyResult
-    ev = lambda med: SimpleNamespace(med=np.array([med - 0.1, med + 0.1]), log_likelihood=np.array([-1.0, -3.0]))  # noqa: E731
+    def ev(med):
+        return SimpleNamespace(med=np.array([med - 0.1, med + 0.1]), log_likelihood=np.array([-1.0, -3.0]))
     return StudyResult("NID", scenario, ("a_lon",), {"train": 7, "test": 2}, seen={"SMIRL": ev(med_seen)},
                        unseen={other: {"SMIRL": ev(med_unseen)}})
 

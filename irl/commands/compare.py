@@ -50,7 +50,7 @@ def _options(p) -> None:
                    help="comma-separated unseen scenarios (default: every other roundabout of the root)")
     p.add_argument("--all-files", action="store_true",
                    help="the whole dataset: train each kind on every roundabout of the root that has "
-                        f"--min-demos demonstrations of it, each time with every other roundabout as unseen")
+                        "--min-demos demonstrations of it, each time with every other roundabout as unseen")
     p.add_argument("--min-demos", type=int, default=None, metavar="N",
                    help="with --all-files: demonstrations a roundabout needs to train a kind (default "
                         f"{MIN_TRAINING_DEMONSTRATIONS}; fewer: it is only an unseen set)")
@@ -151,7 +151,8 @@ def compare(args) -> dict:
         figs += [figures.learning_curves(group, out / f"learning_curves{tag}.png"),
                  figures.med_per_demo(group, out / f"med_per_demo{tag}.png")]
     for s in studies:
-        figs.append(figures.predictions_on_map(s, loaded[s.scenario].map, out / f"predictions_{name(s)}_{s.protocol}.png"))
+        figs.append(figures.predictions_on_map(s, loaded[s.scenario].map,
+                                               out / f"predictions_{name(s)}_{s.protocol}.png"))
     result = {"data_root": str(ds.root),
               "config": {"methods": list(methods), "seed": seeds[0], "seeds": seeds, "set": list(args.set),
                          "method_configs": over["methods"]},
