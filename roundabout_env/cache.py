@@ -16,6 +16,7 @@ import json
 import os
 import tempfile
 import warnings
+import zipfile
 from pathlib import Path
 from typing import Callable, Iterator
 
@@ -24,6 +25,7 @@ import numpy as np
 CACHE_ENV = "SMIRL_CACHE"
 KINDS = ("samples", "matches")   # the cache's entry folders (the synthetic data sits beside them)
 TMP_MARK = ".tmp"                # in the names of temporary files (left only by a killed run)
+ENTRY_COMPRESSION = 1          # zlib level of the entries (see save_entry)
 
 
 class CacheWarning(UserWarning):
@@ -136,9 +138,12 @@ def save_entry(path: str | os.PathLike, key: str, version: int, arrays: dict[str
             a, info["packed"] = pack(a), True
         header["arrays"][name] = info
         stored[name] = a
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as f:
-            np.savez_compressed(f, __header__=np.array(json.dumps(header)), **stored)
+    with atomic_path(path) as tmp:   # an .npz (np.load reads it) deflated at level 1: the byte planes are
+        # mostly zeros, so the files are barely larger than at numpy's default level 6, and written 3-4x faster
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=ENTRY_COMPRESSION) as z:
+            for name, a in {"__header__": np.array(json.dumps(header)), **stored}.items():
+                with z.open(f"{name}.npy", "w", force_zip64=True) as f:
+                    np.lib.format.write_array(f, np.asanyarray(a), allow_pickle=False)
     return Path(path)
 
 

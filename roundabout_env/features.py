@@ -198,7 +198,9 @@ def _kinematics(xy: Array, config: FeatureConfig, lo: int = 0) -> BatchKinematic
         both = (ops @ flat).reshape(2, m, k, 2)
         both = both.transpose(1, 2) if xp is torch else both.transpose(0, 2, 1, 3)
         vel, acc = both[0], both[1]
-    sq = (vel * vel).sum(-1)
+    # component-wise, not .sum(-1): vel is a strided view of the product, over which a reduction is slow
+    # (the same two additions, so the same bits)
+    sq = vel[..., 0] * vel[..., 0] + vel[..., 1] * vel[..., 1]
     root = xp.sqrt(sq + config.speed_eps ** 2)  # the guarded |v| that a_lon and a_lat divide by
     speed = sq / root
     a_lon, a_lat = along_across(vel, acc, root)

@@ -28,7 +28,7 @@ def along_across(vel, acc, norm):
     """(a_lon, a_lat) = ((v . a) / norm, (v x a) / norm): the acceleration along and across the velocity,
     with ``norm`` the caller's |v| guarded at standstill (numpy arrays or torch tensors, (..., 2) -> (...)).
     The one formula of the project: kinematics, the features and the feasibility check use it."""
-    return (vel * acc).sum(-1) / norm, (vel[..., 0] * acc[..., 1] - vel[..., 1] * acc[..., 0]) / norm
+    return (vel[..., 0] * acc[..., 0] + vel[..., 1] * acc[..., 1]) / norm, (vel[..., 0] * acc[..., 1] - vel[..., 1] * acc[..., 0]) / norm
 
 
 @lru_cache(maxsize=512)

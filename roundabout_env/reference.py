@@ -5,6 +5,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from roundabout_env.kernels import project_polyline
+
 
 def arc_length(xy: np.ndarray) -> np.ndarray:
     """Cumulative length along an (R, 2) polyline, starting at 0."""
@@ -75,16 +77,6 @@ class ReferencePath:
         a, b = self.xy[:-1], self.xy[1:]
         ab = b - a
         L2 = np.maximum((ab ** 2).sum(1), 1e-12)
-        s_out = np.empty(len(pts))
-        d_out = np.empty(len(pts))
-        for lo in range(0, len(pts), 2048):  # chunks keep the (P, R) temporaries small
-            p = pts[lo:lo + 2048, None, :]
-            u = np.clip(((p - a) * ab).sum(-1) / L2, 0.0, 1.0)
-            q = a + u[..., None] * ab
-            dist2 = ((p - q) ** 2).sum(-1)
-            j = dist2.argmin(1)
-            rows = np.arange(len(j))
-            s_out[lo:lo + 2048] = self.s[j] + u[rows, j] * np.sqrt(L2[j])
-            cross = ab[j, 0] * (p[rows, 0, 1] - a[j, 1]) - ab[j, 1] * (p[rows, 0, 0] - a[j, 0])
-            d_out[lo:lo + 2048] = np.sign(cross) * np.sqrt(dist2[rows, j])
+        # every point against every segment, compiled (the numpy form built (P, R) temporaries)
+        s_out, d_out = project_polyline(np.ascontiguousarray(pts), np.ascontiguousarray(a), ab, L2, self.s)
         return s_out.reshape(shape), d_out.reshape(shape)

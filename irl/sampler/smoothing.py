@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from roundabout_env.kernels import lerp_rows
 from roundabout_env.reference import ReferencePath
 
 from irl.sampler.config import SmoothingConfig
@@ -32,16 +33,12 @@ class SmoothPaths:
 
     def at(self, p: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Positions (..., 2), headings and curvatures of paths ``p`` (...) at own arc lengths ``s`` (...)."""
-        M = self.xy.shape[1]
-        f = np.clip(np.asarray(s, float) / self.ds, 0.0, M - 1.0)
-        i = np.minimum(f.astype(np.int64), M - 2)
-        u = f - i
-        flat = (np.asarray(p) * M + i).ravel()       # flat indices: one gather per array
-        w = u.ravel()
-        x, y = self.xy[..., 0].ravel(), self.xy[..., 1].ravel()
-        lerp = lambda a: (a.take(flat) * (1 - w) + a.take(flat + 1) * w).reshape(u.shape)
-        xy = np.stack([lerp(x), lerp(y)], -1)
-        return xy, lerp(self.heading.ravel()), lerp(self.curvature.ravel())
+        s = np.asarray(s, float)
+        shape = np.broadcast_shapes(np.shape(p), s.shape)
+        rows = np.broadcast_to(np.asarray(p, np.int64), shape).ravel()
+        tables = np.stack([self.xy[..., 0], self.xy[..., 1], self.heading, self.curvature])
+        x, y, h, k = lerp_rows(tables, rows, np.broadcast_to(s, shape).ravel(), float(self.ds)).reshape(4, *shape)
+        return np.stack([x, y], -1), h, k
 
     def subset(self, idx: np.ndarray) -> "SmoothPaths":
         return SmoothPaths(self.ds, self.xy[idx], self.heading[idx], self.curvature[idx], self.s_ref[idx])

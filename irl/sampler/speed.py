@@ -20,6 +20,7 @@ import numpy as np
 from roundabout_env.kinematics import DT
 
 from irl.sampler.config import InteractionConfig, SpeedConfig
+from irl.sampler.kernels import forward_profiles, hermite_eval
 
 
 def braking_envelope(curvature: np.ndarray, ds: float, v_cap: np.ndarray, a_lat: np.ndarray,
@@ -53,32 +54,15 @@ def suggested_profiles(envelope: np.ndarray, ds: float, env_row: np.ndarray, pat
     Suggestion i follows envelope row ``env_row[i]`` on path ``path[i]``, accelerates at ``a_acc[i]``,
     and stays short of ``stop_s[i]`` (braking at ``a_stop[i]``) before step ``release[i]``.
     """
-    S = len(env_row)
-    M = envelope.shape[1]
-    s = np.zeros((S, n))
-    v = np.zeros((S, n))
-    v[:, 0] = v0
-    si, vi = np.zeros(S), np.full(S, float(v0))
-    for t in range(n - 1):
-        f = np.clip(si / ds, 0, M - 1.0)
-        j = np.minimum(f.astype(np.int64), M - 2)
-        u = f - j
-        target = envelope[env_row, j] * (1 - u) + envelope[env_row, j + 1] * u
-        stopping = t < release
-        v_stop = np.sqrt(2.0 * a_stop * np.maximum(stop_s - si, 0.0))
-        target = np.where(stopping, np.minimum(target, v_stop), target)
-        if leaders is not None and leaders.s.shape[1]:
-            ls = leaders.s[path, :, t]                                   # (S, A)
-            ahead = ls > si[:, None]
-            gap = ls - si[:, None] - ego_half_length - leaders.half_length[None] - cfg.follow_gap
-            v_f = np.sqrt(np.maximum(2.0 * cfg.follow_decel * np.maximum(gap, 0.0)
-                                     + np.where(gap > 0, leaders.speed[None, :, t] ** 2, 0.0), 0.0))
-            v_f = np.where(ahead, v_f, np.inf).min(1)
-            target = np.minimum(target, v_f)
-        vn = np.clip(target, np.maximum(vi - a_dec_max * DT, 0.0), vi + a_acc * DT)
-        si = si + 0.5 * (vi + vn) * DT
-        vi = vn
-        s[:, t + 1], v[:, t + 1] = si, vi
+    if leaders is not None and leaders.s.shape[1]:
+        l_s, l_v, l_h = leaders.s, leaders.speed, leaders.half_length
+    else:
+        l_s, l_v, l_h = np.zeros((1, 0, n)), np.zeros((0, n)), np.zeros(0)
+    f = lambda x: np.ascontiguousarray(x, float)
+    s, v = forward_profiles(f(envelope), float(ds), np.ascontiguousarray(env_row, np.int64),
+                            np.ascontiguousarray(path, np.int64), f(a_acc), float(v0), int(n), float(a_dec_max),
+                            f(stop_s), np.ascontiguousarray(release, np.int64), f(a_stop), f(l_s), f(l_v), f(l_h),
+                            float(ego_half_length), float(cfg.follow_gap), float(cfg.follow_decel), DT)
     return s, v
 
 
@@ -100,10 +84,8 @@ def hermite_profiles(knot_t: np.ndarray, knot_v: np.ndarray, knot_a: np.ndarray,
     u = (t - knot_t[j]) / T
     h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
     d00, d10, d01, d11 = 6 * u**2 - 6 * u, 3 * u**2 - 4 * u + 1, -6 * u**2 + 6 * u, 3 * u**2 - 2 * u
-    v0, v1, a0, a1 = knot_v[:, j], knot_v[:, j + 1], knot_a[:, j], knot_a[:, j + 1]
-    v = h00 * v0 + h10 * T * a0 + h01 * v1 + h11 * T * a1
-    a = (d00 * v0 + d10 * T * a0 + d01 * v1 + d11 * T * a1) / T
-    return v, a
+    return hermite_eval(j, h00, h10 * T, h01, h11 * T, d00, d10 * T, d01, d11 * T, T,
+                        np.ascontiguousarray(knot_v, float), np.ascontiguousarray(knot_a, float))
 
 
 def steer_to_goal(knot_t: np.ndarray, knot_v: np.ndarray, knot_a: np.ndarray, n: int, distance: np.ndarray

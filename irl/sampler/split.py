@@ -59,9 +59,14 @@ def cache_path(demo, config: SamplerConfig, seed: int, directory=None) -> Path:
     return cache_dir(directory) / f"{safe}-{tag}.npz"
 
 
-def _one(demo, config: SamplerConfig, seed: int) -> SampleSet:
+def _one(demo, config: SamplerConfig, seed: int, directory=None) -> SampleSet:
+    """The set of one demonstration; with ``directory``, also written to the cache there (by the worker, so
+    that the compression runs in parallel rather than in the driver)."""
     ss = sample(demo, config, demo_seed(seed, demo.key))
-    return SampleSet(**{**ss.__dict__, "seed": int(seed)})
+    ss = SampleSet(**{**ss.__dict__, "seed": int(seed)})
+    if directory is not None:
+        ss.save(cache_path(demo, config, seed, directory), entry_key(demo, config, seed))
+    return ss
 
 
 def sample_split(demos, config: SamplerConfig | None = None, seed: int = 0, workers: int | None = None,
@@ -94,8 +99,12 @@ def sample_split(demos, config: SamplerConfig | None = None, seed: int = 0, work
         cache_dir(directory).mkdir(parents=True, exist_ok=True)
     failed: dict[str, Failure] = {}
     if todo:
-        results = make_executor(executor or ExecutorConfig(workers=workers)).map_batched(
-            partial(_one, config=config, seed=seed), todo)
+        ex = make_executor(executor or ExecutorConfig(workers=workers))
+        # local workers share this filesystem: they write the entries themselves; Ray nodes may not, so for
+        # Ray the driver writes them
+        worker_saves = cache is not False and ex.name == "local"
+        results = ex.map_batched(partial(_one, config=config, seed=seed,
+                                         directory=cache_dir(directory) if worker_saves else None), todo)
         with closing(results):  # Ctrl-C or an error here stops the workers at once
             for i, ss in results:
                 d = todo[i]
@@ -104,7 +113,7 @@ def sample_split(demos, config: SamplerConfig | None = None, seed: int = 0, work
                     failed[d.key] = ss
                     continue
                 out[d.key] = ss
-                if cache is not False:  # saved at once: a crash of the driver never loses it
+                if cache is not False and not worker_saves:  # saved at once: a driver crash never loses it
                     ss.save(cache_path(d, config, seed, directory), entry_key(d, config, seed))
     bar.close()
     raise_failures("sampling", failed)

@@ -1,0 +1,182 @@
+"""The stages of a whole study, timed in one run of ``smirl compare`` / ``smirl demo``: wall and CPU seconds per
+stage and protocol, peak memory, and the ratio to the paper's time table. The README's time figures come from here.
+
+    PYTHONPATH=$PWD python benchmarks/bench_pipeline.py --study nid [--data-root ../shared/interaction]
+    PYTHONPATH=$PWD python benchmarks/bench_pipeline.py --study id       # FT ID
+    PYTHONPATH=$PWD python benchmarks/bench_pipeline.py --study demo     # smirl demo (synthetic)
+    PYTHONPATH=$PWD python benchmarks/bench_pipeline.py --study all      # smirl compare, every study, SMIRL
+    ... --rerun     # then the same command again on the filled cache (the cached rerun)
+
+Studies: ``nid`` = ``smirl compare --kinds NID --unseen DR_USA_Roundabout_EP`` (SR NID, issue 15's command),
+``id`` = ``--kinds ID --unseen DR_USA_Roundabout_EP`` (FT ID), ``all`` = every kind and unseen roundabout,
+``demo`` = ``smirl demo``. Always SMIRL only, both protocols (the default), seed 0, from an empty cache (a new
+temporary $SMIRL_CACHE, so map matching and the synthetic data are redone too) unless ``--cache DIR``.
+
+Stage times are exclusive (a stage nested in another counts once, in the innermost), measured by wrapping
+the library functions the command calls; nothing is re-implemented here. CPU seconds are user + system of
+this process and of its finished worker processes. "load + match" is CSV reading and map matching (one
+task per file in the worker pool, so the two are not separable from here); "extract" is the NID / ID rules.
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")   # one BLAS thread per process: the pool parallelises
+import argparse
+import functools
+import resource
+import sys
+import tempfile
+import time
+from collections import defaultdict
+from contextlib import ExitStack
+from pathlib import Path
+from unittest import mock
+
+STUDIES = {"nid": ["compare", "--kinds", "NID", "--unseen", "DR_USA_Roundabout_EP"],
+           "id": ["compare", "--kinds", "ID", "--unseen", "DR_USA_Roundabout_EP"],
+           "all": ["compare"],
+           "demo": ["demo"]}
+
+
+def _cpu() -> float:
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+class Stages:
+    """Exclusive wall / CPU seconds per (stage, protocol), from wrapped functions."""
+
+    def __init__(self):
+        self.wall, self.cpu = defaultdict(float), defaultdict(float)
+        self.stack: list[list] = []        # [name, wall0, cpu0, child wall, child cpu]
+        self.protocol = "-"
+        self.split = 0
+
+    def timed(self, name):
+        """A decorator factory: ``name`` is a string or a function of the call's (args, kwargs)."""
+        def wrap(fn):
+            @functools.wraps(fn)
+            def inner(*a, **k):
+                label = name(a, k) if callable(name) else name
+                self.stack.append([label, time.perf_counter(), _cpu(), 0.0, 0.0])
+                try:
+                    return fn(*a, **k)
+                finally:
+                    label, w0, c0, cw, cc = self.stack.pop()
+                    w, c = time.perf_counter() - w0, _cpu() - c0
+                    self.wall[label, self.protocol] += w - cw
+                    self.cpu[label, self.protocol] += c - cc
+                    if self.stack:
+                        self.stack[-1][3] += w
+                        self.stack[-1][4] += c
+            return inner
+        return wrap
+
+    def study(self, fn):
+        """run_study: sets the protocol (and counts the splits) that its stages are attributed to."""
+        @functools.wraps(fn)
+        def inner(kind, scenario, train, test, unseen, config, **k):
+            outer, self.protocol, self.split = self.protocol, f"{kind} {config.sampler.goal}", 0
+            try:
+                return fn(kind, scenario, train, test, unseen, config, **k)
+            finally:
+                self.protocol = outer
+        return inner
+
+    def sample_name(self, a, k) -> str:
+        self.split += 1
+        return {1: "sample train", 2: "sample test"}.get(self.split, "sample unseen")
+
+
+def patches(st: Stages) -> list:
+    """The library functions a study calls, wrapped (patched where the callers look them up)."""
+    import irl.data.demonstrations as demonstrations
+    import irl.evaluation.experiments as experiments
+    import irl.evaluation.figures as figures
+    import irl.evaluation.tables as tables
+    import irl.learning.sample_features as sample_features
+    import roundabout_env.scenario as scenario
+    from irl.learning.smirl import SMIRL
+    out = [mock.patch.object(scenario, "load_scenario", st.timed("load + match")(scenario.load_scenario)),
+           mock.patch.object(demonstrations, "load_demonstrations",
+                             st.timed("extract")(demonstrations.load_demonstrations)),
+           mock.patch.object(experiments, "run_study", st.study(experiments.run_study)),
+           mock.patch.object(experiments, "sample_split", st.timed(st.sample_name)(experiments.sample_split)),
+           mock.patch.object(sample_features, "feature_array", st.timed("features")(sample_features.feature_array)),
+           mock.patch.object(sample_features, "redistribute_sets",
+                             st.timed("re-distribution")(sample_features.redistribute_sets)),
+           mock.patch.object(SMIRL, "fit", st.timed("fit")(SMIRL.fit)),
+           mock.patch.object(experiments, "score", st.timed("evaluate")(experiments.score)),
+           mock.patch.object(tables, "all_tables", st.timed("tables + figures")(tables.all_tables))]
+    out += [mock.patch.object(figures, f, st.timed("tables + figures")(getattr(figures, f)))
+            for f in ("learning_curves", "med_per_demo", "predictions_on_map")]
+    return out
+
+
+def run(argv: list[str]) -> tuple[Stages, float, float, int]:
+    """One command under the wrapped stages: (stages, wall s, CPU s, exit code)."""
+    from irl.cli import main
+    st = Stages()
+    with ExitStack() as stack:
+        for p in patches(st):
+            stack.enter_context(p)
+        w0, c0 = time.perf_counter(), _cpu()
+        rc = st.timed("other")(main)(argv)
+        wall, cpu = time.perf_counter() - w0, _cpu() - c0
+    return st, wall, cpu, rc
+
+
+def report(title: str, st: Stages, wall: float, cpu: float, kinds: list[str]) -> None:
+    from irl.evaluation.paper import MINUTES
+    order = ["load + match", "extract", "sample train", "sample test", "sample unseen", "features",
+             "re-distribution", "fit", "evaluate", "tables + figures", "other"]
+    protocols = sorted({p for _, p in st.wall}, key=lambda p: (p == "-", p))
+    print(f"\n## {title}\n")
+    print("| stage | " + " | ".join(f"{p} wall s / CPU s" for p in protocols) + " |")
+    print("| --- |" + " --- |" * len(protocols))
+    for name in order:
+        cells = [f"{st.wall[name, p]:.2f} / {st.cpu[name, p]:.2f}" if (name, p) in st.wall else "" for p in protocols]
+        if any(cells):
+            print(f"| {name} | " + " | ".join(cells) + " |")
+    totals = [f"{sum(v for (n, q), v in st.wall.items() if q == p):.2f} / "
+              f"{sum(v for (n, q), v in st.cpu.items() if q == p):.2f}" for p in protocols]
+    print("| **total** | " + " | ".join(totals) + " |")
+    me = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    paper = sum(MINUTES[k]["SMIRL"] for k in kinds) * 60
+    print(f"\nwhole command: **{wall:.1f} s wall, {cpu:.1f} s CPU** (user + system, with workers); peak RSS "
+          f"{me:.0f} MB (this process), {kids:.0f} MB (largest worker); load average {os.getloadavg()[0]:.1f}")
+    if paper:
+        minutes = ", ".join(f"{k} {MINUTES[k]['SMIRL']} min" for k in kinds)
+        print(f"paper's SMIRL ({minutes}, one protocol): "
+              f"{paper / wall:.1f}x faster in wall time ({paper / wall * 2:.1f}x per protocol: both ran)")
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--study", choices=list(STUDIES), default="nid")
+    p.add_argument("--data-root", default="../shared/interaction", help="the INTERACTION root (not for demo)")
+    p.add_argument("--cache", default=None, help="use this $SMIRL_CACHE (default: a new empty one)")
+    p.add_argument("--rerun", action="store_true", help="then run the same command again on the filled cache")
+    args = p.parse_args(argv)
+    cmd = list(STUDIES[args.study]) + ["--methods", "SMIRL", "--quiet"]
+    if args.study != "demo":
+        cmd += ["--data-root", args.data_root]
+    kinds = {"nid": ["NID"], "id": ["ID"]}.get(args.study, ["NID", "ID"])
+    with tempfile.TemporaryDirectory(prefix="bench-pipeline-") as tmp:
+        os.environ["SMIRL_CACHE"] = args.cache or str(Path(tmp) / "cache")
+        cmd += ["--out", str(Path(tmp) / "out")]
+        print("command: smirl " + " ".join(cmd) + f"\n$SMIRL_CACHE={os.environ['SMIRL_CACHE']}")
+        import io
+        from contextlib import redirect_stdout
+        for attempt in ("empty cache" if not args.cache else "given cache", *(["cached rerun"] if args.rerun else [])):
+            with redirect_stdout(io.StringIO()):   # the command's tables: not what is measured here
+                st, wall, cpu, rc = run(cmd)
+            if rc:
+                sys.exit(f"the command failed (exit {rc})")
+            report(f"{args.study}: {attempt}", st, wall, cpu, kinds)
+
+
+if __name__ == "__main__":
+    main()

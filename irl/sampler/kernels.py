@@ -1,0 +1,63 @@
+"""Compiled (numba) time loops of the sampler's speed profiles (see :mod:`roundabout_env.kernels` for the rules:
+the same operations in the same order as the numpy formulas, so the samples are bit-identical)."""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from roundabout_env.kinematics import DT
+
+_JIT = dict(cache=True, nogil=True, error_model="numpy")
+
+
+@njit(**_JIT)
+def forward_profiles(envelope, ds, env_row, path, a_acc, v0, n, a_dec_max, stop_s, release, a_stop,
+                     leader_s, leader_speed, leader_half, ego_half_length, follow_gap, follow_decel, dt):
+    """The time loop of :func:`irl.sampler.speed.suggested_profiles` (leader_s (P, A, N); A may be 0)."""
+    S, M, A = env_row.shape[0], envelope.shape[1], leader_s.shape[1]
+    s = np.zeros((S, n))
+    v = np.zeros((S, n))
+    for i in range(S):
+        si, vi = 0.0, v0
+        v[i, 0] = v0
+        for t in range(n - 1):
+            f = min(max(si / ds, 0.0), M - 1.0)
+            j = min(np.int64(f), M - 2)
+            u = f - j
+            target = envelope[env_row[i], j] * (1 - u) + envelope[env_row[i], j + 1] * u
+            if t < release[i]:
+                v_stop = np.sqrt(2.0 * a_stop[i] * max(stop_s[i] - si, 0.0))
+                target = min(target, v_stop)
+            if A:
+                v_f = np.inf
+                for a in range(A):
+                    ls = leader_s[path[i], a, t]
+                    if ls > si:
+                        gap = ls - si - ego_half_length - leader_half[a] - follow_gap
+                        sp = leader_speed[a, t] * leader_speed[a, t] if gap > 0 else 0.0
+                        va = np.sqrt(max(2.0 * follow_decel * max(gap, 0.0) + sp, 0.0))
+                        v_f = min(v_f, va)
+                target = min(target, v_f)
+            vn = min(max(target, max(vi - a_dec_max * dt, 0.0)), vi + a_acc[i] * dt)
+            si = si + 0.5 * (vi + vn) * dt
+            vi = vn
+            s[i, t + 1], v[i, t + 1] = si, vi
+    return s, v
+
+
+@njit(**_JIT)
+def hermite_eval(j, h00, h10T, h01, h11T, d00, d10T, d01, d11T, T, knot_v, knot_a):
+    """Speeds and accelerations (K, n) of :func:`irl.sampler.speed.hermite_profiles` from its basis at the
+    n times (segment j, basis values with T folded in as the numpy formula groups it)."""
+    K, n = knot_v.shape[0], j.shape[0]
+    # filled as (n, K) and returned transposed: Fortran order, the layout the numpy formula's broadcast gave,
+    # which the later reductions over time (sums) depend on to the last bit
+    v = np.empty((n, K))
+    acc = np.empty((n, K))
+    for t in range(n):
+        jt = j[t]
+        for k in range(K):
+            v0, v1, a0, a1 = knot_v[k, jt], knot_v[k, jt + 1], knot_a[k, jt], knot_a[k, jt + 1]
+            v[t, k] = h00[t] * v0 + h10T[t] * a0 + h01[t] * v1 + h11T[t] * a1
+            acc[t, k] = (d00[t] * v0 + d10T[t] * a0 + d01[t] * v1 + d11T[t] * a1) / T[t]
+    return v.T, acc.T
