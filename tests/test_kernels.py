@@ -114,3 +114,11 @@ def test_kinematics_without_strided_sums_keep_their_bits_and_gradients():
     assert torch.equal(kin.speed, (v * v).sum(-1) / root) and torch.equal(kin.a_lon, (v * acc).sum(-1) / root)
     kin.a_lon.sum().backward()
     assert xy.grad is not None and torch.isfinite(xy.grad).all()
+
+
+def test_contraction_equals_the_broadcast_formula():
+    from irl.sampler.config import PathConfig
+    from irl.sampler.paths import _contract
+    nodes = rng.uniform(-20, 20, (7, 11, 2))
+    lap = 2 * nodes[1:-1, None, :, None] - nodes[:-2, :, None, None] - nodes[2:, None, None, :]
+    assert np.array_equal(_contract(nodes, PathConfig()), np.sqrt((lap ** 2).sum(-1)) / PathConfig().contract_scale)

@@ -61,3 +61,18 @@ def hermite_eval(j, h00, h10T, h01, h11T, d00, d10T, d01, d11T, T, knot_v, knot_
             v[t, k] = h00[t] * v0 + h10T[t] * a0 + h01[t] * v1 + h11T[t] * a1
             acc[t, k] = (d00[t] * v0 + d10T[t] * a0 + d01[t] * v1 + d11T[t] * a1) / T[t]
     return v.T, acc.T
+
+
+@njit(**_JIT)
+def contraction(nodes, scale):
+    """:func:`irl.sampler.paths._contract` for nodes (Kn, G, 2): (Kn-2, G, G, G)."""
+    Kn, G = nodes.shape[0], nodes.shape[1]
+    out = np.empty((Kn - 2, G, G, G))
+    for k in range(Kn - 2):
+        for a in range(G):
+            for b in range(G):
+                mx, my = 2 * nodes[k + 1, b, 0] - nodes[k, a, 0], 2 * nodes[k + 1, b, 1] - nodes[k, a, 1]
+                for c in range(G):
+                    lx, ly = mx - nodes[k + 2, c, 0], my - nodes[k + 2, c, 1]
+                    out[k, a, b, c] = np.sqrt(lx * lx + ly * ly) / scale
+    return out

@@ -24,6 +24,7 @@ import numpy as np
 from roundabout_env.reference import ReferencePath
 
 from irl.sampler.config import PathConfig
+from irl.sampler.kernels import contraction
 
 
 @dataclass(frozen=True, eq=False)
@@ -137,8 +138,7 @@ def _clearance(points: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np
 def _contract(nodes: np.ndarray, cfg: PathConfig) -> np.ndarray:
     """(Kn-2, G, G, G) normalised contraction force on the middle node of (previous at station j,
     node at j+1, next at j+2): the distance of the node from its neighbours' midpoint, times two."""
-    lap = 2 * nodes[1:-1, None, :, None] - nodes[:-2, :, None, None] - nodes[2:, None, None, :]
-    return np.sqrt((lap ** 2).sum(-1)) / cfg.contract_scale
+    return contraction(np.ascontiguousarray(nodes, float), float(cfg.contract_scale))   # compiled: no (Kn, G, G, G, 2)
 
 
 def _backward(pair_ok, f_unary, fc, thr):
