@@ -33,6 +33,7 @@ from contextlib import ExitStack
 from pathlib import Path
 from unittest import mock
 
+SHARED = "shared (load, tables)"   # the column of the stages outside the per-protocol studies
 STUDIES = {"nid": ["compare", "--kinds", "NID", "--unseen", "DR_USA_Roundabout_EP"],
            "id": ["compare", "--kinds", "ID", "--unseen", "DR_USA_Roundabout_EP"],
            "all": ["compare"],
@@ -50,7 +51,7 @@ class Stages:
     def __init__(self):
         self.wall, self.cpu = defaultdict(float), defaultdict(float)
         self.stack: list[list] = []        # [name, wall0, cpu0, child wall, child cpu]
-        self.protocol = "-"
+        self.protocol = SHARED
         self.split = 0
 
     def timed(self, name):
@@ -131,7 +132,7 @@ def report(title: str, st: Stages, wall: float, cpu: float, kinds: list[str]) ->
     from irl.evaluation.paper import MINUTES
     order = ["load + match", "extract", "sample train", "sample test", "sample unseen", "features",
              "re-distribution", "fit", "evaluate", "tables + figures", "other"]
-    protocols = sorted({p for _, p in st.wall}, key=lambda p: (p == "-", p))
+    protocols = sorted({p for _, p in st.wall}, key=lambda p: (p == SHARED, p))
     print(f"\n## {title}\n")
     print("| stage | " + " | ".join(f"{p} wall s / CPU s" for p in protocols) + " |")
     print("| --- |" + " --- |" * len(protocols))
