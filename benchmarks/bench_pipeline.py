@@ -16,6 +16,9 @@ Stage times are exclusive (a stage nested in another counts once, in the innermo
 the library functions the command calls; nothing is re-implemented here. CPU seconds are user + system of
 this process and of its finished worker processes. "load + match" is CSV reading and map matching (one
 task per file in the worker pool, so the two are not separable from here); "extract" is the NID / ID rules.
+The features of freshly sampled sets are computed in the sampling workers (``sample_split(prepare=...)``), so
+from an empty cache they count in the sampling stages; "features" is what the driver computes itself (the
+demonstrations' own features, and every set loaded from the cache).
 """
 from __future__ import annotations
 

@@ -14,6 +14,7 @@ the test split beside the highest-reward-sample MED every method gets.
 from __future__ import annotations
 
 import time
+from functools import partial
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Mapping, Sequence
 
@@ -21,7 +22,8 @@ import numpy as np
 
 from irl.executor import ExecutorConfig
 from irl.evaluation.metrics import Evaluation, evaluate, trajectory_errors, win_counts
-from irl.learning.sample_features import RedistributionConfig, SampleFeatures, default_names, sample_features, set_features
+from irl.learning.sample_features import (RedistributionConfig, SampleFeatures, default_names, remember_features,
+                                          sample_features, set_features)
 from irl.learning.trainer import FitHistory, Reward, TrainingData, available_methods, make_trainer
 from irl.sampler import SamplerConfig, sample_split
 from irl.sampler.config import GOALS, PROTOCOL_LABELS
@@ -159,7 +161,8 @@ def run_study(kind: str, scenario: str, train: list, test: list, unseen: dict[st
     for split, demos in (("train", train), ("test", test), *((f"unseen:{k}", v) for k, v in unseen.items() if v)):
         t0 = time.perf_counter()
         log(f"[{tag}] sampling {split} ({len(demos)} demonstrations)")
-        sets[split] = sample_split(demos, cfg.sampler, seed=cfg.seed, progress=progress, executor=cfg.executor)
+        sets[split] = sample_split(demos, cfg.sampler, seed=cfg.seed, progress=progress, executor=cfg.executor,
+                                   prepare=partial(remember_features, names=names))   # features in the workers
         res.times[f"sampling_{split}"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     set_features(train, sets["train"], names)   # remembered on the sample sets: the fits below reuse them

@@ -103,6 +103,12 @@ def set_features(demos, sample_sets: dict, names=None, feature_config: FeatureCo
     return out
 
 
+def remember_features(demo, sample_set, names, feature_config: FeatureConfig = FeatureConfig()) -> None:
+    """The features of one set, remembered on it (for :func:`irl.sampler.sample_split`'s ``prepare``: the
+    sampling workers compute them in parallel, and :func:`set_features` then finds them)."""
+    set_features([demo], {demo.key: sample_set}, names, feature_config)
+
+
 def demo_features(demos, names, feature_config: FeatureConfig = FeatureConfig()) -> np.ndarray:
     """(M, F) features of the demonstrations themselves."""
     return np.stack([feature_array(d.xy, FeatureContext.of(d), tuple(names), feature_config) for d in demos])

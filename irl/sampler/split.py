@@ -59,25 +59,30 @@ def cache_path(demo, config: SamplerConfig, seed: int, directory=None) -> Path:
     return cache_dir(directory) / f"{safe}-{tag}.npz"
 
 
-def _one(demo, config: SamplerConfig, seed: int, directory=None) -> SampleSet:
+def _one(demo, config: SamplerConfig, seed: int, directory=None, prepare=None) -> SampleSet:
     """The set of one demonstration; with ``directory``, also written to the cache there (by the worker, so
-    that the compression runs in parallel rather than in the driver)."""
+    that the compression runs in parallel rather than in the driver); ``prepare(demo, set)`` then runs on it
+    in the worker too (e.g. computing the features the caller will need, remembered on the set)."""
     ss = sample(demo, config, demo_seed(seed, demo.key))
     ss = SampleSet(**{**ss.__dict__, "seed": int(seed)})
     if directory is not None:
         ss.save(cache_path(demo, config, seed, directory), entry_key(demo, config, seed))
+    if prepare is not None:
+        prepare(demo, ss)
     return ss
 
 
 def sample_split(demos, config: SamplerConfig | None = None, seed: int = 0, workers: int | None = None,
                  cache: bool | str | os.PathLike = True, progress: bool = True,
-                 executor: ExecutorConfig | None = None) -> dict[str, SampleSet]:
+                 executor: ExecutorConfig | None = None, prepare=None) -> dict[str, SampleSet]:
     """SampleSets of ``demos`` keyed by demonstration key (in the demos' order).
 
     workers: processes (default: the CPU count; 1 runs in this process). cache: True for the
     default directory, a path for another one, False to neither read nor write. executor: where the
     work runs (default: a local pool of ``workers``, or Ray when $SMIRL_RAY_ADDRESS is set); each
     demonstration is saved as soon as it arrives, and the ones that raised are reported by key at the end.
+    prepare: a picklable ``f(demo, sample_set)`` run on each newly sampled set where it was sampled (in the
+    workers), e.g. :func:`irl.learning.sample_features.remember_features`; cached sets are returned as loaded.
     """
     config = config or SamplerConfig()
     demos = list(demos)
@@ -104,7 +109,8 @@ def sample_split(demos, config: SamplerConfig | None = None, seed: int = 0, work
         # Ray the driver writes them
         worker_saves = cache is not False and ex.name == "local"
         results = ex.map_batched(partial(_one, config=config, seed=seed,
-                                         directory=cache_dir(directory) if worker_saves else None), todo)
+                                         directory=cache_dir(directory) if worker_saves else None,
+                                         prepare=prepare), todo)
         with closing(results):  # Ctrl-C or an error here stops the workers at once
             for i, ss in results:
                 d = todo[i]
