@@ -76,3 +76,24 @@ def contraction(nodes, scale):
                     lx, ly = mx - nodes[k + 2, c, 0], my - nodes[k + 2, c, 1]
                     out[k, a, b, c] = np.sqrt(lx * lx + ly * ly) / scale
     return out
+
+
+_warm = False
+
+
+def warm() -> None:
+    """Load every kernel (from numba's on-disk cache, compiling it the first time) in this process, with the
+    argument types the sampler passes: forked workers then inherit them instead of each loading them again
+    (about a second of CPU per worker process and pool)."""
+    global _warm
+    if _warm:
+        return
+    from roundabout_env.kernels import lerp_rows, project_polyline
+    f, i = np.ones(2), np.zeros(2, np.int64)
+    project_polyline(np.zeros((1, 2)), np.zeros((1, 2)), np.ones((1, 2)), np.ones(1), np.zeros(2))
+    lerp_rows(np.zeros((1, 1, 3)), np.zeros(1, np.int64), np.zeros(1), 1.0)
+    forward_profiles(np.ones((1, 3)), 1.0, i[:1].copy(), i[:1].copy(), f[:1].copy(), 1.0, 2, 1.0, f[:1].copy(),
+                     i[:1].copy(), f[:1].copy(), np.zeros((1, 0, 2)), np.zeros((0, 2)), np.zeros(0), 1.0, 1.0, 1.0, DT)
+    hermite_eval(i, f, f, f, f, f, f, f, f, f, np.ones((1, 2)), np.ones((1, 2)))
+    contraction(np.zeros((3, 2, 2)), 1.0)
+    _warm = True

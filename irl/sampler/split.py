@@ -19,6 +19,7 @@ from tqdm.auto import tqdm
 
 from irl.executor import ExecutorConfig, Failure, make_executor, raise_failures
 from irl.sampler.config import SamplerConfig
+from irl.sampler.kernels import warm
 from irl.sampler.sampleset import FORMAT_VERSION, SampleSet, sample
 from roundabout_env.cache import array_digest, key_of
 from roundabout_env.cache import cache_dir as project_cache
@@ -105,6 +106,7 @@ def sample_split(demos, config: SamplerConfig | None = None, seed: int = 0, work
     failed: dict[str, Failure] = {}
     if todo:
         ex = make_executor(executor or ExecutorConfig(workers=workers))
+        warm()   # the compiled kernels, loaded before the pool forks: every worker inherits them
         # local workers share this filesystem: they write the entries themselves; Ray nodes may not, so for
         # Ray the driver writes them
         worker_saves = cache is not False and ex.name == "local"
