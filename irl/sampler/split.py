@@ -19,6 +19,7 @@ from tqdm.auto import tqdm
 
 from irl.executor import ExecutorConfig, Failure, make_executor, raise_failures
 from irl.sampler.config import SamplerConfig
+from irl.sampler.kernels import warm
 from irl.sampler.sampleset import FORMAT_VERSION, SampleSet, sample
 from roundabout_env.cache import array_digest, key_of
 from roundabout_env.cache import cache_dir as project_cache
@@ -59,20 +60,30 @@ def cache_path(demo, config: SamplerConfig, seed: int, directory=None) -> Path:
     return cache_dir(directory) / f"{safe}-{tag}.npz"
 
 
-def _one(demo, config: SamplerConfig, seed: int) -> SampleSet:
+def _one(demo, config: SamplerConfig, seed: int, directory=None, prepare=None) -> SampleSet:
+    """The set of one demonstration; with ``directory``, also written to the cache there (by the worker, so
+    that the compression runs in parallel rather than in the driver); ``prepare(demo, set)`` then runs on it
+    in the worker too (e.g. computing the features the caller will need, remembered on the set)."""
     ss = sample(demo, config, demo_seed(seed, demo.key))
-    return SampleSet(**{**ss.__dict__, "seed": int(seed)})
+    ss = SampleSet(**{**ss.__dict__, "seed": int(seed)})
+    if directory is not None:
+        ss.save(cache_path(demo, config, seed, directory), entry_key(demo, config, seed))
+    if prepare is not None:
+        prepare(demo, ss)
+    return ss
 
 
 def sample_split(demos, config: SamplerConfig | None = None, seed: int = 0, workers: int | None = None,
                  cache: bool | str | os.PathLike = True, progress: bool = True,
-                 executor: ExecutorConfig | None = None) -> dict[str, SampleSet]:
+                 executor: ExecutorConfig | None = None, prepare=None) -> dict[str, SampleSet]:
     """SampleSets of ``demos`` keyed by demonstration key (in the demos' order).
 
     workers: processes (default: the CPU count; 1 runs in this process). cache: True for the
     default directory, a path for another one, False to neither read nor write. executor: where the
     work runs (default: a local pool of ``workers``, or Ray when $SMIRL_RAY_ADDRESS is set); each
     demonstration is saved as soon as it arrives, and the ones that raised are reported by key at the end.
+    prepare: a picklable ``f(demo, sample_set)`` run on each newly sampled set where it was sampled (in the
+    workers), e.g. :func:`irl.learning.sample_features.remember_features`; cached sets are returned as loaded.
     """
     config = config or SamplerConfig()
     demos = list(demos)
@@ -94,8 +105,14 @@ def sample_split(demos, config: SamplerConfig | None = None, seed: int = 0, work
         cache_dir(directory).mkdir(parents=True, exist_ok=True)
     failed: dict[str, Failure] = {}
     if todo:
-        results = make_executor(executor or ExecutorConfig(workers=workers)).map_batched(
-            partial(_one, config=config, seed=seed), todo)
+        ex = make_executor(executor or ExecutorConfig(workers=workers))
+        warm()   # the compiled kernels, loaded before the pool forks: every worker inherits them
+        # local workers share this filesystem: they write the entries themselves; Ray nodes may not, so for
+        # Ray the driver writes them
+        worker_saves = cache is not False and ex.name == "local"
+        results = ex.map_batched(partial(_one, config=config, seed=seed,
+                                         directory=cache_dir(directory) if worker_saves else None,
+                                         prepare=prepare), todo)
         with closing(results):  # Ctrl-C or an error here stops the workers at once
             for i, ss in results:
                 d = todo[i]
@@ -104,7 +121,7 @@ def sample_split(demos, config: SamplerConfig | None = None, seed: int = 0, work
                     failed[d.key] = ss
                     continue
                 out[d.key] = ss
-                if cache is not False:  # saved at once: a crash of the driver never loses it
+                if cache is not False and not worker_saves:  # saved at once: a driver crash never loses it
                     ss.save(cache_path(d, config, seed, directory), entry_key(d, config, seed))
     bar.close()
     raise_failures("sampling", failed)
