@@ -22,14 +22,19 @@ rollout leaves the road within a second or two and the background batch says not
 
 The paper does not give GCL's hyper-parameters; the defaults here are ours (PPO's usual ones, a small MLP,
 a budget of 40,960 environment steps).
-The validation curve (MED of the highest-reward sample on a validation split carved from the training
-demonstrations) and the final policy rollouts on it are reported; the test data is never looked at.
+GCL fits on the data's "fit" fold and draws its validation curve on the "val" fold
+(:attr:`irl.data.demonstrations.Demonstration.fold`, carved from the training split; the test data is never
+looked at): MED of the highest-reward sample of each validation sample set, scored by the runner's own
+:func:`irl.evaluation.experiments.score`, and at the end the MED of the policy's rollouts on it. The sample
+sets are read for that curve only: the fit itself never sees them (``uses_samples = False``), so the runner
+may fit GCL once per kind and score it under every sampler protocol.
 """
 from __future__ import annotations
 
 import math
+import resource
 import time
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Literal, Mapping
 
@@ -38,12 +43,13 @@ import torch
 from tqdm.auto import tqdm
 
 from baselines.gcl_policy import (Episode, LinearGaussianController, NetRewardVecEnv, RolloutCollector,
-                                  make_env_fn, warm_start, predict, replay_demonstrations, rollout_med,
-                                  trajectory_log_probs)
+                                  make_env_fn, warm_start, predict, replay_demonstrations, trajectory_log_probs)
 from baselines.gcl_reward import GCLReward, pad_inputs, smoothness_penalties, trajectory_returns
-from irl.evaluation.metrics import evaluate
+from irl.evaluation.metrics import trajectory_errors
+from irl.learning.sample_features import sample_features
 from irl.learning.trainer import FitHistory, TrainingData
 from irl.model.reward import make_metadata
+from roundabout_env.configs import merge_config
 
 
 # --------------------------------------------------------------------------- the objective
@@ -64,6 +70,13 @@ def cost_objective(r_demo: torch.Tensor, r_background: torch.Tensor, log_q: torc
     return r_demo.mean() - log_partition(r_background - log_q)
 
 
+def cpu_seconds() -> float:
+    """User + system CPU seconds of this process and of its finished children: the vector envs' workers count
+    once they are joined (``venv.close()``), which fit does before it returns."""
+    return sum(getattr(resource.getrusage(who), f) for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)
+               for f in ("ru_utime", "ru_stime"))
+
+
 # --------------------------------------------------------------------------- configuration
 @dataclass(frozen=True)
 class GCLConfig:
@@ -76,10 +89,10 @@ class GCLConfig:
     learning_rate: float = 3e-4
     gamma: float = 0.99
     log_std_init: float = -2.0       # Gaussian policy: std 0.14 of the [-1, 1] action range at first
-    policy_hidden: tuple = (64, 64)
+    policy_hidden: tuple[int, ...] = (64, 64)
     bc_steps: int = 300              # behaviour-cloning steps of the policy mean per warm-start round (0: off)
     dagger_rounds: int = 2           # warm-start rounds of DAgger with the env's inverse model as the expert
-    hidden: tuple = (64, 64)         # reward network
+    hidden: tuple[int, ...] = (64, 64)   # reward network
     cost_steps: int = 20             # Adam steps of the cost per iteration
     cost_lr: float = 1e-3
     weight_decay: float = 1e-4
@@ -88,8 +101,7 @@ class GCLConfig:
     lcr_weight: float = 0.0          # GCL's local constancy of the rate
     mono_weight: float = 0.0         # GCL's monotonicity
     penalty: float = 0.0             # reward subtracted on a collision / leaving the road (0: learned reward only)
-    val_fraction: float = 0.1        # of the training demonstrations, held out for the validation curve
-    val_max_demos: int = 10
+    validation: bool = True          # hold the data's "val" fold out of the fit for the validation curve
     seed: int = 0
     progress: bool = True
     figure: str | None = None        # a learning-curve PNG written at the end of fit
@@ -97,25 +109,18 @@ class GCLConfig:
     def __post_init__(self):
         checks = {"total_timesteps": self.total_timesteps >= 1, "n_envs": self.n_envs >= 1,
                   "n_steps": self.n_steps >= 2, "cost_steps": self.cost_steps >= 1,
-                  "fusion_window": self.fusion_window >= 1, "val_fraction": 0 <= self.val_fraction < 1,
+                  "fusion_window": self.fusion_window >= 1,
                   "vec_env": self.vec_env in ("subproc", "dummy")}
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
             raise ValueError(f"GCLConfig: invalid {', '.join(f'{k}={getattr(self, k)!r}' for k in bad)}")
 
-    @classmethod
-    def from_overrides(cls, overrides: Mapping[str, Any] | None) -> "GCLConfig":
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(overrides or {}) - names)
-        if unknown:
-            raise ValueError(f"GCL: unknown option(s) {unknown}; known: {', '.join(sorted(names))}")
-        over = {k: tuple(v) if isinstance(v, list) else v for k, v in (overrides or {}).items()}
-        return replace(cls(), **over)
-
 
 # --------------------------------------------------------------------------- the trainer
 class GCL:
     """``GCL(config).fit(data) -> (GCLReward, FitHistory)``; the reward carries the trained policy."""
+
+    uses_samples = False   # the fit reads no sample set (the validation curve does, for the record only)
 
     def __init__(self, config: GCLConfig | None = None):
         self.config = config or GCLConfig()
@@ -149,7 +154,7 @@ class GCL:
         from stable_baselines3.common.env_util import make_vec_env
         from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
         cfg = self.config
-        t_start = time.perf_counter()
+        t_start, c_start = time.perf_counter(), cpu_seconds()
         demos = list(data.demonstrations)
         scenarios = sorted({d.scenario for d in demos})
         if len(scenarios) != 1 or scenarios[0] not in data.road_maps:
@@ -158,7 +163,7 @@ class GCL:
         road_map = data.road_maps[scenarios[0]]
         self.road_maps = dict(data.road_maps)
         interactive = demos[0].interaction is not None
-        train, val = _validation_split(demos, cfg, data.seed)
+        train, val = _folds(demos) if cfg.validation else (demos, [])
 
         demo_eps = replay_demonstrations(train, road_map, interactive, seed=cfg.seed, progress=cfg.progress)
         reward = GCLReward.create(interactive, cfg.hidden, cfg.seed, make_metadata(
@@ -174,8 +179,10 @@ class GCL:
         venv = VecNormalize(NetRewardVecEnv(venv, reward, cfg.penalty), norm_obs=False, norm_reward=True,
                             gamma=cfg.gamma)
         model = make_ppo(venv, cfg)
+        t_warm = time.perf_counter()
         bc_mse, warm_steps = (warm_start(model.policy, demo_eps, train, road_map, interactive, cfg.dagger_rounds,
                                          cfg.bc_steps, cfg.seed, cfg.progress) if cfg.bc_steps else (None, 0))
+        t_warm = time.perf_counter() - t_warm
         controller = LinearGaussianController.fit(demo_eps) if cfg.demo_controller else None
         collector = RolloutCollector()
         opt = torch.optim.Adam(reward.net.parameters(), lr=cfg.cost_lr, weight_decay=cfg.weight_decay)
@@ -187,7 +194,7 @@ class GCL:
         per_iter = cfg.n_steps * cfg.n_envs
         n_iter = max(1, math.ceil(cfg.total_timesteps / per_iter))
         bar = tqdm(range(n_iter), desc="GCL", unit="it", disable=not cfg.progress)
-        t_policy = t_cost = 0.0
+        t_policy = t_cost = t_val = 0.0
         for it in bar:
             t0 = time.perf_counter()
             model.learn(per_iter, reset_num_timesteps=False, callback=collector)
@@ -205,7 +212,9 @@ class GCL:
             curves["cost_loss"].append(loss)
             curves["ess"].append(ess)
             curves["policy_return"].append(ret)
+            t0 = time.perf_counter()
             curves["val_med"].append(val_set.med(reward) if val_set else float("nan"))
+            t_val += time.perf_counter() - t0
             curves["timesteps"].append(model.num_timesteps)
             for k in ("collision", "offroad", "progress"):
                 curves[k].append(float(np.mean([e.metrics.get(k, np.nan) for e in new])) if new else float("nan"))
@@ -214,11 +223,13 @@ class GCL:
         venv.close()
         reward.policy = model
         info = {"timesteps": model.num_timesteps, "policy_seconds": t_policy, "cost_seconds": t_cost,
+                "warm_start_seconds": t_warm, "validation_seconds": t_val,
                 "seconds_per_iteration": (time.perf_counter() - t_start) / n_iter, "vec_env": vec_cls.__name__,
                 "bc_mse": bc_mse, "warm_start_steps": warm_steps, "demo_replay_ade_max": max(e.metrics.get("ade", 0.0) for e in demo_eps),
-                "validation_keys": [d.key for d in val]}
+                "n_fit": len(train), "validation_keys": [d.key for d in val]}
+        info["cpu_seconds"] = cpu_seconds() - c_start
         if val:
-            info["val_rollout_med"] = float(rollout_med(predict(model, val, road_map), val).mean())
+            info["val_rollout_med"] = float(trajectory_errors([d.xy for d in val], predict(model, val, road_map))[0].mean())
         history = FitHistory(curves={k: np.asarray(v, float) for k, v in curves.items()}, iterations=n_iter,
                              wall_time=time.perf_counter() - t_start, converged=model.num_timesteps >= cfg.total_timesteps,
                              message=f"{model.num_timesteps} environment steps in {n_iter} iterations", info=info)
@@ -274,27 +285,29 @@ def _pad_to(a: torch.Tensor, other: torch.Tensor) -> torch.Tensor:
     return torch.nn.functional.pad(a, (0, t - a.shape[1]))
 
 
-def _validation_split(demos: list, cfg: GCLConfig, seed: int) -> tuple[list, list]:
-    n_val = min(cfg.val_max_demos, int(round(cfg.val_fraction * len(demos)))) if len(demos) >= 5 else 0
-    order = np.random.default_rng(seed).permutation(len(demos))
-    val_idx = set(order[:n_val].tolist())
-    return [d for i, d in enumerate(demos) if i not in val_idx], [demos[i] for i in sorted(val_idx)]
+def _folds(demos: list) -> tuple[list, list]:
+    """The "fit" and "val" folds of the training demonstrations; all of them are fitted when the data holds
+    no validation fold (or nothing else)."""
+    val = [d for d in demos if d.fold == "val"]
+    fit = [d for d in demos if d.fold != "val"]
+    return (fit, val) if fit and val else (demos, [])
 
 
 class _ValidationSet:
-    """MED of the highest-reward sample on the validation demonstrations' sample sets (the paper's protocol)."""
+    """MED of the highest-reward sample of the validation demonstrations' re-distributed sample sets,
+    scored as the runner scores the test split (the same features, re-distribution and metrics)."""
 
     def __init__(self, demos: list, data: TrainingData):
+        # imported here: importing the runner builds its default ExperimentConfig, which loads the registered
+        # methods' entry points, this module among them
+        from irl.evaluation.experiments import score
+        self.score = score
         self.demos = demos
-        self.contexts = [data.context(d) for d in demos]
-        self.samples = [np.asarray(data.sample_sets[d.key].xy, float) for d in demos]
+        self.features = sample_features(demos, data.sample_sets, data.names, data.redistribution,
+                                        data.feature_config)
 
     def med(self, reward: GCLReward) -> float:
-        r_demo = np.array([reward.score(d.xy[None], c)[0] for d, c in zip(self.demos, self.contexts)])
-        r_samples = [reward.score(s, c) for s, c in zip(self.samples, self.contexts)]
-        ev = evaluate(None, xy_demo=[d.xy for d in self.demos], xy_samples=self.samples, rewards_demo=r_demo,
-                      rewards_samples=r_samples, method="GCL")
-        return float(np.mean(ev.med))
+        return float(self.score(reward, self.features, self.demos, "GCL validation").med.mean())
 
 
 # --------------------------------------------------------------------------- figure, registry
@@ -323,4 +336,4 @@ def plot_learning_curves(history: FitHistory, path: str | Path) -> Path:
 
 def make_trainer(overrides: Mapping[str, Any] | None = None) -> GCL:
     """The ``smirl.methods`` entry point: ``GCL`` with GCLConfig fields overridden by name."""
-    return GCL(GCLConfig.from_overrides(overrides))
+    return GCL(merge_config(GCLConfig(), overrides, "GCL"))

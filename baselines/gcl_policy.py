@@ -27,7 +27,6 @@ from tqdm.auto import tqdm
 
 import roundabout_env  # noqa: F401  (registers SMIRLRoundabout-v0)
 from baselines.gcl_reward import GCLReward, step_inputs
-from irl.evaluation.metrics import evaluate
 
 ENV_ID = "SMIRLRoundabout-v0"
 INPUT_WINDOW = 21   # frames (2 s) of driven history the step inputs are computed on (as the env's features)
@@ -318,11 +317,3 @@ def predict(reward_or_policy: Any, demos: Sequence, road_map, overrides: dict | 
         out.append(np.r_[xy, np.repeat(xy[-1:], d.n - len(xy), 0)])
     env.close()
     return out
-
-
-def rollout_med(predictions: Sequence[np.ndarray], demos: Sequence) -> np.ndarray:
-    """(M,) the paper's MED of each prediction against its demonstration (irl.evaluation.metrics)."""
-    m = len(demos)
-    ev = evaluate(None, xy_demo=[d.xy for d in demos], xy_samples=[p[None] for p in predictions],
-                  rewards_demo=np.zeros(m), rewards_samples=np.zeros((m, 1)), method="GCL policy rollout")
-    return ev.med

@@ -23,15 +23,25 @@ os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
 os.environ.setdefault("OMP_NUM_THREADS", "1")   # one BLAS thread per process: the vector envs parallelise
 
 import argparse
+import contextlib
 import json
 import time
 from pathlib import Path
 
 import numpy as np
 
+from baselines.gcl import cpu_seconds
 from train_rl_on_learned_reward import load_data, record   # noqa: E402  (examples/ is the script's directory)
 
 AGENTS = ("SMIRL", "GCL")
+
+
+@contextlib.contextmanager
+def stage(sec: dict, name: str):
+    """Wall seconds of a stage in ``sec[name]`` and its CPU seconds in ``sec["cpu_" + name]``."""
+    t0, c0 = time.perf_counter(), cpu_seconds()
+    yield
+    sec[name], sec[f"cpu_{name}"] = time.perf_counter() - t0, cpu_seconds() - c0
 
 
 def parse_args(argv=None):
@@ -60,9 +70,9 @@ def load(args):
 
 def irl_metrics(smirl, gcl, test, road_map, args) -> dict:
     """Both rewards on the same re-distributed test samples; GCL's policy rollouts beside them."""
-    from baselines.gcl_policy import predict, rollout_med
+    from baselines.gcl_policy import predict
     from irl.evaluation.experiments import score
-    from irl.evaluation.metrics import win_counts
+    from irl.evaluation.metrics import trajectory_errors, win_counts
     from irl.learning.sample_features import RedistributionConfig, sample_features
     from irl.sampler import SamplerConfig, sample_split
     sets = sample_split(test, SamplerConfig(), seed=args.seed, progress=True)
@@ -73,7 +83,7 @@ def irl_metrics(smirl, gcl, test, road_map, args) -> dict:
     wins = win_counts(evs)
     out = {m: {"med": float(e.med.mean()), "med_std": float(e.med.std()), "ade": float(e.ade.mean()),
                "log_likelihood": float(e.log_likelihood.sum()), "wins": wins["wins"][m]} for m, e in evs.items()}
-    med = rollout_med(predict(gcl, demos, road_map), demos)
+    med = trajectory_errors([d.xy for d in demos], predict(gcl, demos, road_map))[0]
     out["GCL"]["med_policy_rollout"], out["GCL"]["med_policy_rollout_std"] = float(med.mean()), float(med.std())
     out["ties"] = wins["ties"]
     return out
@@ -209,41 +219,43 @@ def main(argv=None) -> dict:
     args = parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    t_start = time.perf_counter()
-    train, test, road_map, scenario = load(args)
+    t_start, c_start = time.perf_counter(), cpu_seconds()
+    sec = {}
+    with stage(sec, "load"):
+        train, test, road_map, scenario = load(args)
     interactive = args.episodes == "ID"
     names = ID_FEATURES if interactive else NID_FEATURES
-    sec = {}
     print(f"== 1. rewards from {len(train)} {args.episodes} demonstrations of {scenario}")
-    t0 = time.perf_counter()
-    smirl, _ = learn_reward(train, names=names, seed=args.seed, progress=True)
-    sec["learn_SMIRL"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    sets = sample_split(train, SamplerConfig(), seed=args.seed, progress=False)   # cached by learn_reward
-    data = TrainingData.of(train, sets, names, road_maps={scenario: road_map}, seed=args.seed)
-    gcl, history = GCL(GCLConfig(total_timesteps=args.gcl_timesteps, n_envs=args.n_envs, seed=args.seed,
-                                 figure=str(out / "gcl_learning_curves.png"))).fit(data)
-    sec["learn_GCL"] = time.perf_counter() - t0
+    with stage(sec, "learn_SMIRL"):
+        smirl, _ = learn_reward(train, names=names, seed=args.seed, progress=True)
+    with stage(sec, "learn_GCL"):
+        sets = sample_split(train, SamplerConfig(), seed=args.seed, progress=False)   # cached by learn_reward
+        data = TrainingData.of(train, sets, names, road_maps={scenario: road_map}, seed=args.seed)
+        gcl, history = GCL(GCLConfig(total_timesteps=args.gcl_timesteps, n_envs=args.n_envs, seed=args.seed,
+                                     figure=str(out / "gcl_learning_curves.png"))).fit(data)
     gcl.save(out / "gcl_reward.json")
     smirl.save(out / "smirl_reward.json")
     print("== 2. IRL metrics on the test samples")
-    irl = irl_metrics(smirl, gcl, test, road_map, args)
+    with stage(sec, "irl_metrics"):
+        irl = irl_metrics(smirl, gcl, test, road_map, args)
     rewards = {"SMIRL": smirl, "GCL": gcl}
     rl, paths = {}, {}
-    t0 = time.perf_counter()
-    warm = warm_policy(train, road_map, interactive, args)
-    sec["agents_warm_start"] = time.perf_counter() - t0
+    with stage(sec, "agents_warm_start"):
+        warm = warm_policy(train, road_map, interactive, args)
     for name in AGENTS:
         print(f"== 3. PPO on the {name} reward ({args.timesteps} steps)")
-        t0 = time.perf_counter()
-        model = train_agent(name, rewards[name], warm, train, road_map, interactive, args)
-        sec[f"agent_{name}"] = time.perf_counter() - t0
-        rl[name], paths[name] = rollouts(model, test, road_map, interactive, rewards, args)
-        env = agent_env_fn(name, rewards[name], test, road_map, interactive, "sequential", "rgb_array")()
-        record(env, lambda e, o: model.predict(o, deterministic=True)[0], out / f"episode_{name}.gif",
-               out / f"frame_{name}.png", args.seed)
-        env.close()
-    figure(paths, test, road_map, out / "trajectories.png")
+        with stage(sec, f"agent_{name}"):
+            model = train_agent(name, rewards[name], warm, train, road_map, interactive, args)
+        with stage(sec, f"evaluate_{name}"):
+            rl[name], paths[name] = rollouts(model, test, road_map, interactive, rewards, args)
+        with stage(sec, f"gif_{name}"):
+            env = agent_env_fn(name, rewards[name], test, road_map, interactive, "sequential", "rgb_array")()
+            record(env, lambda e, o: model.predict(o, deterministic=True)[0], out / f"episode_{name}.gif",
+                   out / f"frame_{name}.png", args.seed)
+            env.close()
+    with stage(sec, "figure"):
+        figure(paths, test, road_map, out / "trajectories.png")
+    sec["cpu_total"] = cpu_seconds() - c_start
     sec["total"] = time.perf_counter() - t_start
     res = {"args": vars(args), "scenario": scenario, "n_train": len(train), "n_test": len(test), "irl": irl,
            "rl": rl, "seconds": sec, "gcl_fit": history.to_dict(), "load_average": os.getloadavg()}
@@ -251,7 +263,9 @@ def main(argv=None) -> dict:
     table = markdown(res)
     (out / "comparison.md").write_text(table + "\n")
     print(table)
-    print(f"wall time {sec['total']:.0f} s (load average {os.getloadavg()[0]:.1f}); {out}/comparison.md, "
+    print("stages (wall s / CPU s): " + ", ".join(f"{k} {v:.0f}/{sec['cpu_' + k]:.0f}" for k, v in sec.items()
+                                                   if not k.startswith("cpu_") and "cpu_" + k in sec))
+    print(f"wall time {sec['total']:.0f} s, CPU {sec['cpu_total']:.0f} s (load average {os.getloadavg()[0]:.1f}); {out}/comparison.md, "
           f"comparison.json, trajectories.png, episode_SMIRL.gif, episode_GCL.gif")
     return res
 

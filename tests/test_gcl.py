@@ -107,7 +107,7 @@ def test_interactive_inputs_need_the_other_vehicle(synthetic):
 
 def test_config_overrides():
     assert make_trainer({"total_timesteps": 10, "hidden": [8]}).config.hidden == (8,)
-    with pytest.raises(ValueError, match="unknown option.*budget"):
+    with pytest.raises(ValueError, match="unknown key 'budget'"):
         make_trainer({"budget": 1})
     with pytest.raises(ValueError, match="n_envs"):
         GCLConfig(n_envs=0)
@@ -125,7 +125,7 @@ def test_short_run_scores_demonstrations_above_the_initial_policy(synthetic):
     sets = sample_split(demos, SamplerConfig(), seed=0, progress=False)
     data = TrainingData(demos, sets, NID_FEATURES, np.ones(4), {scenario: road_map}, RedistributionConfig())
     cfg = {"total_timesteps": 1024, "n_envs": 1, "vec_env": "dummy", "n_steps": 512, "batch_size": 128,
-           "bc_steps": 100, "dagger_rounds": 1, "val_fraction": 0.0, "cost_steps": 30, "hidden": (32, 32),
+           "bc_steps": 100, "dagger_rounds": 1, "validation": False, "cost_steps": 30, "hidden": (32, 32),
            "progress": False}
     trainer = make_trainer(cfg)
     reward, history = trainer.fit(data)
