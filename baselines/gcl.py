@@ -125,6 +125,9 @@ class GCL:
     def __init__(self, config: GCLConfig | None = None):
         self.config = config or GCLConfig()
         self.road_maps: dict = {}
+        # the generator's parameters after the warm start, before any cost step: another agent trained from
+        # them differs from GCL's only by what follows (examples/compare_gcl_smirl.py starts both its agents here)
+        self.warm_policy: dict | None = None
 
     def predict(self, reward: GCLReward, demos) -> list[np.ndarray]:
         """The runner's optional capability: GCL's own prediction, its policy's rollout from each
@@ -183,6 +186,7 @@ class GCL:
         bc_mse, warm_steps = (warm_start(model.policy, demo_eps, train, road_map, interactive, cfg.dagger_rounds,
                                          cfg.bc_steps, cfg.seed, cfg.progress) if cfg.bc_steps else (None, 0))
         t_warm = time.perf_counter() - t_warm
+        self.warm_policy = {k: v.detach().clone() for k, v in model.policy.state_dict().items()}
         controller = LinearGaussianController.fit(demo_eps) if cfg.demo_controller else None
         collector = RolloutCollector()
         opt = torch.optim.Adam(reward.net.parameters(), lr=cfg.cost_lr, weight_decay=cfg.weight_decay)

@@ -89,18 +89,6 @@ def irl_metrics(smirl, gcl, test, road_map, args) -> dict:
     return out
 
 
-def warm_policy(train, road_map, interactive, args) -> dict:
-    """The policy parameters after GCL's warm start (cloning + DAgger), computed once for both agents."""
-    from stable_baselines3.common.vec_env import DummyVecEnv
-    from baselines.gcl import GCLConfig, make_ppo
-    from baselines.gcl_policy import make_env_fn, replay_demonstrations, warm_start
-    cfg = GCLConfig(seed=args.seed)
-    model = make_ppo(DummyVecEnv([make_env_fn(train, road_map, interactive)]), cfg)
-    warm_start(model.policy, replay_demonstrations(train, road_map, interactive, seed=args.seed), train, road_map,
-               interactive, cfg.dagger_rounds, cfg.bc_steps, args.seed)
-    return model.policy.state_dict()
-
-
 def train_agent(name, reward, warm, train, road_map, interactive, args):
     """PPO against one learned reward, from the shared warm start."""
     from stable_baselines3.common.env_util import make_vec_env
@@ -231,8 +219,9 @@ def main(argv=None) -> dict:
     with stage(sec, "learn_GCL"):
         sets = sample_split(train, SamplerConfig(), seed=args.seed, progress=False)   # cached by learn_reward
         data = TrainingData.of(train, sets, names, road_maps={scenario: road_map}, seed=args.seed)
-        gcl, history = GCL(GCLConfig(total_timesteps=args.gcl_timesteps, n_envs=args.n_envs, seed=args.seed,
-                                     figure=str(out / "gcl_learning_curves.png"))).fit(data)
+        trainer = GCL(GCLConfig(total_timesteps=args.gcl_timesteps, n_envs=args.n_envs, seed=args.seed,
+                                figure=str(out / "gcl_learning_curves.png")))
+        gcl, history = trainer.fit(data)
     gcl.save(out / "gcl_reward.json")
     smirl.save(out / "smirl_reward.json")
     print("== 2. IRL metrics on the test samples")
@@ -240,8 +229,7 @@ def main(argv=None) -> dict:
         irl = irl_metrics(smirl, gcl, test, road_map, args)
     rewards = {"SMIRL": smirl, "GCL": gcl}
     rl, paths = {}, {}
-    with stage(sec, "agents_warm_start"):
-        warm = warm_policy(train, road_map, interactive, args)
+    warm = trainer.warm_policy   # GCL's warm start (cloning + DAgger on the demonstrations): both agents start here
     for name in AGENTS:
         print(f"== 3. PPO on the {name} reward ({args.timesteps} steps)")
         with stage(sec, f"agent_{name}"):

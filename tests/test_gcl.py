@@ -120,17 +120,22 @@ def test_short_run_scores_demonstrations_above_the_initial_policy(synthetic):
     from irl.learning.trainer import TrainingData
     from irl.sampler import SamplerConfig, sample_split
     from roundabout_env.features import NID_FEATURES
-    demos, road_map, scenario = synthetic
-    demos = demos[:6]
-    sets = sample_split(demos, SamplerConfig(), seed=0, progress=False)
-    data = TrainingData(demos, sets, NID_FEATURES, np.ones(4), {scenario: road_map}, RedistributionConfig())
+    every, road_map, scenario = synthetic
+    demos = [d for d in every if d.fold == "fit"][:6]
+    val = [d for d in every if d.fold == "val"][:1]
+    sets = sample_split(demos + val, SamplerConfig(), seed=0, progress=False)
+    data = TrainingData(demos + val, sets, NID_FEATURES, np.ones(4), {scenario: road_map}, RedistributionConfig())
     cfg = {"total_timesteps": 1024, "n_envs": 1, "vec_env": "dummy", "n_steps": 512, "batch_size": 128,
-           "bc_steps": 100, "dagger_rounds": 1, "validation": False, "cost_steps": 30, "hidden": (32, 32),
+           "bc_steps": 100, "dagger_rounds": 1, "cost_steps": 30, "hidden": (32, 32),
            "progress": False}
     trainer = make_trainer(cfg)
     reward, history = trainer.fit(data)
     assert history.iterations == 2 and len(history.curves["cost_loss"]) >= 1
     assert np.isfinite(history.curves["ess"]).all() and (history.curves["ess"] >= 1 - 1e-9).all()
+    # the validation fold is held out of the fit and scored by the runner's metrics
+    assert history.info["n_fit"] == len(demos) and history.info["validation_keys"] == [val[0].key]
+    assert np.isfinite(history.curves["val_med"]).all() and np.isfinite(history.info["val_rollout_med"])
+    assert trainer.uses_samples is False and trainer.warm_policy is not None
 
     # GCL's initial generator: a fresh Gaussian policy warm-started on the demonstrations as fit does
     initial = PPO("MlpPolicy", DummyVecEnv([make_env_fn(demos, road_map, False)]), seed=1, device="cpu",
