@@ -82,7 +82,11 @@ def cpu_seconds() -> float:
 class GCLConfig:
     total_timesteps: int = 40_960    # environment steps of the policy (the budget): 20 iterations of 2 x 1024
     n_envs: int = 2
-    vec_env: Literal["subproc", "dummy"] = "subproc"
+    # one process: an env step costs ~1.4 ms of CPU, and SubprocVecEnv's pipes add ~40 % to it (4096 steps of
+    # 2 synthetic envs: 5.7-6.5 s CPU in-process, 8.3 s with forked workers; forkserver workers also re-import
+    # torch and highway-env, 35 s of start-up per vector env at load 25), for at most ~1.5 s of wall per 4096
+    # steps on an idle second core, which a shared 2-core machine rarely has (measured for issue 12)
+    vec_env: Literal["subproc", "dummy"] = "dummy"
     n_steps: int = 1024              # PPO rollout length per env = steps of one iteration per env
     batch_size: int = 256
     n_epochs: int = 5
@@ -175,9 +179,11 @@ class GCL:
         reward.net.set_normalizer(torch.cat([u[1:] for u in demo_in]))
         demo_x, demo_mask = pad_inputs(demo_in)
 
-        vec_cls = SubprocVecEnv if cfg.vec_env == "subproc" and cfg.n_envs > 1 else DummyVecEnv
+        subproc = cfg.vec_env == "subproc" and cfg.n_envs > 1
+        # forked workers are this process's children, so cpu_seconds counts them once closed
         venv = make_vec_env(make_env_fn(train, road_map, interactive), n_envs=cfg.n_envs, seed=cfg.seed,
-                            vec_env_cls=vec_cls)
+                            vec_env_cls=SubprocVecEnv if subproc else DummyVecEnv,
+                            vec_env_kwargs={"start_method": "fork"} if subproc else None)
         # the summed per-step reward is R(tau), hundreds per episode and drifting: PPO sees it rescaled
         venv = VecNormalize(NetRewardVecEnv(venv, reward, cfg.penalty), norm_obs=False, norm_reward=True,
                             gamma=cfg.gamma)
@@ -228,7 +234,7 @@ class GCL:
         reward.policy = model
         info = {"timesteps": model.num_timesteps, "policy_seconds": t_policy, "cost_seconds": t_cost,
                 "warm_start_seconds": t_warm, "validation_seconds": t_val,
-                "seconds_per_iteration": (time.perf_counter() - t_start) / n_iter, "vec_env": vec_cls.__name__,
+                "seconds_per_iteration": (time.perf_counter() - t_start) / n_iter, "vec_env": type(venv.venv.venv).__name__,
                 "bc_mse": bc_mse, "warm_start_steps": warm_steps, "demo_replay_ade_max": max(e.metrics.get("ade", 0.0) for e in demo_eps),
                 "n_fit": len(train), "validation_keys": [d.key for d in val]}
         info["cpu_seconds"] = cpu_seconds() - c_start

@@ -8,8 +8,8 @@
    per-step reward network and its own PPO generator) on the training demonstrations.
 2. The IRL metrics on the test demonstrations' sample sets, the same samples for both: MED of the
    highest-reward sample, log-likelihood, wins; and MED of GCL's own policy rollout (labelled).
-3. One PPO agent per learned reward in SMIRLRoundabout-v0 (continuous actions), the same warm start
-   (behaviour cloning + DAgger on the demonstrations), budget and seed: only the reward differs.
+3. One PPO agent per learned reward in SMIRLRoundabout-v0 (continuous actions), both from GCL's warm start
+   (behaviour cloning + DAgger on the demonstrations), the same budget and seed: only the reward differs.
 4. The agents on the test episodes: collision and off-road rates, progress, ADE to the human, and the
    reward of the agent's and of the human's trajectories under each learned reward.
 5. ``<out>/comparison.md`` (table), ``comparison.json``, ``trajectories.png`` (each agent over the human on
@@ -92,12 +92,12 @@ def irl_metrics(smirl, gcl, test, road_map, args) -> dict:
 def train_agent(name, reward, warm, train, road_map, interactive, args):
     """PPO against one learned reward, from the shared warm start."""
     from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
     from baselines.gcl import GCLConfig, make_ppo
     from baselines.gcl_policy import NetRewardVecEnv
     make = agent_env_fn(name, reward, train, road_map, interactive)
-    venv = make_vec_env(make, n_envs=args.n_envs, seed=args.seed,
-                        vec_env_cls=SubprocVecEnv if args.n_envs > 1 else DummyVecEnv)
+    # in one process, as GCL's own generator (GCLConfig.vec_env says why)
+    venv = make_vec_env(make, n_envs=args.n_envs, seed=args.seed, vec_env_cls=DummyVecEnv)
     if name == "GCL":
         venv = NetRewardVecEnv(venv, reward)
     venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=GCLConfig().gamma)
