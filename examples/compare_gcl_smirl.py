@@ -189,12 +189,14 @@ def markdown(res: dict) -> str:
                                                       f"{irl[m]['med_policy_rollout_std']:.2g}" if m == "GCL" else "-"),
             ("log-likelihood (test)", lambda m: f"{irl[m]['log_likelihood']:.1f}"),
             (f"wins /{res['n_test']}", lambda m: fmt(irl[m]["wins"])),
-            ("reward learning (s)", lambda m: f"{sec['learn_' + m]:.0f}")]
+            ("reward learning: wall s (CPU s)", lambda m: f"{sec['learn_' + m]:.0f} ({sec['cpu_learn_' + m]:.0f})")]
     rows += [(f"PPO agent: {k}", lambda m, k=k: fmt(rl[m][k])) for k in ("collision", "offroad", "progress", "ade")]
     rows += [(f"R_{r} of agent / human", lambda m, r=r: f"{rl[m]['R_' + r + '_agent']:.3g} / {rl[m]['R_' + r + '_human']:.3g}")
              for r in AGENTS]
-    rows.append(("PPO agent training (s)", lambda m: f"{sec['agent_' + m]:.0f}"))
+    rows.append(("PPO agent training: wall s (CPU s)", lambda m: f"{sec['agent_' + m]:.0f} ({sec['cpu_agent_' + m]:.0f})"))
     lines += [f"| {label} | " + " | ".join(f(m) for m in AGENTS) + " |" for label, f in rows]
+    lines += ["", f"Whole script: wall {sec['total']:.0f} s, CPU {sec['cpu_total']:.0f} s (user + system; load "
+                  f"average {res['load_average'][0]:.1f} at the end)."]
     return "\n".join(lines)
 
 
