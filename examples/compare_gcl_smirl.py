@@ -190,7 +190,9 @@ def markdown(res: dict) -> str:
             ("log-likelihood (test)", lambda m: f"{irl[m]['log_likelihood']:.1f}"),
             (f"wins /{res['n_test']}", lambda m: fmt(irl[m]["wins"])),
             ("reward learning: wall s (CPU s)", lambda m: f"{sec['learn_' + m]:.0f} ({sec['cpu_learn_' + m]:.0f})")]
-    rows += [(f"PPO agent: {k}", lambda m, k=k: fmt(rl[m][k])) for k in ("collision", "offroad", "progress", "ade")]
+    rows += [(f"PPO agent: {label}", lambda m, k=k: fmt(rl[m][k]))
+             for k, label in (("collision", "collision rate"), ("offroad", "off-road rate"), ("progress", "progress"),
+                              ("ade", "ADE to the human (m)"))]
     rows += [(f"R_{r} of agent / human", lambda m, r=r: f"{rl[m]['R_' + r + '_agent']:.3g} / {rl[m]['R_' + r + '_human']:.3g}")
              for r in AGENTS]
     rows.append(("PPO agent training: wall s (CPU s)", lambda m: f"{sec['agent_' + m]:.0f} ({sec['cpu_agent_' + m]:.0f})"))
