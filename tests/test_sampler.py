@@ -247,6 +247,34 @@ def test_steer_to_goal_reaches_the_distance_and_keeps_the_initial_state():
     assert np.allclose(v[:, 0], 5.0) and np.allclose(a[:, 0], 0.3)
 
 
+def test_steer_to_goal_state_reaches_the_distance_and_the_end_speed_and_keeps_the_initial_state():
+    from irl.sampler.speed import hermite_profiles, knot_times, steer_to_goal_state
+    n = 121
+    kt = knot_times(n, 2.5)
+    rng = np.random.default_rng(1)
+    kv = np.c_[np.full(6, 5.0), rng.uniform(2, 9, (6, len(kt) - 1))]
+    ka = np.c_[np.full(6, 0.3), rng.uniform(-1, 1, (6, len(kt) - 1))]
+    goal, end_speed = rng.uniform(40, 90, 6), rng.uniform(2, 9, 6)
+    kv2, ka2 = steer_to_goal_state(kt, kv, ka, n, goal, end_speed)
+    v, a = hermite_profiles(kt, kv2, ka2, n)
+    travelled = 0.5 * DT * (v[:, 1:] + v[:, :-1]).sum(1)
+    assert np.allclose(travelled, goal, atol=1e-9) and np.allclose(v[:, -1], end_speed, atol=1e-9)
+    assert np.allclose(v[:, 0], 5.0) and np.allclose(a[:, 0], 0.3) and np.allclose(a[:, -1], ka[:, -1])
+
+
+def test_goal_speed_band_holds_on_every_sample(free_road):
+    demo, _ = free_road
+    cfg = SamplerConfig(goal_speed_tolerance=0.5)
+    ss = sample(demo, cfg, rng=0)
+    v_end = demo.kin.speed[-1]
+    assert len(ss) >= 100 and np.abs(ss.speed[:, -1] - v_end).max() <= 0.5 + 1e-3
+    assert np.ptp(ss.speed[:, -1]) > 0.5   # spread over the band
+    free = sample(demo, SamplerConfig(), rng=0)
+    assert np.abs(free.speed[:, -1] - v_end).max() > 2.0 and cfg.hash != SamplerConfig().hash
+    with pytest.raises(ValueError, match="goal_speed_tolerance"):
+        SamplerConfig(goal_speed_tolerance=-1.0)
+
+
 @pytest.mark.parametrize("tolerance", [1.0, 2.5])
 def test_goal_conditioned_samples_end_at_the_demonstrations_station(free_road, tolerance):
     demo, _ = free_road

@@ -146,6 +146,9 @@ class SamplerConfig:
     # m, half width of the band around the final station the samples end in (about half a car length each
     # way). SR NID validation MED: 0.274 m at 2.5, 0.307 at 5, 0.322 at 10 (benchmarks/bench_ablations.py)
     goal_tolerance: float = 2.5
+    # m/s: with a value, the goal also fixes the final speed (the demonstration's, within +- this), a second
+    # closed-form condition per sample (:func:`irl.sampler.speed.steer_to_goal_state`); None leaves it free
+    goal_speed_tolerance: float | None = None
     paths: PathConfig = field(default_factory=PathConfig)
     smoothing: SmoothingConfig = field(default_factory=SmoothingConfig)
     speed: SpeedConfig = field(default_factory=SpeedConfig)
@@ -157,6 +160,8 @@ class SamplerConfig:
             raise ValueError(f"sampler goal must be one of {', '.join(GOALS)}, got {self.goal!r}")
         if not self.goal_tolerance > 0:
             raise ValueError(f"goal_tolerance must be positive (m), got {self.goal_tolerance!r}")
+        if self.goal_speed_tolerance is not None and not self.goal_speed_tolerance >= 0:
+            raise ValueError(f"goal_speed_tolerance must be None or >= 0 (m/s), got {self.goal_speed_tolerance!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -222,7 +222,13 @@ def _sample(demo, cfg: SamplerConfig, rng: np.random.Generator, seed: int | None
         band = rng.uniform(-cfg.goal_tolerance, cfg.goal_tolerance, size=(len(sug_v), sc.n_local))
         band[:, 0] = 0.0     # the unperturbed sample of each suggestion ends on the goal itself
         goal = smooth.own_s(s_goal)[sug_path][:, None] + band
-    s, v, a, sidx = local_samples(sug_v, v0, a0, sc, rng, goal)
+    goal_speed = None
+    if s_goal is not None and cfg.goal_speed_tolerance is not None:   # ... and at the final speed's band
+        tol = cfg.goal_speed_tolerance
+        band = rng.uniform(-tol, tol, size=(len(sug_v), sc.n_local))
+        band[:, 0] = 0.0
+        goal_speed = np.maximum(float(demo.kin.speed[-1]) + band, 0.0)
+    s, v, a, sidx = local_samples(sug_v, v0, a0, sc, rng, goal, goal_speed)
     p = sug_path[sidx]
     stats = {"paths": int(keep.sum()), "suggestions": int(len(sug_v)), "raw": int(len(s))}
     ok = s[:, -1] <= smooth.length

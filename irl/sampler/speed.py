@@ -106,16 +106,24 @@ def hermite_profiles(knot_t: np.ndarray, knot_v: np.ndarray, knot_a: np.ndarray,
     return v, a
 
 
-def steer_to_goal(knot_t: np.ndarray, knot_v: np.ndarray, knot_a: np.ndarray, n: int, distance: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray]:
-    """Knots (K, J) of the profiles that travel ``distance`` (K,) m over the horizon: each profile plus
-    c * smoothstep(t / T), the gentlest shape that leaves the initial speed and acceleration as they are.
+def _smoothstep(knot_t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """3u^2 - 2u^3 of u = t / T and its time derivative at the knots: 0 -> 1 with zero slope at both ends."""
+    u, T = knot_t / knot_t[-1], knot_t[-1]
+    return 3 * u**2 - 2 * u**3, 6 * u * (1 - u) / T
 
-    The travelled distance is linear in the knots, so c is solved in closed form for all rows at once
-    (exactly for the trapezoidal arc length every sample uses)."""
-    T = (n - 1) * DT
-    u = knot_t / T
-    dv, da = 3 * u**2 - 2 * u**3, 6 * u * (1 - u) / T          # the smoothstep and its derivative at the knots
+
+def _bump(knot_t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """16 u^2 (1 - u)^2 and its time derivative at the knots: zero speed and slope at both ends."""
+    u, T = knot_t / knot_t[-1], knot_t[-1]
+    return 16 * u**2 * (1 - u) ** 2, 32 * u * (1 - u) * (1 - 2 * u) / T
+
+
+def _close_distance(knot_t: np.ndarray, knot_v: np.ndarray, knot_a: np.ndarray, n: int, distance: np.ndarray,
+                    shape: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Knots plus c * shape, with c (K,) such that each profile travels ``distance`` over the horizon. The
+    travelled distance is linear in the knots, so c is solved in closed form for all rows at once (exactly for
+    the trapezoidal arc length every sample uses)."""
+    dv, da = shape
     v, _ = hermite_profiles(knot_t, knot_v, knot_a, n)
     w, _ = hermite_profiles(knot_t, dv[None], da[None], n)
     travelled = lambda x: 0.5 * DT * (x[:, 1:] + x[:, :-1]).sum(1)
@@ -123,13 +131,35 @@ def steer_to_goal(knot_t: np.ndarray, knot_v: np.ndarray, knot_a: np.ndarray, n:
     return knot_v + c[:, None] * dv, knot_a + c[:, None] * da
 
 
+def steer_to_goal(knot_t: np.ndarray, knot_v: np.ndarray, knot_a: np.ndarray, n: int, distance: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Knots (K, J) of the profiles that travel ``distance`` (K,) m over the horizon: each profile plus
+    c * smoothstep(t / T), the gentlest shape that leaves the initial speed and acceleration as they are."""
+    return _close_distance(knot_t, knot_v, knot_a, n, distance, _smoothstep(knot_t))
+
+
+def steer_to_goal_state(knot_t: np.ndarray, knot_v: np.ndarray, knot_a: np.ndarray, n: int,
+                        distance: np.ndarray, end_speed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Knots (K, J) of the profiles that travel ``distance`` (K,) m and end at ``end_speed`` (K,) m/s: each
+    profile plus c1 * smoothstep(t / T), which moves the final speed by c1, plus c2 * 16 u^2 (1 - u)^2, a bump
+    that leaves both ends' speeds and accelerations as they are and moves only the distance. Both conditions
+    are linear: c1 is the final-speed gap, then c2 closes the distance gap."""
+    dv, da = _smoothstep(knot_t)
+    c1 = np.asarray(end_speed, float) - knot_v[:, -1]
+    return _close_distance(knot_t, knot_v + c1[:, None] * dv, knot_a + c1[:, None] * da, n, distance,
+                           _bump(knot_t))
+
+
 def local_samples(sugg_v: np.ndarray, v0: float, a0: float, cfg: SpeedConfig, rng: np.random.Generator,
-                  goal: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                  goal: np.ndarray | None = None, goal_speed: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``n_local`` Hermite samples around each suggestion (S, n): (own s, speed, acceleration) (S*n_local, n)
     and the suggestion index (S*n_local,) of each. The first sample of each suggestion is unperturbed.
 
     ``goal`` (S, n_local): the distance each sample travels over the horizon (goal-conditioned sets); it
-    replaces the random common shift of the knots by the one that reaches it (:func:`steer_to_goal`)."""
+    replaces the random common shift of the knots by the one that reaches it (:func:`steer_to_goal`).
+    ``goal_speed`` (S, n_local), with ``goal``: the final speed each sample also ends at
+    (:func:`steer_to_goal_state`; ignored on horizons too short for an interior knot)."""
     S, n = sugg_v.shape
     kt = knot_times(n, cfg.knot_interval)
     ki = np.clip(np.round(kt / DT).astype(int), 0, n - 1)
@@ -151,7 +181,10 @@ def local_samples(sugg_v: np.ndarray, v0: float, a0: float, cfg: SpeedConfig, rn
     ka = ka + da.reshape(-1, J)
     ka = np.where(kv < 0.1, 0.0, ka)               # a stop is held, not passed through
     kv[:, 0], ka[:, 0] = v0, a0
-    if goal is not None:
+    if goal is not None and goal_speed is not None and J > 2:   # the bump needs an interior knot
+        kv, ka = steer_to_goal_state(kt, kv, ka, n, np.asarray(goal, float).reshape(-1),
+                                     np.asarray(goal_speed, float).reshape(-1))
+    elif goal is not None:
         kv, ka = steer_to_goal(kt, kv, ka, n, np.asarray(goal, float).reshape(-1))
     v, a = hermite_profiles(kt, kv, ka, n)
     s = np.zeros_like(v)
