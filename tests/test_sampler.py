@@ -269,8 +269,8 @@ def test_goal_speed_band_holds_on_every_sample(free_road):
     v_end = demo.kin.speed[-1]
     assert len(ss) >= 100 and np.abs(ss.speed[:, -1] - v_end).max() <= 0.5 + 1e-3
     assert np.ptp(ss.speed[:, -1]) > 0.5   # spread over the band
-    free = sample(demo, SamplerConfig(), rng=0)
-    assert np.abs(free.speed[:, -1] - v_end).max() > 2.0 and cfg.hash != SamplerConfig().hash
+    free = sample(demo, SamplerConfig(goal_speed_tolerance=None), rng=0)
+    assert np.abs(free.speed[:, -1] - v_end).max() > 2.0 and cfg.hash != free.config_hash
     with pytest.raises(ValueError, match="goal_speed_tolerance"):
         SamplerConfig(goal_speed_tolerance=-1.0)
 

@@ -126,7 +126,7 @@ PROTOCOL_LABELS = {"station": "paper protocol: goal-conditioned sample sets",
                    "free": "free-end protocol: forecasting"}
 # Bumped whenever the sampler's code changes what it generates for the same parameters: it is part of the
 # config hash, hence of the sample cache key, so that no cache serves samples of an older sampler.
-ALGORITHM_VERSION = 3
+ALGORITHM_VERSION = 4
 
 
 @dataclass(frozen=True)
@@ -134,21 +134,24 @@ class SamplerConfig:
     """All sampler parameters.
 
     ``goal`` is the protocol. "station" is the paper's: eq. (4) defines a demonstration's sample set as the
-    trajectories sharing its initial *and goal* conditions, and the paper's goal is where the driver got to
-    over the horizon: its final station (arc length) along the route, within ``goal_tolerance`` (about a
-    vehicle length). The lateral offset and the final speed stay free (they are what the reward explains:
-    the path's shape and the speed profile). Profiles are generated towards the goal (a closed-form
-    speed shift per sample, :func:`irl.sampler.speed.steer_to_goal`), not filtered afterwards. "free" leaves the
-    end free (the forecasting question: where will the car be after the horizon?).
+    trajectories sharing its initial *and goal* conditions, and the paper's goal is the state the driver got
+    to over the horizon: its final station (arc length) along the route, within ``goal_tolerance`` (about a
+    vehicle length), and its final speed, within ``goal_speed_tolerance``. The lateral offset stays free, and
+    so does the speed profile in between (they are what the reward explains: the path's shape and how the
+    driver gets to the goal). Profiles are generated towards the goal (closed-form speed shapes per sample,
+    :func:`irl.sampler.speed.steer_to_goal_state`), not filtered afterwards. "free" leaves the end free (the
+    forecasting question: where will the car be after the horizon?).
     """
 
     goal: str = "station"
     # m, half width of the band around the final station the samples end in (about half a car length each
     # way). SR NID validation MED: 0.274 m at 2.5, 0.307 at 5, 0.322 at 10 (benchmarks/bench_ablations.py)
     goal_tolerance: float = 2.5
-    # m/s: with a value, the goal also fixes the final speed (the demonstration's, within +- this), a second
-    # closed-form condition per sample (:func:`irl.sampler.speed.steer_to_goal_state`); None leaves it free
-    goal_speed_tolerance: float | None = None
+    # m/s: the goal also fixes the final speed (the demonstration's, within +- this), a second closed-form
+    # condition per sample (:func:`irl.sampler.speed.steer_to_goal_state`); None leaves it free. Validation
+    # (fit -> val, paper protocol, benchmarks/bench_ablations.py --rows "default,end speed free"): SR NID val MED
+    # 0.263 m with +-1 m/s against 0.274 free (log-likelihood per demonstration -1.66 against -1.89)
+    goal_speed_tolerance: float | None = 1.0
     paths: PathConfig = field(default_factory=PathConfig)
     smoothing: SmoothingConfig = field(default_factory=SmoothingConfig)
     speed: SpeedConfig = field(default_factory=SpeedConfig)
