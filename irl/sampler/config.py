@@ -149,9 +149,9 @@ class SamplerConfig:
     goal_tolerance: float = 2.5
     # m/s: the goal also fixes the final speed (the demonstration's, within +- this), a second closed-form
     # condition per sample (:func:`irl.sampler.speed.steer_to_goal_state`); None leaves it free. Validation
-    # (fit -> val, paper protocol, benchmarks/bench_ablations.py --rows "default,end speed free"): SR NID val MED
-    # 0.263 m with +-1 m/s against 0.274 free (log-likelihood per demonstration -1.66 against -1.89)
-    goal_speed_tolerance: float | None = 1.0
+    # (fit -> val, paper protocol, benchmarks/bench_ablations.py --kinds NID --rows "default,end speed +-1 m/s,end
+    # speed free"): SR NID val MED 0.243 m at +-0.5 m/s, 0.263 at +-1, 0.274 with the final speed free
+    goal_speed_tolerance: float | None = 0.5
     paths: PathConfig = field(default_factory=PathConfig)
     smoothing: SmoothingConfig = field(default_factory=SmoothingConfig)
     speed: SpeedConfig = field(default_factory=SpeedConfig)
