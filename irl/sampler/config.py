@@ -126,7 +126,7 @@ PROTOCOL_LABELS = {"station": "paper protocol: goal-conditioned sample sets",
                    "free": "free-end protocol: forecasting"}
 # Bumped whenever the sampler's code changes what it generates for the same parameters: it is part of the
 # config hash, hence of the sample cache key, so that no cache serves samples of an older sampler.
-ALGORITHM_VERSION = 4
+ALGORITHM_VERSION = 3
 
 
 @dataclass(frozen=True)
@@ -136,9 +136,9 @@ class SamplerConfig:
     ``goal`` is the protocol. "station" is the paper's: eq. (4) defines a demonstration's sample set as the
     trajectories sharing its initial *and goal* conditions, and the paper's goal is the state the driver got
     to over the horizon: its final station (arc length) along the route, within ``goal_tolerance`` (about a
-    vehicle length), and its final speed, within ``goal_speed_tolerance``. The lateral offset stays free, and
-    so does the speed profile in between (they are what the reward explains: the path's shape and how the
-    driver gets to the goal). Profiles are generated towards the goal (closed-form speed shapes per sample,
+    vehicle length), and optionally its final speed, within ``goal_speed_tolerance`` (off by default, see
+    there). The lateral offset stays free, and so does the speed profile (they are what the reward explains:
+    the path's shape and how the driver gets to the goal). Profiles are generated towards the goal (closed-form speed shapes per sample,
     :func:`irl.sampler.speed.steer_to_goal_state`), not filtered afterwards. "free" leaves the end free (the
     forecasting question: where will the car be after the horizon?).
     """
@@ -147,11 +147,14 @@ class SamplerConfig:
     # m, half width of the band around the final station the samples end in (about half a car length each
     # way). SR NID validation MED: 0.274 m at 2.5, 0.307 at 5, 0.322 at 10 (benchmarks/bench_ablations.py)
     goal_tolerance: float = 2.5
-    # m/s: the goal also fixes the final speed (the demonstration's, within +- this), a second closed-form
-    # condition per sample (:func:`irl.sampler.speed.steer_to_goal_state`); None leaves it free. Validation
-    # (fit -> val, paper protocol, benchmarks/bench_ablations.py --kinds NID --rows "default,end speed +-1 m/s,end
-    # speed free"): SR NID val MED 0.243 m at +-0.5 m/s, 0.263 at +-1, 0.274 with the final speed free
-    goal_speed_tolerance: float | None = 0.5
+    # m/s: with a value, the goal also fixes the final speed (the demonstration's, within +- this), a second
+    # closed-form condition per sample (:func:`irl.sampler.speed.steer_to_goal_state`); None leaves it free.
+    # Off by default although SR NID validation favours it (fit 64 -> val 16, paper protocol,
+    # benchmarks/bench_ablations.py: val MED 0.274 m free, 0.263 at +-1, 0.243 at +-0.5): on FT ID validation
+    # +-1 is no better (0.107 against 0.101 free, fit 120 -> val 30), and at +-0.5 known-reward recovery on
+    # synthetic NID falls to cosine 0.942 on one of 10 seeds (benchmarks/bench_known_reward.py --seeds 10),
+    # below the 0.95 the weights need to stay interpretable
+    goal_speed_tolerance: float | None = None
     paths: PathConfig = field(default_factory=PathConfig)
     smoothing: SmoothingConfig = field(default_factory=SmoothingConfig)
     speed: SpeedConfig = field(default_factory=SpeedConfig)
