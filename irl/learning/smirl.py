@@ -38,7 +38,10 @@ class SMIRLConfig:
     """Hyper-parameters of the SMIRL fit. Defaults follow the paper where it gives a value (beta = 1,
     demonstration in its partition sum as in its likelihood metric, eq. of section III-D)."""
 
-    l1: float = 1e-3                      # l1 penalty on theta (paper: "an additional l1 regularization")
+    # l1 penalty on theta (paper: "an additional l1 regularization"). Validation, paper protocol
+    # (benchmarks/bench_ablations.py --rows "default,l1 0,l1 0.01"): FT ID val MED 0.101 m at 1e-3, 0.105 at 0,
+    # 0.124 at 0.01; SR NID 0.274, 0.270, 0.244: the kinds disagree, and ID's margin is the larger
+    l1: float = 1e-3
     beta: float = 1.0                     # Boltzmann rationality (paper: beta = 1)
     include_demo_in_partition: bool = True
     optimizer: Literal["lbfgs", "gradient"] = "lbfgs"

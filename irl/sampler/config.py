@@ -36,6 +36,7 @@ class PathConfig:
     # are faster and smoother than any driver in every feature. On the SR NID validation split (fit 64 -> val
     # 16, paper protocol, benchmarks/bench_ablations.py) the choice barely moves MED: 0.274 m with 0.25, 0.270
     # without racing lines, 0.269 with (0.25, 1.0); log-likelihood per demonstration -1.89, -1.32, -3.23
+    # (FT ID validation not measured yet: benchmarks/bench_ablations.py --kinds ID --rows "default,no racing lines")
     racing_fractions: tuple[float, ...] = (0.25,)
     n_random_paths: int = 3            # paths of the randomised search: random target offsets ...
     random_target_every: int = 4       # ... drawn every this many stations (linear in between)
