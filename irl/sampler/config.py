@@ -139,8 +139,8 @@ class SamplerConfig:
     to over the horizon: its final station (arc length) along the route, within ``goal_tolerance`` (about a
     vehicle length), and optionally its final speed, within ``goal_speed_tolerance`` (off by default, see
     there). The lateral offset stays free, and so does the speed profile (they are what the reward explains:
-    the path's shape and how the driver gets to the goal). Profiles are generated towards the goal (closed-form speed shapes per sample,
-    :func:`irl.sampler.speed.steer_to_goal_state`), not filtered afterwards. "free" leaves the end free (the
+    the path's shape and how the driver gets to the goal). Profiles are generated towards the goal
+    (closed-form speed shapes per sample, :func:`irl.sampler.speed.steer_to_goal_state`), not filtered. "free" leaves the end free (the
     forecasting question: where will the car be after the horizon?).
     """
 
@@ -151,8 +151,8 @@ class SamplerConfig:
     # m/s: with a value, the goal also fixes the final speed (the demonstration's, within +- this), a second
     # closed-form condition per sample (:func:`irl.sampler.speed.steer_to_goal_state`); None leaves it free.
     # Off by default although SR NID validation favours it (fit 64 -> val 16, paper protocol,
-    # benchmarks/bench_ablations.py: val MED 0.274 m free, 0.263 at +-1, 0.243 at +-0.5): on FT ID validation
-    # +-1 is no better (0.107 against 0.101 free, fit 120 -> val 30), and at +-0.5 known-reward recovery on
+    # benchmarks/bench_ablations.py: val MED 0.274 m free, 0.263 at +-1, 0.243 at +-0.5), FT ID validation
+    # does not (fit 120 -> val 30: 0.101 free, 0.107 at +-1, 0.110 at +-0.5), and at +-0.5 known-reward recovery on
     # synthetic NID falls to cosine 0.942 on one of 10 seeds (benchmarks/bench_known_reward.py --seeds 10),
     # below the 0.95 the weights need to stay interpretable
     goal_speed_tolerance: float | None = None
