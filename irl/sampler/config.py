@@ -140,8 +140,8 @@ class SamplerConfig:
     vehicle length), and optionally its final speed, within ``goal_speed_tolerance`` (off by default, see
     there). The lateral offset stays free, and so does the speed profile (they are what the reward explains:
     the path's shape and how the driver gets to the goal). Profiles are generated towards the goal
-    (closed-form speed shapes per sample, :func:`irl.sampler.speed.steer_to_goal_state`), not filtered. "free" leaves the end free (the
-    forecasting question: where will the car be after the horizon?).
+    (closed-form speed shapes per sample, :func:`irl.sampler.speed.steer_to_goal_state`), not filtered.
+    "free" leaves the end free (the forecasting question: where will the car be after the horizon?).
     """
 
     goal: str = "station"
