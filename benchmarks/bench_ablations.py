@@ -6,7 +6,8 @@ of the argmax and of the closest sample, ADE / FDE of the argmax, log-likelihood
 humans sit in their samples' a_lon / j_lon (median percentile, after re-distribution), feasible samples per
 demonstration and distinct samples kept; then the worst val demonstrations of the first row.
 
-    PYTHONPATH=$PWD python benchmarks/bench_ablations.py --data-root ../shared/interaction [--rows default,free]
+    PYTHONPATH=$PWD python benchmarks/bench_ablations.py --data-root ../shared/interaction [--kinds NID,ID]
+        [--rows "default,free end"] [--workers 2] [--json out.json]
 """
 from __future__ import annotations
 
