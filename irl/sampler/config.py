@@ -36,6 +36,7 @@ class PathConfig:
     # are faster and smoother than any driver in every feature. On the SR NID validation split (fit 64 -> val
     # 16, paper protocol, benchmarks/bench_ablations.py) the choice barely moves MED: 0.274 m with 0.25, 0.270
     # without racing lines, 0.269 with (0.25, 1.0); log-likelihood per demonstration -1.89, -1.32, -3.23
+    # (FT ID validation not measured yet: benchmarks/bench_ablations.py --kinds ID --rows "default,no racing lines")
     racing_fractions: tuple[float, ...] = (0.25,)
     n_random_paths: int = 3            # paths of the randomised search: random target offsets ...
     random_target_every: int = 4       # ... drawn every this many stations (linear in between)
@@ -134,18 +135,31 @@ class SamplerConfig:
     """All sampler parameters.
 
     ``goal`` is the protocol. "station" is the paper's: eq. (4) defines a demonstration's sample set as the
-    trajectories sharing its initial *and goal* conditions, and the paper's goal is where the driver got to
-    over the horizon: its final station (arc length) along the route, within ``goal_tolerance`` (about a
-    vehicle length). The lateral offset and the final speed stay free (they are what the reward explains:
-    the path's shape and the speed profile). Profiles are generated towards the goal (a closed-form
-    speed shift per sample, :func:`irl.sampler.speed.steer_to_goal`), not filtered afterwards. "free" leaves the
-    end free (the forecasting question: where will the car be after the horizon?).
+    trajectories sharing its initial *and goal* conditions, and the paper's goal is the state the driver got
+    to over the horizon: its final station (arc length) along the route, within ``goal_tolerance`` (about a
+    vehicle length), and optionally its final speed, within ``goal_speed_tolerance`` (off by default, see
+    there). The lateral offset stays free, and so does the speed profile (they are what the reward explains:
+    the path's shape and how the driver gets to the goal). Profiles are generated towards the goal
+    (closed-form speed shapes per sample, :func:`irl.sampler.speed.steer_to_goal_state`), not filtered.
+    "free" leaves the end free (the forecasting question: where will the car be after the horizon?).
     """
 
     goal: str = "station"
     # m, half width of the band around the final station the samples end in (about half a car length each
-    # way). SR NID validation MED: 0.274 m at 2.5, 0.307 at 5, 0.322 at 10 (benchmarks/bench_ablations.py)
+    # way). Validation, paper protocol (benchmarks/bench_ablations.py --rows "tolerance 1 m,default"): SR NID val
+    # MED 0.241 m at 1, 0.274 at 2.5, 0.307 at 5, 0.322 at 10; FT ID val MED 0.086 at 1, 0.101 at 2.5. Kept at 2.5
+    # although validation favours 1: at 1 m known-reward recovery on synthetic NID falls to cosine min/mean
+    # 0.893/0.963 over 10 seeds (benchmarks/bench_known_reward.py --seeds 10; 0.964/0.986 at 2.5), below the 0.95
+    # that tests/test_experiments.py::test_known_reward_is_recovered asserts
     goal_tolerance: float = 2.5
+    # m/s: with a value, the goal also fixes the final speed (the demonstration's, within +- this), a second
+    # closed-form condition per sample (:func:`irl.sampler.speed.steer_to_goal_state`); None leaves it free.
+    # Off by default although SR NID validation favours it (fit 64 -> val 16, paper protocol,
+    # benchmarks/bench_ablations.py: val MED 0.274 m free, 0.263 at +-1, 0.243 at +-0.5), FT ID validation
+    # does not (fit 120 -> val 30: 0.101 free, 0.107 at +-1, 0.110 at +-0.5), and at +-0.5 known-reward recovery on
+    # synthetic NID falls to cosine 0.942 on one of 10 seeds (benchmarks/bench_known_reward.py --seeds 10),
+    # below the 0.95 the weights need to stay interpretable
+    goal_speed_tolerance: float | None = None
     paths: PathConfig = field(default_factory=PathConfig)
     smoothing: SmoothingConfig = field(default_factory=SmoothingConfig)
     speed: SpeedConfig = field(default_factory=SpeedConfig)
@@ -157,6 +171,8 @@ class SamplerConfig:
             raise ValueError(f"sampler goal must be one of {', '.join(GOALS)}, got {self.goal!r}")
         if not self.goal_tolerance > 0:
             raise ValueError(f"goal_tolerance must be positive (m), got {self.goal_tolerance!r}")
+        if self.goal_speed_tolerance is not None and not self.goal_speed_tolerance >= 0:
+            raise ValueError(f"goal_speed_tolerance must be None or >= 0 (m/s), got {self.goal_speed_tolerance!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)
