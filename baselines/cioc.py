@@ -27,7 +27,7 @@ from tqdm import tqdm
 from baselines.controls import inverse_dynamics, rollout_error
 from baselines.expansion import HALF_BAND, control_log_jacobian, control_regulariser, expand
 from baselines.forward import ForwardConfig, predict_trajectories
-from baselines.laplace import BandedBatch, Expansion, curvature, dense_of, factor, loglik
+from baselines.laplace import BandedBatch, DenseBatch, Expansion, curvature, dense_of, factor
 from baselines.lbfgs import minimize_lbfgs
 from irl.learning.trainer import FitHistory, TrainingData
 from irl.model.reward import LinearReward, make_metadata
@@ -190,9 +190,11 @@ class _Objective:
 
     def __init__(self, exps: list[Expansion], n_features: int, batch: int = 64):
         banded = [e for e in exps if e.a.shape[1] < e.dim]
-        self.dense = [e for e in exps if e.a.shape[1] == e.dim]   # evaluated one by one with dense LAPACK
-        order = sorted(range(len(banded)), key=lambda i: banded[i].dim)
-        self.batches = [BandedBatch.of([banded[i] for i in order[k:k + batch]]) for k in range(0, len(order), batch)]
+        dense = [e for e in exps if e.a.shape[1] == e.dim]    # a non-banded feature: batched dense LAPACK
+        self.batches = []
+        for kind, group in ((BandedBatch, banded), (DenseBatch, dense)):
+            order = sorted(range(len(group)), key=lambda i: group[i].dim)
+            self.batches += [kind.of([group[i] for i in order[k:k + batch]]) for k in range(0, len(order), batch)]
         self.f = n_features
 
     def __call__(self, x: np.ndarray, mu: float, lam: float, gradient: bool = True) -> tuple[float, np.ndarray]:
@@ -205,14 +207,6 @@ class _Objective:
             value += v.sum()
             g_theta += gt.sum(axis=0)
             g_r += gr.sum()
-        for e in self.dense:
-            v, gt, gr = loglik(e, theta, theta_r, gradient)
-            if not math.isfinite(v):
-                return math.inf, np.zeros_like(x)
-            value += v
-            if gradient:
-                g_theta += gt
-                g_r += gr
         obj = -value + 0.5 * mu * theta_r ** 2 - lam * theta_r
         grad = np.r_[-g_theta * theta, (-g_r + mu * theta_r - lam) * theta_r]
         return obj, grad

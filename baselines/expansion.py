@@ -16,7 +16,8 @@ fall back to the dense Hessian, which their short horizons (median 29 frames) ma
 
 A banded Hessian is recovered from 2 * half-width + 1 Hessian-vector products (Curtis-Powell-Reid
 colouring) instead of d; the claimed band is checked against a product with a random vector, and a
-mismatch falls back to the dense Hessian.
+mismatch falls back to the dense Hessian, taken by torch.func (forward over reverse, vectorised over the d
+directions) and evaluated by laplace.DenseBatch (batched LAPACK over demonstrations).
 """
 from __future__ import annotations
 
@@ -26,7 +27,7 @@ from typing import Callable
 import numpy as np
 import torch
 
-from baselines.laplace import Expansion, band_matvec, band_of, dense_of
+from baselines.laplace import Expansion, band_matvec, band_of
 from roundabout_env.kinematics import DT, SG_WINDOW
 
 CostFn = Callable[[torch.Tensor], torch.Tensor]   # (d,) variables -> (F,) normalised cost features
@@ -56,8 +57,7 @@ def expand(cost: CostFn, q: torch.Tensor, half_band: int | None = HALF_BAND, reg
         return out.reshape(len(g), len(directions), d).transpose(0, 1).detach().numpy()
 
     n_f = len(f)
-    dense = np.arange(n_f)                                   # features whose Hessian is taken in full
-    # short horizons (d within twice the colouring period, e.g. most ID windows) are taken dense at once
+    dense = np.arange(n_f)                                   # features whose band did not hold: all, at first
     if half_band is not None and 2 * (2 * half_band + 1) < d:
         period = 2 * half_band + 1
         colours = np.arange(d) % period
@@ -71,14 +71,18 @@ def expand(cost: CostFn, q: torch.Tensor, half_band: int | None = HALF_BAND, reg
         err = np.abs(exact - band_matvec(a, v)).max(axis=1)
         dense = np.flatnonzero(err > 1e-8 * (np.abs(exact).max(axis=1) + 1e-300))       # the band did not hold
     banded = len(dense) == 0
-    if not banded:   # only the features that are not banded (fut_int_dist) need d products, not 2 w + 1
-        full = np.moveaxis(hvp(torch.eye(d, dtype=torch.float64), dense), 1, 0)          # (F', d, d)
-        wide = np.zeros((n_f, d, d)) if len(dense) == n_f else np.stack([dense_of(b) for b in a])
-        wide[dense] = 0.5 * (full + full.transpose(0, 2, 1))                             # symmetrise round-off
-        a = band_of(wide, d)
+    if not banded:   # a feature is not banded (fut_int_dist): every Hessian in full, forward over reverse
+        a = band_of(dense_hessians(cost, q), d)
     w = a.shape[1]
     reg_band = np.zeros((w, d)) if reg is None else _widen(reg, w)
     return Expansion(grad.detach().numpy(), a, reg_band, const), banded
+
+
+def dense_hessians(cost: CostFn, q: torch.Tensor) -> np.ndarray:
+    """(F, d, d) Hessians of every feature: d forward-mode products of the reverse-mode gradient, vectorised
+    by torch.func (5-6x faster than d batched reverse-over-reverse products on the ID features)."""
+    full = torch.func.jacfwd(torch.func.jacrev(cost))(q.detach()).numpy()
+    return 0.5 * (full + full.transpose(0, 2, 1))                                     # symmetrise round-off
 
 
 def _widen(band: np.ndarray, width: int) -> np.ndarray:

@@ -19,7 +19,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import LinAlgError, cho_solve, cho_solve_banded, cholesky_banded
+from scipy.linalg import LinAlgError, cho_solve_banded, cholesky_banded
 
 
 @dataclass(frozen=True, eq=False)
@@ -45,13 +45,14 @@ def band_of(dense: np.ndarray, width: int) -> np.ndarray:
 
 
 def dense_of(band: np.ndarray) -> np.ndarray:
-    """The symmetric (d, d) matrix of a (w, d) lower band."""
-    w, d = band.shape
-    out = np.zeros((d, d))
-    for l in range(w):
-        idx = np.arange(d - l)
-        out[idx + l, idx] = band[l, : d - l]
-        out[idx, idx + l] = band[l, : d - l]
+    """The symmetric (..., d, d) matrices of (..., w, d) lower bands."""
+    w, d = band.shape[-2:]
+    l, j = np.meshgrid(np.arange(w), np.arange(d), indexing="ij")
+    inside = j + l < d
+    l, j = l[inside], j[inside]
+    out = np.zeros(band.shape[:-2] + (d, d))
+    out[..., j + l, j] = band[..., l, j]
+    out[..., j, j + l] = band[..., l, j]
     return out
 
 
@@ -104,22 +105,10 @@ def loglik(exp: Expansion, theta: np.ndarray, theta_r: float = 0.0, gradient: bo
 
 
 def _dense_loglik(exp: Expansion, theta: np.ndarray, theta_r: float, gradient: bool):
-    curv = dense_of(curvature(exp, theta, theta_r))
-    try:
-        chol = np.linalg.cholesky(curv)
-    except np.linalg.LinAlgError:
+    v, g, gr = DenseBatch.of([exp]).loglik(theta, theta_r, gradient)
+    if not math.isfinite(v[0]):
         return -math.inf, None, None
-    b = theta @ exp.b
-    h = cho_solve((chol, True), b, check_finite=False)
-    value = -0.5 * b @ h + np.log(np.diag(chol)).sum() - 0.5 * exp.dim * math.log(2 * math.pi) + exp.const
-    if not gradient:
-        return float(value), None, None
-    inv = cho_solve((chol, True), np.eye(exp.dim), check_finite=False)
-    a = np.stack([dense_of(x) for x in exp.a])
-    reg = dense_of(exp.reg)
-    grad = -exp.b @ h + 0.5 * np.einsum("i,kij,j->k", h, a, h) + 0.5 * np.einsum("ij,kij->k", inv, a)
-    grad_r = 0.5 * h @ reg @ h + 0.5 * float((inv * reg).sum())
-    return float(value), grad, float(grad_r)
+    return float(v[0]), (g[0] if gradient else None), (float(gr[0]) if gradient else None)
 
 
 def selected_inverse(chol: np.ndarray) -> np.ndarray:
@@ -198,3 +187,75 @@ class BandedBatch:
         quad_r = (band_matvec(reg, h) * h).sum(axis=1)
         grad_r[idx] = 0.5 * quad_r + 0.5 * (reg * inv).sum(axis=(1, 2))
         return value, grad, grad_r
+
+
+@dataclass(frozen=True, eq=False)
+class DenseBatch:
+    """M dense expansions (a non-banded feature such as fut_int_dist) padded to one (D, D) shape (identity
+    beyond each one's own d) and evaluated with batched LAPACK: the matrices are small (d ~ 2N of a short
+    ID window), so one (M, D, D) factorisation costs less than M Python-level calls."""
+
+    b: np.ndarray       # (M, F, D)
+    a: np.ndarray       # (M, F, D, D) dense -H_k
+    reg: np.ndarray     # (M, D, D) the regulariser's Hessian (zero in the padding)
+    pad: np.ndarray     # (M, D, D) identity on the padding
+    dims: np.ndarray    # (M,)
+    const: np.ndarray   # (M,)
+
+    @classmethod
+    def of(cls, exps: list[Expansion]) -> "DenseBatch":
+        m, f, dmax = len(exps), exps[0].b.shape[0], max(e.dim for e in exps)
+        b, a, reg, pad = np.zeros((m, f, dmax)), np.zeros((m, f, dmax, dmax)), np.zeros((m, dmax, dmax)), np.zeros((m, dmax, dmax))
+        for i, e in enumerate(exps):
+            d = e.dim
+            b[i, :, :d], a[i, :, :d, :d], reg[i, :d, :d] = e.b, dense_of(e.a), dense_of(e.reg)
+            pad[i, np.arange(d, dmax), np.arange(d, dmax)] = 1.0
+        return cls(b, a, reg, pad, np.array([e.dim for e in exps]), np.array([e.const for e in exps]))
+
+    def curvature(self, theta: np.ndarray, theta_r: float) -> np.ndarray:
+        return np.einsum("f,mfij->mij", theta, self.a) + theta_r * self.reg + self.pad
+
+    def positive_definite(self, theta: np.ndarray, theta_r: float) -> np.ndarray:
+        """(M,) whether each -H has a Cholesky factor."""
+        return _cholesky(self.curvature(theta, theta_r))[1]
+
+    def loglik(self, theta: np.ndarray, theta_r: float, gradient: bool = True
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(L (M,), dL/dtheta (M, F), dL/dtheta_r (M,)); L = -inf where -H is not positive definite."""
+        m, f = self.b.shape[:2]
+        curv = self.curvature(theta, theta_r)
+        chol, ok = _cholesky(curv)
+        value, grad, grad_r = np.full(m, -math.inf), np.zeros((m, f)), np.zeros(m)
+        if not ok.any():
+            return value, grad, grad_r
+        idx = np.flatnonzero(ok)
+        inv = np.linalg.inv(curv[idx])                                          # symmetric positive definite
+        inv = 0.5 * (inv + inv.transpose(0, 2, 1))
+        bvec = np.einsum("f,mfd->md", theta, self.b[idx])
+        h = np.einsum("mij,mj->mi", inv, bvec)
+        logdet_half = np.log(np.diagonal(chol[idx], axis1=1, axis2=2)).sum(axis=1)   # padding contributes log 1
+        value[idx] = (-0.5 * (bvec * h).sum(1) + logdet_half - 0.5 * self.dims[idx] * math.log(2 * math.pi)
+                      + self.const[idx])
+        if not gradient:
+            return value, grad, grad_r
+        a = self.a[idx]
+        grad[idx] = (-np.einsum("mfd,md->mf", self.b[idx], h) + 0.5 * np.einsum("mi,mfij,mj->mf", h, a, h)
+                     + 0.5 * np.einsum("mij,mfij->mf", inv, a))
+        reg = self.reg[idx]
+        grad_r[idx] = 0.5 * np.einsum("mi,mij,mj->m", h, reg, h) + 0.5 * np.einsum("mij,mij->m", inv, reg)
+        return value, grad, grad_r
+
+
+def _cholesky(mats: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lower Cholesky factors of (M, D, D) matrices and (M,) whether each exists (the batched call first;
+    one by one only when some matrix is not positive definite)."""
+    try:
+        return np.linalg.cholesky(mats), np.ones(len(mats), dtype=bool)
+    except np.linalg.LinAlgError:
+        chol, ok = np.zeros_like(mats), np.zeros(len(mats), dtype=bool)
+        for i, mat in enumerate(mats):
+            try:
+                chol[i], ok[i] = np.linalg.cholesky(mat), True
+            except np.linalg.LinAlgError:
+                pass
+        return chol, ok
