@@ -78,6 +78,10 @@ def demonstration_expansion(xy: np.ndarray, context: FeatureContext, names: Sequ
 class CIOC:
     """The trainer: ``fit(TrainingData) -> (LinearReward, FitHistory)``; ``predict`` its own trajectories."""
 
+    # The fit reads the demonstrations only (a local expansion at each), never the sample sets or the
+    # sampler's protocol: the study runner fits it once per kind and scores it under every protocol.
+    uses_samples = False
+
     def __init__(self, config: CIOCConfig = CIOCConfig()):
         self.config = config
 

@@ -16,7 +16,7 @@ smallest gap is returned. It stops when |mean(c_opt) - mean(c_D)| < ``tol`` or a
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -94,6 +94,14 @@ class OptIRL:
                              bool(best_gap < cfg.tol), "gap below tolerance" if best_gap < cfg.tol else "iteration limit",
                              iterations, info)
         return reward, history
+
+    def for_protocol(self, goal: str) -> "OptIRL":
+        """This trainer for a sampler protocol (irl.sampler.config.GOALS). Opt-IRL is protocol-dependent
+        although it reads no samples: the paper's eq. (4) takes Z over the trajectories sharing a
+        demonstration's initial *and goal* conditions, and Opt-IRL approximates Z by the optimum of that same
+        set, so its forward problem ends at the goal in the paper protocol ("station") and is free in the
+        free-end one ("free"). It is therefore fitted once per protocol."""
+        return OptIRL(replace(self.config, forward=replace(self.config.forward, goal=goal != "free")))
 
     def predict(self, reward: LinearReward, demos: Sequence, feature_config: FeatureConfig = FeatureConfig()
                 ) -> list[np.ndarray]:

@@ -10,6 +10,12 @@ ablation of Tables VI/VII (SMIRL without re-distribution), run only when SMIRL i
 A trainer may also offer ``predict(reward, demos) -> [(N_i, 2) positions]``, its own forward-optimised
 prediction (the protocol of the baselines' authors); the runner then reports the MED of those predictions on
 the test split beside the highest-reward-sample MED every method gets.
+
+Two more optional capabilities, read with ``getattr``: ``uses_samples = False`` says a fit depends on neither
+the sample sets nor the sampler's protocol (CIOC: its likelihood is a local expansion at each demonstration),
+so :func:`run_protocols` fits it once per kind and scores that reward (and its own prediction) on every
+protocol's test samples; ``for_protocol(goal) -> trainer`` gives the trainer set up for a sampler protocol
+(Opt-IRL: its forward problem ends at the goal in the paper protocol and is free in the free-end one).
 """
 from __future__ import annotations
 
@@ -83,6 +89,7 @@ class StudyResult:
     reward_files: dict[str, str] = field(default_factory=dict)   # method -> saved file (by the command)
     own_predictions: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)  # method -> med/ade/fde (M,)
     protocol: str = "station"     # the sampler's goal protocol of this study (SamplerConfig.goal)
+    reused: dict[str, str] = field(default_factory=dict)   # method -> protocol of the study whose fit it reuses
 
     @property
     def label(self) -> str:
@@ -109,6 +116,7 @@ class StudyResult:
             "redistribution": {k: e.to_dict() for k, e in self.redistribution.items()},
             "redistribution_wins": self.wins(self.redistribution) if self.redistribution else None,
             "times_seconds": self.times,
+            "reused_fits": dict(self.reused),
             "own_predictions": {m: {k: {"mean": float(np.mean(v)), "std": float(np.std(v)), "values": v.tolist()}
                                     for k, v in e.items()} for m, e in self.own_predictions.items()},
         }
@@ -144,9 +152,11 @@ def score(reward: Reward, sf: SampleFeatures, demos: Sequence, method: str) -> E
 
 def run_study(kind: str, scenario: str, train: list, test: list, unseen: dict[str, list],
               config: ExperimentConfig = ExperimentConfig(), progress: bool = True,
-              log: Callable[[str], None] = print, road_maps: Mapping | None = None) -> StudyResult:
+              log: Callable[[str], None] = print, road_maps: Mapping | None = None,
+              reuse: "StudyResult | None" = None) -> StudyResult:
     """Train every method on ``train``, score on ``test`` and on each unseen set (``road_maps``: the maps by
-    scenario name, handed to the methods in TrainingData)."""
+    scenario name, handed to the methods in TrainingData). ``reuse``: an earlier study of the same demonstrations
+    whose fits of sample-free methods (``uses_samples = False``) are taken instead of fitting again."""
     if not train or not test:
         raise ValueError(f"{kind} on {scenario}: need training and test demonstrations, got {len(train)} and {len(test)}")
     names = default_names(train)
@@ -173,6 +183,22 @@ def run_study(kind: str, scenario: str, train: list, test: list, unseen: dict[st
         log(f"[{tag}] training {method}")
         t0 = time.perf_counter()
         trainer = cfg.trainer(method)
+        per_protocol = callable(getattr(trainer, "for_protocol", None))
+        if per_protocol:
+            trainer = trainer.for_protocol(cfg.sampler.goal)
+        if reuse is not None and method in reuse.rewards and not (per_protocol or getattr(trainer, "uses_samples", True)):
+            res.reused[method] = reuse.reused.get(method, reuse.protocol)
+            log(f"[{tag}] {method} reads no samples: its fit of the {res.reused[method]} protocol is reused")
+            res.rewards[method], res.histories[method] = reuse.rewards[method], reuse.histories[method]
+            for key in (f"training_{method}", f"own_prediction_{method}"):
+                if key in reuse.times:
+                    res.times[key] = reuse.times[key]
+            if method in reuse.own_predictions:   # from the test demonstrations alone: no samples either
+                res.own_predictions[method] = reuse.own_predictions[method]
+            res.seen[method] = score(res.rewards[method], res.test, test, method)
+            for k, sf in unseen_sf.items():
+                res.unseen.setdefault(k, {})[method] = score(res.rewards[method], sf, unseen[k], method)
+            continue
         reward, history = trainer.fit(data)
         res.times[f"training_{method}"] = time.perf_counter() - t0
         res.rewards[method], res.histories[method] = reward, history
@@ -199,7 +225,10 @@ def run_study(kind: str, scenario: str, train: list, test: list, unseen: dict[st
 
 def run_protocols(kind: str, scenario: str, train: list, test: list, unseen: dict[str, list],
                   config: ExperimentConfig = ExperimentConfig(), **kwargs) -> list[StudyResult]:
-    """:func:`run_study` once per protocol of ``config.protocols`` (the sampler's goal), in that order."""
-    return [run_study(kind, scenario, train, test, unseen, replace(config, sampler=config.sampler.replace(goal=p)),
-                      **kwargs) for p in config.protocols]
-
+    """:func:`run_study` once per protocol of ``config.protocols`` (the sampler's goal), in that order; a
+    sample-free method is fitted in the first only and its reward scored on every protocol's samples."""
+    studies: list[StudyResult] = []
+    for p in config.protocols:
+        studies.append(run_study(kind, scenario, train, test, unseen, replace(config, sampler=config.sampler.replace(goal=p)),
+                                 reuse=studies[0] if studies else None, **kwargs))
+    return studies

@@ -141,9 +141,11 @@ def time_table(studies) -> str:
         unseen = sum(v for k, v in t.items() if k.startswith("sampling_unseen"))
         rows.append([s.label, f"{t['sampling_train']:.1f}", f"{t['sampling_test']:.1f}", f"{unseen:.1f}",
                      f"{t['features_and_redistribution']:.1f}",
-                     *(f"{t[f'training_{m}']:.2f}" for m in s.rewards),
+                     *(f"{t[f'training_{m}']:.2f}" + (f" (the {PROTOCOL_LABELS[s.reused[m]].split(':')[0]}'s fit, reused)"
+                                                       if m in s.reused else "") for m in s.rewards),
                      *(paper.MINUTES[s.kind][m] for m in s.rewards if m in paper.MINUTES[s.kind])])
-    return "**Time** (sampling is cached on disk: a rerun reuses the samples).\n\n" + _table(header, rows)
+    return ("**Time** (sampling is cached on disk: a rerun reuses the samples; a method that reads no samples is "
+            "fitted once per kind and its fit reused under the other protocol).\n\n" + _table(header, rows))
 
 
 def all_tables(studies) -> str:
