@@ -12,11 +12,16 @@ same samples for all), with win counts, and each baseline's own forward-optimise
 
 ``--known-reward 40,10,30,60``: instead of the recorded drives, train on trajectories drawn Boltzmann-rationally
 from each demonstration's sample set for that theta* (as irl.learning.recovery does for SMIRL) and print the
-cosine between the learned and the true weights (both expressed on the samples' scales).
+cosine between the learned and the true weights (both expressed on the samples' scales). ``--synthetic``: on
+the embedded synthetic roundabout instead of --root (every demonstration, both splits), with the theta* of
+benchmarks/bench_known_reward.py when --known-reward is not given:
+
+    SMIRL_CACHE=/tmp/cache-x PYTHONPATH=$PWD python benchmarks/bench_baselines.py --synthetic --kinds NID
 """
 from __future__ import annotations
 
 import argparse
+import os
 import dataclasses
 import json
 import time
@@ -31,6 +36,9 @@ from irl.learning.sample_features import sample_features
 from irl.learning.trainer import TrainingData, available_methods, make_trainer
 from irl.model.reward import LinearReward, json_default
 from irl.sampler import sample_split
+from roundabout_env.synthetic import SYNTHETIC_SCENARIO, default_root
+
+from bench_known_reward import THETA   # the known reward's theta* (benchmarks/ is this script's path)
 
 SEEN = {"NID": "DR_USA_Roundabout_SR", "ID": "DR_USA_Roundabout_FT"}
 
@@ -46,17 +54,23 @@ def main() -> None:
     p.add_argument("--limit", type=int, default=None, help="only the first this many training demonstrations")
     p.add_argument("--score", action="store_true", help="also fit SMIRL and score all on the test split")
     p.add_argument("--rewards-from", type=Path, default=None, help="weights of a previous run (its --out JSON)")
+    p.add_argument("--synthetic", action="store_true", help="known-reward check on the synthetic roundabout")
+    p.add_argument("--draw-seed", type=int, default=0, help="seed of the Boltzmann draws (--known-reward)")
     args = p.parse_args()
     if not {"CIOC", "Opt-IRL"} <= set(available_methods()):   # entry points missing: not installed from here
         import baselines
         baselines.register()
     results = {}
     for kind in [k.strip() for k in args.kinds.split(",") if k.strip()]:
-        demos = load_demonstrations(args.root, SEEN[kind], kind, progress=False).split("train")[:args.limit]
+        if args.synthetic:
+            demos = load_demonstrations(default_root(), SYNTHETIC_SCENARIO, kind, progress=False).demos[:args.limit]
+        else:
+            demos = load_demonstrations(args.root, SEEN[kind], kind, progress=False).split("train")[:args.limit]
         sets = sample_split(demos, workers=args.workers, progress=True)
         truth = None
-        if args.known_reward:
-            demos, truth, sample_scales = drawn_demonstrations(demos, sets, args.known_reward)
+        theta_text = args.known_reward or (",".join(map(str, THETA[kind])) if args.synthetic else None)
+        if theta_text:
+            demos, truth, sample_scales = drawn_demonstrations(demos, sets, theta_text, args.draw_seed)
         data = TrainingData.of(demos, sets)
         rewards = {}
         previous = json.loads(args.rewards_from.read_text()) if args.rewards_from else {}
@@ -82,9 +96,20 @@ def main() -> None:
                 row["cosine_to_theta_star"] = float(w @ truth / (np.linalg.norm(w) * np.linalg.norm(truth) + 1e-300))
                 print(f"   known reward {truth.tolist()}: cosine {row['cosine_to_theta_star']:.3f}")
             results[f"{kind}/{method}"] = row
-            print(f"{kind} {method}: {seconds:.1f} s wall ({cpu:.1f} s CPU of this process on a shared machine), "
+            print(f"{kind} {method}: {len(demos)} training demonstrations, {seconds:.1f} s wall, {cpu:.1f} s CPU "
+                  f"(load average {os.getloadavg()[0]:.1f} at the end), "
                   f"{history.iterations} iterations, {history.n_evaluations} "
                   f"evaluations, converged={history.converged} ({history.message}), finite={row['finite']}")
+            if method == "CIOC":
+                print(f"   CIOC: {info['outer_iterations']} outer loops, theta_r {info['theta_r']:.3g} "
+                      f"(stalled={info['theta_r_stalled']}), regularisation needed by {info['needed_regularisation']}"
+                      f"/{info['n_evaluated']} at theta0 and {info['not_pd_at_final_theta_without_reg']} at the final "
+                      f"theta, unevaluable {info['n_unevaluated']}")
+            if row["unevaluated"]:
+                reasons = {}
+                for why in row["unevaluated"].values():
+                    reasons[why] = reasons.get(why, 0) + 1
+                print(f"   unevaluable demonstrations: {len(row['unevaluated'])} ({reasons})")
             print("   weights (a_lon = 1):", {k: round(v, 4) for k, v in row["normalized_weights"].items()})
             print("   theta (raw):", row["theta"])
             print("   info:", json.dumps(info, default=json_default))
