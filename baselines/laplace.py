@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import LinAlgError, cho_solve_banded, cholesky_banded
+from scipy.linalg.lapack import dpotrf, dpotri
 
 
 @dataclass(frozen=True, eq=False)
@@ -192,8 +193,8 @@ class BandedBatch:
 @dataclass(frozen=True, eq=False)
 class DenseBatch:
     """M dense expansions (a non-banded feature such as fut_int_dist) padded to one (D, D) shape (identity
-    beyond each one's own d) and evaluated with batched LAPACK: the matrices are small (d ~ 2N of a short
-    ID window), so one (M, D, D) factorisation costs less than M Python-level calls."""
+    beyond each one's own d): the dense matrices are formed once (not from band storage on every call), the
+    likelihoods and gradients are evaluated as (M, ...) array expressions around one LAPACK potrf/potri each."""
 
     b: np.ndarray       # (M, F, D)
     a: np.ndarray       # (M, F, D, D) dense -H_k
@@ -215,22 +216,16 @@ class DenseBatch:
     def curvature(self, theta: np.ndarray, theta_r: float) -> np.ndarray:
         return np.einsum("f,mfij->mij", theta, self.a) + theta_r * self.reg + self.pad
 
-    def positive_definite(self, theta: np.ndarray, theta_r: float) -> np.ndarray:
-        """(M,) whether each -H has a Cholesky factor."""
-        return _cholesky(self.curvature(theta, theta_r))[1]
-
     def loglik(self, theta: np.ndarray, theta_r: float, gradient: bool = True
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(L (M,), dL/dtheta (M, F), dL/dtheta_r (M,)); L = -inf where -H is not positive definite."""
         m, f = self.b.shape[:2]
-        curv = self.curvature(theta, theta_r)
-        chol, ok = _cholesky(curv)
+        chol, inv, ok = _cholesky_inverse(self.curvature(theta, theta_r))
         value, grad, grad_r = np.full(m, -math.inf), np.zeros((m, f)), np.zeros(m)
         if not ok.any():
             return value, grad, grad_r
-        idx = np.flatnonzero(ok)
-        inv = np.linalg.inv(curv[idx])                                          # symmetric positive definite
-        inv = 0.5 * (inv + inv.transpose(0, 2, 1))
+        idx = slice(None) if ok.all() else np.flatnonzero(ok)   # a slice: no copy of the (M, F, D, D) array
+        inv = inv[idx]
         bvec = np.einsum("f,mfd->md", theta, self.b[idx])
         h = np.einsum("mij,mj->mi", inv, bvec)
         logdet_half = np.log(np.diagonal(chol[idx], axis1=1, axis2=2)).sum(axis=1)   # padding contributes log 1
@@ -246,16 +241,18 @@ class DenseBatch:
         return value, grad, grad_r
 
 
-def _cholesky(mats: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Lower Cholesky factors of (M, D, D) matrices and (M,) whether each exists (the batched call first;
-    one by one only when some matrix is not positive definite)."""
-    try:
-        return np.linalg.cholesky(mats), np.ones(len(mats), dtype=bool)
-    except np.linalg.LinAlgError:
-        chol, ok = np.zeros_like(mats), np.zeros(len(mats), dtype=bool)
-        for i, mat in enumerate(mats):
-            try:
-                chol[i], ok[i] = np.linalg.cholesky(mat), True
-            except np.linalg.LinAlgError:
-                pass
-        return chol, ok
+def _cholesky_inverse(mats: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Lower Cholesky factors and inverses of (M, D, D) symmetric matrices, and (M,) whether each is positive
+    definite (LAPACK potrf, the PD test, then potri: a third of the work of a general inverse)."""
+    m, d = mats.shape[:2]
+    chol, inv, ok = np.zeros_like(mats), np.zeros_like(mats), np.zeros(m, dtype=bool)
+    for i in range(m):
+        c, info = dpotrf(mats[i], lower=1, clean=1)
+        if info != 0:
+            continue
+        v, info = dpotri(c, lower=1)
+        if info != 0:
+            continue
+        chol[i], ok[i] = c, True
+        inv[i] = np.tril(v) + np.tril(v, -1).T
+    return chol, inv, ok
