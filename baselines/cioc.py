@@ -44,11 +44,16 @@ class CIOCConfig:
     max_inner: int = 50           # L-BFGS iterations in each
     tau: float = 0.5              # Levine: mu x10 unless theta_r shrank below tau x its previous value
     max_doublings: int = 60
+    # A demonstration whose -H factors only with theta_r above this (the regulariser stronger than the
+    # features' own mean curvature) is reported unevaluable instead of setting everyone's theta_r: on FT ID
+    # 75% of the training demonstrations need theta_r <= 0.13, the worst 10% 5e3 .. 5e5 (standstill, where
+    # v_des's Hessian is strongly indefinite), which would leave the fit to the regulariser.
+    max_reg: float = 1.0
     banded: bool = True           # exploit the band of H in the free positions (False: always dense)
     forward: ForwardConfig = field(default_factory=ForwardConfig)   # its own predictions (``predict``)
 
     def __post_init__(self) -> None:
-        for name in ("theta0", "reg_start", "reg_tol", "tau"):
+        for name in ("theta0", "reg_start", "reg_tol", "tau", "max_reg"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"CIOCConfig.{name} must be > 0, got {getattr(self, name)!r}")
         if self.max_outer < 1 or self.max_inner < 1:
@@ -148,7 +153,7 @@ class CIOC:
         theta = np.exp(x[:-1])
         not_pd_final = sum(factor(curvature(e, theta, 0.0)) is None for e in exps)
         info: dict[str, Any] = {
-            "theta_r": theta_r, "reg_unit": unit, "needed_regularisation": int(needed_initial),
+            "theta_r": theta_r, "reg_unit": unit, "max_reg": cfg.max_reg, "needed_regularisation": int(needed_initial),
             "not_pd_at_final_theta_without_reg": int(not_pd_final), "n_evaluated": len(exps),
             "n_unevaluated": len(unevaluated), "unevaluated": unevaluated,
             "max_rollout_error_m": float(max(s["rollout_error_m"] for s in stats)),
@@ -165,17 +170,21 @@ class CIOC:
     def _feasible(self, exps: list[Expansion], keys: list[str], theta: np.ndarray
                   ) -> tuple[float, list[Expansion], dict]:
         """Levine's search: theta_r doubled until every -H factors, bisected back, then doubled for safety.
-        Demonstrations that no theta_r makes factor (not finite) are reported and left out."""
+        Demonstrations that no theta_r <= max_reg makes factor are reported and left out."""
         cfg = self.config
         ok = lambda r: [factor(curvature(e, theta, r)) is not None for e in exps]   # noqa: E731
+        good = ok(cfg.max_reg)
+        dropped = {k: f"-H not positive definite unless theta_r > max_reg = {cfg.max_reg:.3g} (the regulariser "
+                      "would outweigh the features' curvature)" for k, g in zip(keys, good) if not g}
+        exps = [e for e, g in zip(exps, good) if g]
+        if not exps:
+            raise ValueError(f"CIOC: no demonstration's -H factors with theta_r <= max_reg = {cfg.max_reg:.3g}")
         hi = cfg.reg_start
         for _ in range(cfg.max_doublings):
-            if all(ok(hi)):
+            if hi >= cfg.max_reg or all(ok(hi)):
                 break
             hi *= 2.0
-        good = ok(hi)
-        dropped = {k: f"-H not positive definite even with theta_r = {hi:.3g}" for k, g in zip(keys, good) if not g}
-        exps = [e for e, g in zip(exps, good) if g]
+        hi = min(hi, cfg.max_reg)
         lo = 0.0 if hi == cfg.reg_start else hi / 2
         while hi - lo > 1e-4 * hi and hi > 2 * cfg.reg_start:      # bisect between the last bad and good
             mid = 0.5 * (lo + hi)
