@@ -44,11 +44,12 @@ class CIOCConfig:
     max_inner: int = 50           # L-BFGS iterations in each
     tau: float = 0.5              # Levine: mu x10 unless theta_r shrank below tau x its previous value
     max_doublings: int = 60
-    # A demonstration whose -H factors only with theta_r above this (the regulariser stronger than the
+    # A demonstration whose -H factors at theta0 only with theta_r above this (the regulariser 100x the
     # features' own mean curvature) is reported unevaluable instead of setting everyone's theta_r: on FT ID
     # 75% of the training demonstrations need theta_r <= 0.13, the worst 10% 5e3 .. 5e5 (standstill, where
-    # v_des's Hessian is strongly indefinite), which would leave the fit to the regulariser.
-    max_reg: float = 1.0
+    # v_des's Hessian is strongly indefinite), which left the fit to the regulariser (theta_r stalled at
+    # 2.5e3); demonstrations drawn from synthetic sample sets need up to ~10 at theta0 and ~0 at the optimum.
+    max_reg: float = 100.0
     banded: bool = True           # exploit the band of H in the free positions (False: always dense)
     forward: ForwardConfig = field(default_factory=ForwardConfig)   # its own predictions (``predict``)
 
