@@ -109,3 +109,14 @@ def test_fit_reports_regularisation_and_returns_finite_weights(synthetic_trainin
     assert info["n_evaluated"] + info["n_unevaluated"] == len(synthetic_training.demonstrations)
     assert info["max_rollout_error_m"] < 1e-8
     assert np.isfinite(history.curve("loglik")).all()
+
+
+def test_demonstrations_needing_more_than_max_reg_are_reported_not_fitted(synthetic_training):
+    # at theta0 the four synthetic demonstrations need theta_r between 1.3 and 5.4 (units of max_reg)
+    reward, history = CIOC(CIOCConfig(max_outer=1, max_inner=5, max_reg=4.0)).fit(synthetic_training)
+    info = history.info
+    assert info["n_evaluated"] >= 1 and info["n_unevaluated"] >= 1 and info["n_evaluated"] + info["n_unevaluated"] == 4
+    assert all("max_reg" in why for why in info["unevaluated"].values())
+    assert np.isfinite(reward.theta_array).all() and info["theta_r"] <= 2 * 4.0
+    with pytest.raises(ValueError, match="max_reg"):
+        CIOC(CIOCConfig(max_outer=1, max_inner=5, max_reg=1.0)).fit(synthetic_training)
