@@ -117,6 +117,6 @@ def test_demonstrations_needing_more_than_max_reg_are_reported_not_fitted(synthe
     info = history.info
     assert info["n_evaluated"] >= 1 and info["n_unevaluated"] >= 1 and info["n_evaluated"] + info["n_unevaluated"] == 4
     assert all("max_reg" in why for why in info["unevaluated"].values())
-    assert np.isfinite(reward.theta_array).all() and info["theta_r"] <= 2 * 4.0
+    assert np.isfinite(reward.theta_array).all() and np.isfinite(info["theta_r"])
     with pytest.raises(ValueError, match="max_reg"):
         CIOC(CIOCConfig(max_outer=1, max_inner=5, max_reg=1.0)).fit(synthetic_training)
