@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import LinAlgError, cho_solve_banded, cholesky_banded
-from scipy.linalg.lapack import dpotrf, dpotri
+from scipy.linalg.lapack import dpotrf, dpotri, dpotrs
 
 
 @dataclass(frozen=True, eq=False)
@@ -227,7 +227,7 @@ class DenseBatch:
         idx = slice(None) if ok.all() else np.flatnonzero(ok)   # a slice: no copy of the (M, F, D, D) array
         inv = inv[idx]
         bvec = np.einsum("f,mfd->md", theta, self.b[idx])
-        h = np.einsum("mij,mj->mi", inv, bvec)
+        h = np.stack([dpotrs(c, v, lower=1)[0] for c, v in zip(chol[idx], bvec)])   # a solve: more accurate than inv @ b
         logdet_half = np.log(np.diagonal(chol[idx], axis1=1, axis2=2)).sum(axis=1)   # padding contributes log 1
         value[idx] = (-0.5 * (bvec * h).sum(1) + logdet_half - 0.5 * self.dims[idx] * math.log(2 * math.pi)
                       + self.const[idx])

@@ -9,7 +9,7 @@ from scipy.stats import multivariate_normal
 from baselines.cioc import CIOC, CIOCConfig, demonstration_expansion
 from baselines.controls import inverse_dynamics, rollout, rollout_error
 from baselines.expansion import control_log_jacobian, expand
-from baselines.laplace import BandedBatch, Expansion, band_of, factor, loglik
+from baselines.laplace import BandedBatch, DenseBatch, Expansion, band_of, factor, loglik
 from roundabout_env.features import NID_FEATURES, FeatureContext, compute_features
 
 
@@ -120,3 +120,21 @@ def test_demonstrations_needing_more_than_max_reg_are_reported_not_fitted(synthe
     assert np.isfinite(reward.theta_array).all() and np.isfinite(info["theta_r"])
     with pytest.raises(ValueError, match="max_reg"):
         CIOC(CIOCConfig(max_outer=1, max_inner=5, max_reg=1.0)).fit(synthetic_training)
+
+
+def test_dense_batch_of_padded_expansions_equals_each_dense_likelihood():
+    exps = [demonstration_expansion(_curve(n, seed=n), CTX, NID_FEATURES, SCALES, banded=False)[0] for n in (12, 17)]
+    assert all(e.a.shape[1] == e.dim for e in exps)   # dense storage
+    theta, theta_r = np.array([0.7, 0.3, 1.1, 0.9]), 0.05 * max(float(np.abs(e.a).max()) for e in exps)
+    vb, gb, grb = DenseBatch.of(exps).loglik(theta, theta_r)
+    for i, e in enumerate(exps):   # padding the smaller one to the larger's size changes nothing
+        v, g, gr = loglik(e, theta, theta_r)
+        assert vb[i] == pytest.approx(v, rel=1e-10) and np.allclose(gb[i], g, rtol=1e-8) and grb[i] == pytest.approx(gr, rel=1e-8)
+    eps = 1e-4   # the dense gradient against central differences
+    fd = [(DenseBatch.of(exps).loglik(theta + eps * e, theta_r, False)[0] - DenseBatch.of(exps).loglik(theta - eps * e, theta_r, False)[0])
+          / (2 * eps) for e in np.eye(4)]
+    np.testing.assert_allclose(gb, np.array(fd).T, rtol=1e-4, atol=1e-5 * np.abs(fd).max())
+    # an indefinite member is -inf in the batch, the others unaffected
+    bad = Expansion(exps[0].b, -exps[0].a, exps[0].reg, exps[0].const)
+    vb2 = DenseBatch.of([bad, exps[1]]).loglik(theta, 0.0, gradient=False)[0]
+    assert vb2[0] == -math.inf and vb2[1] == pytest.approx(DenseBatch.of([exps[1]]).loglik(theta, 0.0)[0][0], rel=1e-12)
