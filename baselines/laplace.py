@@ -206,7 +206,8 @@ class DenseBatch:
     @classmethod
     def of(cls, exps: list[Expansion]) -> "DenseBatch":
         m, f, dmax = len(exps), exps[0].b.shape[0], max(e.dim for e in exps)
-        b, a, reg, pad = np.zeros((m, f, dmax)), np.zeros((m, f, dmax, dmax)), np.zeros((m, dmax, dmax)), np.zeros((m, dmax, dmax))
+        b, a = np.zeros((m, f, dmax)), np.zeros((m, f, dmax, dmax))
+        reg, pad = np.zeros((m, dmax, dmax)), np.zeros((m, dmax, dmax))
         for i, e in enumerate(exps):
             d = e.dim
             b[i, :, :d], a[i, :, :d, :d], reg[i, :d, :d] = e.b, dense_of(e.a), dense_of(e.reg)

@@ -129,10 +129,12 @@ def test_dense_batch_of_padded_expansions_equals_each_dense_likelihood():
     vb, gb, grb = DenseBatch.of(exps).loglik(theta, theta_r)
     for i, e in enumerate(exps):   # padding the smaller one to the larger's size changes nothing
         v, g, gr = loglik(e, theta, theta_r)
-        assert vb[i] == pytest.approx(v, rel=1e-10) and np.allclose(gb[i], g, rtol=1e-8) and grb[i] == pytest.approx(gr, rel=1e-8)
+        assert vb[i] == pytest.approx(v, rel=1e-10) and np.allclose(gb[i], g, rtol=1e-8)
+        assert grb[i] == pytest.approx(gr, rel=1e-8)
     eps = 1e-4   # the dense gradient against central differences
-    fd = [(DenseBatch.of(exps).loglik(theta + eps * e, theta_r, False)[0] - DenseBatch.of(exps).loglik(theta - eps * e, theta_r, False)[0])
-          / (2 * eps) for e in np.eye(4)]
+    batch = DenseBatch.of(exps)
+    fd = [(batch.loglik(theta + eps * e, theta_r, False)[0] - batch.loglik(theta - eps * e, theta_r, False)[0]) / (2 * eps)
+          for e in np.eye(4)]
     np.testing.assert_allclose(gb, np.array(fd).T, rtol=1e-4, atol=1e-5 * np.abs(fd).max())
     # an indefinite member is -inf in the batch, the others unaffected
     bad = Expansion(exps[0].b, -exps[0].a, exps[0].reg, exps[0].const)

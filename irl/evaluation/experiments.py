@@ -186,7 +186,8 @@ def run_study(kind: str, scenario: str, train: list, test: list, unseen: dict[st
         per_protocol = callable(getattr(trainer, "for_protocol", None))
         if per_protocol:
             trainer = trainer.for_protocol(cfg.sampler.goal)
-        if reuse is not None and method in reuse.rewards and not (per_protocol or getattr(trainer, "uses_samples", True)):
+        sample_free = not (per_protocol or getattr(trainer, "uses_samples", True))
+        if reuse is not None and method in reuse.rewards and sample_free:
             res.reused[method] = reuse.reused.get(method, reuse.protocol)
             log(f"[{tag}] {method} reads no samples: its fit of the {res.reused[method]} protocol is reused")
             res.rewards[method], res.histories[method] = reuse.rewards[method], reuse.histories[method]
@@ -229,6 +230,7 @@ def run_protocols(kind: str, scenario: str, train: list, test: list, unseen: dic
     sample-free method is fitted in the first only and its reward scored on every protocol's samples."""
     studies: list[StudyResult] = []
     for p in config.protocols:
-        studies.append(run_study(kind, scenario, train, test, unseen, replace(config, sampler=config.sampler.replace(goal=p)),
+        protocol_config = replace(config, sampler=config.sampler.replace(goal=p))
+        studies.append(run_study(kind, scenario, train, test, unseen, protocol_config,
                                  reuse=studies[0] if studies else None, **kwargs))
     return studies
