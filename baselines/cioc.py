@@ -212,6 +212,8 @@ class _Objective:
         self.f = n_features
 
     def __call__(self, x: np.ndarray, mu: float, lam: float, gradient: bool = True) -> tuple[float, np.ndarray]:
+        if np.max(x) > 700.0:   # a line-search trial beyond exp's range: treated as "step too long"
+            return math.inf, np.zeros_like(x)
         theta, theta_r = np.exp(x[:-1]), math.exp(x[-1])
         value, g_theta, g_r = 0.0, np.zeros(self.f), 0.0
         for batch in self.batches:
