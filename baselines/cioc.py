@@ -27,7 +27,7 @@ from tqdm import tqdm
 from baselines.controls import inverse_dynamics, rollout_error
 from baselines.expansion import HALF_BAND, control_log_jacobian, control_regulariser, expand
 from baselines.forward import ForwardConfig, predict_trajectories
-from baselines.laplace import BandedBatch, Expansion, curvature, dense_of, factor, loglik
+from baselines.laplace import BandedBatch, DenseBatch, Expansion, curvature, dense_of, factor
 from baselines.lbfgs import minimize_lbfgs
 from irl.learning.trainer import FitHistory, TrainingData
 from irl.model.reward import LinearReward, make_metadata
@@ -44,11 +44,17 @@ class CIOCConfig:
     max_inner: int = 50           # L-BFGS iterations in each
     tau: float = 0.5              # Levine: mu x10 unless theta_r shrank below tau x its previous value
     max_doublings: int = 60
+    # A demonstration whose -H factors at theta0 only with theta_r above this (the regulariser 100x the
+    # features' own mean curvature) is reported unevaluable instead of setting everyone's theta_r: on FT ID
+    # 75% of the training demonstrations need theta_r <= 0.13, the worst 10% 5e3 .. 5e5 (standstill, where
+    # v_des's Hessian is strongly indefinite), which left the fit to the regulariser (theta_r stalled at
+    # 2.5e3); demonstrations drawn from synthetic sample sets need up to ~10 at theta0 and ~0 at the optimum.
+    max_reg: float = 100.0
     banded: bool = True           # exploit the band of H in the free positions (False: always dense)
     forward: ForwardConfig = field(default_factory=ForwardConfig)   # its own predictions (``predict``)
 
     def __post_init__(self) -> None:
-        for name in ("theta0", "reg_start", "reg_tol", "tau"):
+        for name in ("theta0", "reg_start", "reg_tol", "tau", "max_reg"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"CIOCConfig.{name} must be > 0, got {getattr(self, name)!r}")
         if self.max_outer < 1 or self.max_inner < 1:
@@ -77,6 +83,10 @@ def demonstration_expansion(xy: np.ndarray, context: FeatureContext, names: Sequ
 
 class CIOC:
     """The trainer: ``fit(TrainingData) -> (LinearReward, FitHistory)``; ``predict`` its own trajectories."""
+
+    # The fit reads the demonstrations only (a local expansion at each), never the sample sets or the
+    # sampler's protocol: the study runner fits it once per kind and scores it under every protocol.
+    uses_samples = False
 
     def __init__(self, config: CIOCConfig = CIOCConfig()):
         self.config = config
@@ -144,7 +154,7 @@ class CIOC:
         theta = np.exp(x[:-1])
         not_pd_final = sum(factor(curvature(e, theta, 0.0)) is None for e in exps)
         info: dict[str, Any] = {
-            "theta_r": theta_r, "reg_unit": unit, "needed_regularisation": int(needed_initial),
+            "theta_r": theta_r, "reg_unit": unit, "max_reg": cfg.max_reg, "needed_regularisation": int(needed_initial),
             "not_pd_at_final_theta_without_reg": int(not_pd_final), "n_evaluated": len(exps),
             "n_unevaluated": len(unevaluated), "unevaluated": unevaluated,
             "max_rollout_error_m": float(max(s["rollout_error_m"] for s in stats)),
@@ -161,17 +171,21 @@ class CIOC:
     def _feasible(self, exps: list[Expansion], keys: list[str], theta: np.ndarray
                   ) -> tuple[float, list[Expansion], dict]:
         """Levine's search: theta_r doubled until every -H factors, bisected back, then doubled for safety.
-        Demonstrations that no theta_r makes factor (not finite) are reported and left out."""
+        Demonstrations that no theta_r <= max_reg makes factor are reported and left out."""
         cfg = self.config
         ok = lambda r: [factor(curvature(e, theta, r)) is not None for e in exps]   # noqa: E731
+        good = ok(cfg.max_reg)
+        dropped = {k: f"-H not positive definite unless theta_r > max_reg = {cfg.max_reg:.3g} (the regulariser "
+                      "would outweigh the features' curvature)" for k, g in zip(keys, good) if not g}
+        exps = [e for e, g in zip(exps, good) if g]
+        if not exps:
+            raise ValueError(f"CIOC: no demonstration's -H factors with theta_r <= max_reg = {cfg.max_reg:.3g}")
         hi = cfg.reg_start
         for _ in range(cfg.max_doublings):
-            if all(ok(hi)):
+            if hi >= cfg.max_reg or all(ok(hi)):
                 break
             hi *= 2.0
-        good = ok(hi)
-        dropped = {k: f"-H not positive definite even with theta_r = {hi:.3g}" for k, g in zip(keys, good) if not g}
-        exps = [e for e, g in zip(exps, good) if g]
+        hi = min(hi, cfg.max_reg)
         lo = 0.0 if hi == cfg.reg_start else hi / 2
         while hi - lo > 1e-4 * hi and hi > 2 * cfg.reg_start:      # bisect between the last bad and good
             mid = 0.5 * (lo + hi)
@@ -190,12 +204,16 @@ class _Objective:
 
     def __init__(self, exps: list[Expansion], n_features: int, batch: int = 64):
         banded = [e for e in exps if e.a.shape[1] < e.dim]
-        self.dense = [e for e in exps if e.a.shape[1] == e.dim]   # evaluated one by one with dense LAPACK
-        order = sorted(range(len(banded)), key=lambda i: banded[i].dim)
-        self.batches = [BandedBatch.of([banded[i] for i in order[k:k + batch]]) for k in range(0, len(order), batch)]
+        dense = [e for e in exps if e.a.shape[1] == e.dim]    # a non-banded feature: batched dense LAPACK
+        self.batches = []
+        for kind, group in ((BandedBatch, banded), (DenseBatch, dense)):
+            order = sorted(range(len(group)), key=lambda i: group[i].dim)
+            self.batches += [kind.of([group[i] for i in order[k:k + batch]]) for k in range(0, len(order), batch)]
         self.f = n_features
 
     def __call__(self, x: np.ndarray, mu: float, lam: float, gradient: bool = True) -> tuple[float, np.ndarray]:
+        if np.max(x) > 700.0:   # a line-search trial beyond exp's range: treated as "step too long"
+            return math.inf, np.zeros_like(x)
         theta, theta_r = np.exp(x[:-1]), math.exp(x[-1])
         value, g_theta, g_r = 0.0, np.zeros(self.f), 0.0
         for batch in self.batches:
@@ -205,14 +223,6 @@ class _Objective:
             value += v.sum()
             g_theta += gt.sum(axis=0)
             g_r += gr.sum()
-        for e in self.dense:
-            v, gt, gr = loglik(e, theta, theta_r, gradient)
-            if not math.isfinite(v):
-                return math.inf, np.zeros_like(x)
-            value += v
-            if gradient:
-                g_theta += gt
-                g_r += gr
         obj = -value + 0.5 * mu * theta_r ** 2 - lam * theta_r
         grad = np.r_[-g_theta * theta, (-g_r + mu * theta_r - lam) * theta_r]
         return obj, grad
