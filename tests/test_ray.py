@@ -83,25 +83,28 @@ def test_a_demonstration_that_raises_is_reported_by_key_and_the_rest_is_cached(d
 
 def test_a_driver_crash_keeps_the_finished_demonstrations(demos, tmp_path, monkeypatch):
     import irl.sampler.split as split
-    saves, calls = [], []
-    real_save = split.SampleSet.save
+    received = []
 
-    def save(self, path, *key):
-        if len(saves) == 3:
-            raise KeyboardInterrupt   # the driver dies while the pool still has work
-        saves.append(path)
-        real_save(self, path, *key)
+    class Bar(split.tqdm):   # the driver dies on its 4th result while the pool still has work
+        def update(self, n=1):
+            if len(received) == 3:
+                raise KeyboardInterrupt
+            received.append(n)
+            return super().update(n)
 
-    monkeypatch.setattr(split.SampleSet, "save", save)
+    monkeypatch.setattr(split, "tqdm", Bar)
     with pytest.raises(KeyboardInterrupt):
         sample_split(demos, seed=2, workers=2, cache=tmp_path, progress=False)
-    monkeypatch.setattr(split.SampleSet, "save", real_save)
-    assert all(Path(p).exists() for p in saves) and len(saves) == 3
+    monkeypatch.undo()
+    cfg = SamplerConfig()
+    saved = {d.key for d in demos if cache_path(d, cfg, 2, tmp_path).exists()}
+    assert len(saved) >= 3   # the workers write each entry as they finish it, before the driver sees it
 
+    calls = []
     real = split.sample
     monkeypatch.setattr(split, "sample", lambda d, c, r: calls.append(d.key) or real(d, c, r))
     again = sample_split(demos, seed=2, workers=1, cache=tmp_path, progress=False)
-    assert len(calls) == len(demos) - 3   # the three saved before the crash are not recomputed
+    assert sorted(calls) == sorted({d.key for d in demos} - saved)   # the saved ones are not recomputed
     assert list(again) == [d.key for d in demos]
 
 
