@@ -60,8 +60,9 @@ def own_prediction_table(res) -> str:
         stat = lambda v: {"mean": float(v.mean()), "std": float(v.std())}  # noqa: E731
         rows.append([f"**{m}** (ours)", _pm(stat(e["med"])), _pm(stat(e["ade"])), _pm(stat(e["fde"])),
                      _pm(res.seen[m].summary()["med"]) if m in res.seen else "-"])
-    return (f"**{res.kind}: each method's own prediction** (the reward-optimal trajectory from each test "
-            "demonstration's initial state, the protocol of the baselines' authors), on the same "
+    return (f"**{res.kind}: each method's own prediction** (from each test demonstration's initial state: the "
+            "reward-optimal trajectory of CIOC / Opt-IRL, the policy's rollout of GCL; the protocol of each "
+            "method's authors), on the same "
             f"{res.counts['test']} test demonstrations.\n\n" + _table(header, rows))
 
 
