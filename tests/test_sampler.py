@@ -232,13 +232,19 @@ def test_exact_rectangle_test_after_the_disks():
     assert np.array_equal(ours, ref) and 0.1 < ours.mean() < 0.9
 
 
-def test_steer_to_goal_reaches_the_distance_and_keeps_the_initial_state():
-    from irl.sampler.speed import hermite_profiles, knot_times, steer_to_goal
-    n = 121
+def _random_knots(seed: int, n: int = 121):
+    """Knots (6, J) of profiles that all start at 5 m/s and 0.3 m/s^2, and the rng that drew them."""
+    from irl.sampler.speed import knot_times
     kt = knot_times(n, 2.5)
-    rng = np.random.default_rng(0)
+    rng = np.random.default_rng(seed)
     kv = np.c_[np.full(6, 5.0), rng.uniform(2, 9, (6, len(kt) - 1))]
     ka = np.c_[np.full(6, 0.3), rng.uniform(-1, 1, (6, len(kt) - 1))]
+    return n, kt, kv, ka, rng
+
+
+def test_steer_to_goal_reaches_the_distance_and_keeps_the_initial_state():
+    from irl.sampler.speed import hermite_profiles, steer_to_goal
+    n, kt, kv, ka, rng = _random_knots(0)
     goal = rng.uniform(40, 90, 6)
     kv2, ka2 = steer_to_goal(kt, kv, ka, n, goal)
     v, a = hermite_profiles(kt, kv2, ka2, n)
@@ -248,12 +254,8 @@ def test_steer_to_goal_reaches_the_distance_and_keeps_the_initial_state():
 
 
 def test_steer_to_goal_state_reaches_the_distance_and_the_end_speed_and_keeps_the_initial_state():
-    from irl.sampler.speed import hermite_profiles, knot_times, steer_to_goal_state
-    n = 121
-    kt = knot_times(n, 2.5)
-    rng = np.random.default_rng(1)
-    kv = np.c_[np.full(6, 5.0), rng.uniform(2, 9, (6, len(kt) - 1))]
-    ka = np.c_[np.full(6, 0.3), rng.uniform(-1, 1, (6, len(kt) - 1))]
+    from irl.sampler.speed import hermite_profiles, steer_to_goal_state
+    n, kt, kv, ka, rng = _random_knots(1)
     goal, end_speed = rng.uniform(40, 90, 6), rng.uniform(2, 9, 6)
     kv2, ka2 = steer_to_goal_state(kt, kv, ka, n, goal, end_speed)
     v, a = hermite_profiles(kt, kv2, ka2, n)
