@@ -4,8 +4,10 @@
 
 Per scenario: wall and CPU seconds of reading and map-matching every track file without the match
 cache (the done-when figure of FT is < 15 s), the share of tracks that leave the routing graph, by reason
-(``off_map``: a position far from every lanelet inside the mapped area; ``no_connection``: a step the map
-does not contain, listed by lanelet pair), the share of those among tracks that use the ring, and the
+(``off_map``: a position far from every lanelet inside the mapped area; ``wrong_way``: on lanes it cannot
+be matched to, against them; ``no_connection``: a step the map does not contain, listed by lanelet pair),
+the share of those among tracks that use the ring, the tracks that follow the map only through steps its
+geometry holds (to the oncoming lane beside, onto an overlapping lanelet), by reason and step, and the
 number of tracks that change lanes. ``--plot DIR`` also draws, per scenario, the tracks that leave the graph
 (red) and those that change lanes (blue, a dot where the change is) on the map: ``DIR/matching_<scenario>.png``.
 """
@@ -49,6 +51,8 @@ def main() -> None:
         reasons = Counter(mt.off_graph_reason for mt in off)
         steps = Counter(f"{a}->{b}" for mt in off for a, b in mt.jumps)
         changing = [mt for mt in matches if mt.follows_graph and mt.lane_changes]
+        geometric = [mt for mt in matches if mt.follows_graph and mt.geometric]
+        geo_steps = Counter(f"{a}->{b} {r}" for mt in geometric for a, b, r in mt.geometric)
         print(f"{name}: {len(sc.files)} files, {len(matches)} tracks; load+match uncached {wall:.1f} s wall, "
               f"{cpu:.1f} CPU-s")
         print(f"  off graph {len(off)} ({100 * len(off) / len(matches):.1f} %): "
@@ -56,6 +60,8 @@ def main() -> None:
               + f"; of {len(ring)} tracks using the ring {len(off_ring)} ({100 * len(off_ring) / max(len(ring), 1):.1f} %)")
         if steps:
             print("  steps not in the map: " + ", ".join(f"{k} x{v}" for k, v in steps.most_common(8)))
+        print(f"  geometric steps: {len(geometric)} tracks"
+              + (": " + ", ".join(f"{k} x{v}" for k, v in geo_steps.most_common(8)) if geometric else ""))
         print(f"  lane changes: {len(changing)} tracks, {sum(len(mt.lane_changes) for mt in changing)} changes")
         if args.plot:
             print(f"  wrote {plot(sc, args.plot / f'matching_{name}.png')}")

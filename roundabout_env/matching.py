@@ -35,12 +35,18 @@ class MatchConfig:
     cost_skip: float = 6.0         # stepping over one lanelet (short lanelets at 10 Hz)
     cost_lane_change: float = 5.0  # to a side neighbour the routing graph allows changing into
     cost_solid_change: float = 10.0  # to a side neighbour across a bound the graph does not let one cross
-    cost_jump: float = 40.0        # any step the routing graph does not contain
+    # a step the routing graph lacks but the map's geometry holds: across a shared bound to the oncoming lane
+    # beside, or onto a lanelet overlapping this one the same way
+    cost_geometric: float = 20.0
+    cost_jump: float = 40.0        # any step the map does not contain
     parked_speed: float = 0.5      # m/s: a track that never exceeds this is parked
     off_map_distance: float = 5.0  # m: a position farther than this from every lanelet is off the map
+    # rad: a moving vehicle heading farther than this from a lanelet's direction is crossing it or driving
+    # against it, not driving on it, so the lanelet is no candidate there (a frame with none carries no information)
+    max_heading_deviation: float = np.pi / 2
 
 
-VERSION = 4  # bump when the matcher changes, so that caches are rebuilt
+VERSION = 5  # bump when the matcher changes, so that caches are rebuilt
 _FAR = 1e4   # emission cost of a lanelet that is not a candidate
 
 
@@ -51,7 +57,7 @@ class Match:
     track_id: int
     lanelet: np.ndarray          # (T,) lanelet id per frame
     sequence: tuple[int, ...]    # lanelets in driving order (consecutive repeats removed)
-    follows_graph: bool          # every step is a successor step or a lane change to a side neighbour
+    follows_graph: bool          # every step is a successor step, a lane change or a geometric step
     entry: str | None            # entry arm the track starts on (None: started in the ring or elsewhere)
     exit: str | None             # exit arm it ends on
     starts_outer: bool           # first lanelet is the outermost lanelet of its entry arm
@@ -59,9 +65,13 @@ class Match:
     parked: bool
     # (frame index, from lanelet, to lanelet) of every change to a side neighbour, in driving order
     lane_changes: tuple[tuple[int, int, int], ...] = ()
-    # why it does not follow the graph: "off_map", or "no_connection" (a step the map does not contain)
+    # why it does not follow the graph: "off_map" or "wrong_way" (see MapMatcher.off_map), or
+    # "no_connection" (a step the map does not contain)
     off_graph_reason: str | None = None
     jumps: tuple[tuple[int, int], ...] = ()   # the steps the map does not contain
+    # steps the routing graph lacks but the map's geometry holds, as (from, to, reason): "oncoming" across a
+    # shared bound to the lane beside that drives the other way, "overlapping" onto a lanelet drawn over this one
+    geometric: tuple[tuple[int, int, str], ...] = ()
 
     @property
     def route(self) -> tuple[str, str] | None:
@@ -79,7 +89,12 @@ class MapMatcher:
         self._polys = shapely.buffer(shapely.polygons([shapely.linearrings(l.polygon) for l in lanes]),
                                      config.radius)
         self._tree = shapely.STRtree(self._polys)
-        self._area = shapely.STRtree(shapely.polygons([shapely.linearrings(l.polygon) for l in lanes]))
+        area = shapely.polygons([shapely.linearrings(l.polygon) for l in lanes])
+        self._area = shapely.STRtree(area)
+        # where a vehicle matched to a lanelet may be: on it or on a lane beside it, either way
+        self._beside = np.array([shapely.union_all(area[[k] + [self.index[n] for n in l.neighbours + l.oncoming]])
+                                 for k, l in enumerate(lanes)])
+        shapely.prepare(self._beside)
         self._pred, self._step_cost = _transitions(roadmap, self.index, config)
 
     def emissions(self, xy: np.ndarray, vel: np.ndarray) -> np.ndarray:
@@ -96,7 +111,8 @@ class MapMatcher:
             seg_dir = line[seg + 1] - line[seg]
             dh = np.angle(np.exp(1j * (heading[pts] - np.arctan2(seg_dir[:, 1], seg_dir[:, 0]))))
             moving = speed[pts] > c.min_speed_heading
-            cost[pts, k] = 0.5 * (dist / c.sigma_lateral) ** 2 + moving * 0.5 * (dh / c.sigma_heading) ** 2
+            along = ~moving | (np.abs(dh) <= c.max_heading_deviation)
+            cost[pts[along], k] = (0.5 * (dist / c.sigma_lateral) ** 2 + moving * 0.5 * (dh / c.sigma_heading) ** 2)[along]
         return cost
 
     def match(self, tracks: list[Track], chunk: int = 32) -> list[Match]:
@@ -118,26 +134,46 @@ class MapMatcher:
                 out[b] = self.ids[path]
         return self.results(tracks, out)  # type: ignore[arg-type]
 
-    def off_map(self, tracks: list[Track]) -> np.ndarray:
-        """(B, 3) per track: a position farther than ``off_map_distance`` from every lanelet between two
-        near ones (or no near position at all), such positions before the first near one, after the last."""
+    def off_map(self, tracks: list[Track], lanelets: list[np.ndarray]) -> list[str | None]:
+        """Per track, how it leaves the map's lanes, given its lanelet per frame (None: it does not).
+
+        ``off_map``: no position within ``off_map_distance`` of a lanelet, or one farther than that from every
+        lanelet other than behind the start of the track's first lanelet where that is an open end of the map
+        (no predecessors), or past the end of its last lanelet where that is one (no successors): the recorded
+        area may reach beyond the map's open ends, and a vehicle coming from there enters through them (not
+        beside them).
+        ``wrong_way``: a position on a lanelet but farther than that from the one it is matched to and the
+        lanes beside that one (either way): the vehicle drives on lanes it cannot be matched to, against them.
+        """
+        import shapely
         if not tracks:
-            return np.zeros((0, 3), bool)
+            return []
         xy = np.concatenate([t.xy for t in tracks])
-        near = np.zeros(len(xy), bool)
-        near[self._area.query(_points(xy), predicate="dwithin", distance=self.config.off_map_distance)[0]] = True
-        out = np.zeros((len(tracks), 3), bool)
-        for b, part in enumerate(np.split(near, np.cumsum([len(t) for t in tracks])[:-1])):
-            on = np.flatnonzero(part)
-            if not len(on):
-                out[b, 0] = True
+        pts, where = _points(xy), np.concatenate(lanelets)
+        far = np.ones(len(xy), bool)
+        far[self._area.query(pts, predicate="dwithin", distance=self.config.off_map_distance)[0]] = False
+        on = np.zeros(len(xy), bool)
+        on[self._tree.query(pts, predicate="intersects")[0]] = True
+        astray = np.zeros(len(xy), bool)
+        for lid in np.unique(where[on]):
+            sel = np.flatnonzero(on & (where == lid))
+            astray[sel] = ~shapely.dwithin(self._beside[self.index[int(lid)]], pts[sel], self.config.off_map_distance)
+        out: list[str | None] = []
+        cuts = np.cumsum([len(t) for t in tracks])[:-1]
+        for t, ll, bad, wrong in zip(tracks, lanelets, np.split(far, cuts), np.split(astray, cuts)):
+            first, last = self.map.lanelets[int(ll[0])], self.map.lanelets[int(ll[-1])]
+            c0, c1 = first.centerline, last.centerline
+            before = (ll == ll[0]) & (not first.predecessors) & ((t.xy - c0[0]) @ (c0[1] - c0[0]) < 0)
+            after = (ll == ll[-1]) & (not last.successors) & ((t.xy - c1[-1]) @ (c1[-1] - c1[-2]) > 0)
+            if bad.all() or (bad & ~before & ~after).any():
+                out.append("off_map")
             else:
-                out[b] = (not part[on[0]:on[-1] + 1].all(), on[0] > 0, on[-1] < len(part) - 1)
+                out.append("wrong_way" if wrong.any() else None)
         return out
 
     def results(self, tracks: list[Track], lanelets: list[np.ndarray]) -> list[Match]:
         """The matches of ``tracks`` given their lanelet per frame (from :meth:`match` or a cache)."""
-        return [self._result(t, ll, off) for t, ll, off in zip(tracks, lanelets, self.off_map(tracks))]
+        return [self._result(t, ll, off) for t, ll, off in zip(tracks, lanelets, self.off_map(tracks, lanelets))]
 
     def _viterbi(self, emissions: list[np.ndarray]) -> list[np.ndarray]:
         c = self.config
@@ -171,14 +207,12 @@ class MapMatcher:
             state = back[t, np.arange(B), state]
         return [path[:n, b] for b, n in enumerate(lengths)]
 
-    def _result(self, track: Track, lanelet: np.ndarray, off_map=(False, False, False)) -> Match:
-        """The match of a track from its lanelet per frame; ``off_map`` from :meth:`off_map`. A track may
-        begin before the map's first lanelet or drive on past its last (the recorded area is larger than
-        the map there), not leave the map anywhere else."""
+    def _result(self, track: Track, lanelet: np.ndarray, off_map: str | None = None) -> Match:
+        """The match of a track from its lanelet per frame; ``off_map`` (a reason or None) from :meth:`off_map`."""
         m = self.map
         first = np.r_[0, np.flatnonzero(lanelet[1:] != lanelet[:-1]) + 1]   # frame where each lanelet begins
         seq = [int(v) for v in lanelet[first]]
-        filled, changes, jumps = [seq[0]], [], []
+        filled, changes, jumps, geometric = [seq[0]], [], [], []
         for frame, a, b in zip(first[1:], seq, seq[1:]):
             via = _connection(m, a, b)
             if via is None:
@@ -188,11 +222,13 @@ class MapMatcher:
             for x, y in zip((a,) + via, via + (b,)):
                 if y in m.lanelets[x].neighbours:
                     changes.append((int(frame), x, y))
+                elif y in m.lanelets[x].oncoming:
+                    geometric.append((x, y, "oncoming"))
+                elif y in m.lanelets[x].overlapping:
+                    geometric.append((x, y, "overlapping"))
             filled += [*via, b]
         seq = tuple(filled)
-        inside, before, after = off_map
-        off_map = bool(inside or (before and m.lanelets[seq[0]].predecessors) or (after and m.lanelets[seq[-1]].successors))
-        reason = "off_map" if off_map else ("no_connection" if jumps else None)
+        reason = off_map or ("no_connection" if jumps else None)
         entry, exit_ = _arms(m, seq)
         return Match(
             track_id=track.track_id, lanelet=lanelet, sequence=seq, follows_graph=reason is None,
@@ -200,16 +236,16 @@ class MapMatcher:
             starts_outer=entry is not None and m.entries[entry][0] == seq[0],
             ends_outer=exit_ is not None and m.exits[exit_][-1] == seq[-1],
             parked=bool(track.kin.speed.max() < self.config.parked_speed),
-            lane_changes=tuple(changes), off_graph_reason=reason, jumps=tuple(jumps),
+            lane_changes=tuple(changes), off_graph_reason=reason, jumps=tuple(jumps), geometric=tuple(geometric),
         )
 
 
 def _connection(m: RoadMap, a: int, b: int) -> tuple[int, ...] | None:
-    """The lanelets between a and b of a graph step a -> b: () for a successor or a lane change, one
-    lanelet for a step over a short successor or a diagonal lane change (changing on the first pair
-    that are neighbours), None when the map has no such step."""
+    """The lanelets between a and b of a step a -> b: () for a successor, a lane change or a crossing to
+    the oncoming lane or onto an overlapping lanelet, one lanelet for a step over a short successor or a diagonal lane change (changing
+    on the first pair that are neighbours), None when the map has no such step."""
     la = m.lanelets[a]
-    if b in la.successors or b in la.neighbours:
+    if b in la.successors or b in la.neighbours or b in la.oncoming or b in la.overlapping:
         return ()
     for x in la.successors:
         if b in m.lanelets[x].successors or b in m.lanelets[x].neighbours:
@@ -224,8 +260,9 @@ def _transitions(m: RoadMap, index: dict[int, int], c: MatchConfig) -> tuple[np.
     """(L, P) predecessor indices of every lanelet and the cost of each step, padded with an infinite cost.
 
     Predecessors: successor steps, steps over one lanelet, lane changes to a side neighbour (at the
-    cost of the neighbour kind) and diagonal lane changes (a neighbour's successor or a successor's
-    neighbour, at successor plus lane change cost); the cheapest step counts when several coincide.
+    cost of the neighbour kind), diagonal lane changes (a neighbour's successor or a successor's
+    neighbour, at successor plus lane change cost) and geometric steps (to the oncoming lane beside, to an
+    overlapping lanelet); the cheapest step counts when several coincide.
     """
     steps: list[dict[int, float]] = [{} for _ in index]
 
@@ -248,6 +285,8 @@ def _transitions(m: RoadMap, index: dict[int, int], c: MatchConfig) -> tuple[np.
             add(a, n, side_cost)
             for y in m.lanelets[n].successors:
                 add(a, y, c.cost_successor + side_cost)
+        for n in la.oncoming + la.overlapping:
+            add(a, n, c.cost_geometric)
     width = max(1, max(len(r) for r in steps))
     pred = np.zeros((len(index), width), np.int64)
     cost = np.full((len(index), width), np.inf)

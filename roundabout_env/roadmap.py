@@ -11,7 +11,7 @@ from __future__ import annotations
 import heapq
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 from pathlib import Path
 
@@ -39,6 +39,12 @@ class Lane:
     # those that share a bound it may not cross (a solid line, which drivers still cross)
     lane_changes: tuple[int, ...] = ()
     adjacent: tuple[int, ...] = ()
+    # lanelets sharing a bound with it that drive the other way: the oncoming lane beside it, which a
+    # vehicle crosses to turn into or out of a driveway the map lacks, or to turn round
+    oncoming: tuple[int, ...] = ()
+    # lanelets overlapping it that go the same way there (lanes that fork or merge drawn over each other),
+    # which the routing graph does not connect to it
+    overlapping: tuple[int, ...] = ()
 
     @property
     def neighbours(self) -> tuple[int, ...]:
@@ -129,13 +135,20 @@ class RoadMap:
         def ids(*found) -> tuple[int, ...]:
             return tuple(sorted({f.id for f in found if f is not None}))
 
+        on_bound: dict[int, set[int]] = {}
+        for ll in lmap.laneletLayer:
+            for bound in (ll.leftBound, ll.rightBound):
+                on_bound.setdefault(bound.id, set()).add(ll.id)
         lanes = {}
         for ll in lmap.laneletLayer:
             changes = ids(graph.left(ll), graph.right(ll))
+            adjacent = tuple(i for i in ids(graph.adjacentLeft(ll), graph.adjacentRight(ll)) if i not in changes)
+            sharing = on_bound[ll.leftBound.id] | on_bound[ll.rightBound.id]
+            oncoming = tuple(sorted(i for i in sharing if i != ll.id and i not in changes + adjacent))
             lanes[ll.id] = Lane(ll.id, xy(ll.centerline), xy(ll.leftBound), xy(ll.rightBound),
-                                ids(*graph.following(ll)), ids(*graph.previous(ll)), changes,
-                                tuple(i for i in ids(graph.adjacentLeft(ll), graph.adjacentRight(ll))
-                                      if i not in changes))
+                                ids(*graph.following(ll)), ids(*graph.previous(ll)), changes, adjacent, oncoming)
+        lanes = {lid: replace(lane, overlapping=found) for lid, lane, found in
+                 ((lid, lane, _overlapping(lanes, lid)) for lid, lane in lanes.items())}
         speed, rows = None, []
         for reg in lmap.regulatoryElementLayer:
             attrs = dict(reg.attributes)
@@ -383,6 +396,34 @@ class RoadMap:
                 lw[sel] = distance_to_polyline(xy[sel], lane.left) + sum(self.lanelets[n].width for n in left)
                 rw[sel] = distance_to_polyline(xy[sel], lane.right) + sum(self.lanelets[n].width for n in right)
         return ReferencePath(xy, lw, rw, tuple(lanelets))
+
+
+OVERLAP_SHARE = 0.2   # of the smaller lanelet's area: lanelets overlapping less only cross or touch
+SAME_WAY = np.radians(30.0)   # rad: the most their directions may differ inside the overlap
+
+
+def _overlapping(lanes: dict[int, Lane], lid: int) -> tuple[int, ...]:
+    """The lanelets that overlap lanelet ``lid`` by at least OVERLAP_SHARE of the smaller one's area and whose
+    centrelines go within SAME_WAY of its direction inside the overlap, other than its graph neighbours."""
+    import shapely
+    lane = lanes[lid]
+    me = shapely.make_valid(shapely.Polygon(lane.polygon))
+    known = set(lane.successors + lane.predecessors + lane.neighbours + lane.oncoming) | {lid}
+    out = []
+    for other in lanes.values():
+        if other.id in known:
+            continue
+        them = shapely.make_valid(shapely.Polygon(other.polygon))
+        common = me.intersection(them)
+        if common.area < OVERLAP_SHARE * min(me.area, them.area):
+            continue
+        ways = []
+        for line in (lane.centerline, other.centerline):
+            d = np.diff(line, axis=0)[shapely.contains(common, shapely.points(line[:-1]))]
+            ways.append(np.angle(np.exp(1j * np.arctan2(d[:, 1], d[:, 0])).mean()) if len(d) else None)
+        if None not in ways and abs(np.angle(np.exp(1j * (ways[0] - ways[1])))) < SAME_WAY:
+            out.append(other.id)
+    return tuple(out)
 
 
 def _blend(a: np.ndarray, b: np.ndarray, n: int = 50) -> np.ndarray:

@@ -15,9 +15,10 @@ LANE = 3.5
 INNER, OUTER = 20.0, 20.0 + LANE   # centreline radii of the two ring lanes
 
 
-def two_lane_ring(path, divider: str) -> RoadMap:
+def two_lane_ring(path, divider: str, inner_clockwise: bool = False) -> RoadMap:
     """A two-lane ring (anticlockwise, centred at 0, 0) of four 90-degree lanelets per lane; the divider
-    between the lanes is a dashed line (lane changes allowed) or a solid one."""
+    between the lanes is a dashed line (lane changes allowed) or a solid one; the inner lane may drive the
+    other way (clockwise, the oncoming lane beside the outer one)."""
     ids = iter(range(1000, 5000))
     corners: dict = {}
 
@@ -32,7 +33,8 @@ def two_lane_ring(path, divider: str) -> RoadMap:
     lanelets = []
     for q in range(4):
         inner, mid, outer = arc(INNER - LANE / 2, q, "solid"), arc(INNER + LANE / 2, q, divider), arc(OUTER + LANE / 2, q, "solid")
-        for left, right in ((inner, mid), (mid, outer)):   # anticlockwise: the left bound is the inner one
+        inner_lane = (mid.invert(), inner.invert()) if inner_clockwise else (inner, mid)
+        for left, right in (inner_lane, (mid, outer)):   # anticlockwise: the left bound is the inner one
             ll = Lanelet(next(ids), left, right, AttributeMap(LANELET_TAGS))
             ll.addRegulatoryElement(speed)
             lanelets.append(ll)
@@ -106,9 +108,62 @@ def test_a_track_that_begins_before_an_open_end_of_the_map_follows_the_graph():
     n = len(back)
     longer = Track(track.track_id, "car", np.arange(len(track) + n), np.r_[back, track.xy], np.r_[np.repeat(track.vxy[:1], n, 0), track.vxy],
                    np.r_[np.repeat(track.psi[:1], n), track.psi], track.length, track.width)
-    assert matcher.off_map([longer])[0].tolist() == [False, True, False]     # 20 m before the map's first lanelet
     again = matcher.match([longer])[0]
+    assert matcher.off_map([longer], [again.lanelet]) == [None]      # 20 m before the map's first lanelet
     assert again.follows_graph and again.route == match.route
+    # coming onto the same lanelet from beside it, not through its open end, is leaving the map
+    lane = matcher.map.lanelets[match.sequence[0]].centerline
+    normal = np.array([-(lane[1] - lane[0])[1], (lane[1] - lane[0])[0]]) / np.hypot(*(lane[1] - lane[0]))
+    side = track.xy[0] + normal * np.arange(20, 0, -1)[:, None]
+    beside = replace(longer, xy=np.r_[side, track.xy])
+    assert matcher.match([beside])[0].off_graph_reason == "off_map"
+
+
+def test_driving_the_ring_the_wrong_way_is_not_following_it(tmp_path):
+    """A vehicle is not matched to a lanelet it drives against; on the map's lanes all the way round, it is
+    ``wrong_way``."""
+    m = two_lane_ring(tmp_path / "ring.osm", "dashed")
+    track = lane_changing_track(change_at=100.0)
+    back = replace(track, xy=track.xy[::-1].copy(), vxy=-track.vxy[::-1])
+    match = MapMatcher(m).match([back])[0]
+    assert not match.follows_graph and match.off_graph_reason == "wrong_way" and match.route is None
+
+
+def test_a_u_turn_onto_the_oncoming_lane_is_a_geometric_step(tmp_path):
+    """The lanes share a bound but drive opposite ways: the routing graph has no step between them, the map's
+    geometry does (a U-turn, a turn across the oncoming lane into a driveway)."""
+    m = two_lane_ring(tmp_path / "ring.osm", "solid", inner_clockwise=True)
+    outer = [lid for lid in m.lanelets if np.hypot(*m.lanelets[lid].centerline.T).mean() > INNER + 1]
+    assert all(len(m.lanelets[o].oncoming) == 1 and not m.lanelets[o].neighbours for o in outer)
+    th = np.arange(0.2, 2.6, 0.035)                           # anticlockwise on the outer lane ...
+    turn = np.linspace(0, np.pi, 40)                          # ... a U-turn to the inner lane ...
+    mid_r = (INNER + OUTER) / 2
+    u_xy = np.c_[mid_r * np.cos(th[-1]) + LANE / 2 * np.cos(th[-1]) * np.cos(turn),
+                 mid_r * np.sin(th[-1]) + LANE / 2 * np.sin(th[-1]) * np.cos(turn)] + \
+        np.c_[-np.sin(th[-1]), np.cos(th[-1])] * (1.5 * np.sin(turn))[:, None]
+    back = th[-1] - np.arange(1, 60) * 0.035                  # ... and clockwise back on the inner lane
+    xy = np.r_[np.c_[OUTER * np.cos(th), OUTER * np.sin(th)], u_xy, np.c_[INNER * np.cos(back), INNER * np.sin(back)]]
+    v = np.gradient(xy, 0.1, axis=0)
+    match = MapMatcher(m).match([Track(1, "car", np.arange(len(xy)), xy, v, np.arctan2(v[:, 1], v[:, 0]), 4.5, 1.8)])[0]
+    assert match.follows_graph and match.jumps == () and match.lane_changes == ()
+    assert [r for _, _, r in match.geometric] == ["oncoming"]
+    a, b, _ = match.geometric[0]
+    assert a in outer and b in m.lanelets[a].oncoming
+
+
+def test_lanelets_drawn_over_each_other_the_same_way_overlap():
+    """Two lanes merging, drawn as lanelets that overlap without a shared bound, overlap; one crossing them
+    does not."""
+    from roundabout_env.roadmap import Lane, _overlapping
+
+    def lane(lid, start, end, width=3.5):
+        c = np.linspace(start, end, 20)
+        d = (np.array(end) - start) / np.hypot(*(np.array(end) - start))
+        n = np.array([-d[1], d[0]]) * width / 2
+        return Lane(lid, c, c + n, c - n, (), ())
+
+    lanes = {1: lane(1, (0.0, 0.0), (30.0, 0.0)), 2: lane(2, (0.0, 1.5), (30.0, 0.5)), 3: lane(3, (15.0, -15.0), (15.0, 15.0))}
+    assert _overlapping(lanes, 1) == (2,) and _overlapping(lanes, 2) == (1,) and _overlapping(lanes, 3) == ()
 
 
 def test_the_env_road_network_has_the_ring_lanes_side_by_side(tmp_path):

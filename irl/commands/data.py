@@ -87,13 +87,18 @@ def summary(args) -> dict:
 
 
 def _off_graph(sc) -> dict:
-    """The tracks that leave the routing graph, by reason, with the steps the map does not contain."""
+    """The tracks that leave the routing graph, by reason, with the steps the map does not contain; and the
+    tracks that follow it only through steps its geometry holds (by reason, with the steps)."""
     matches = [mt for f in sc.files for mt in f.matches]
     off = [mt for mt in matches if not mt.follows_graph]
     steps = Counter(f"{a}->{b}" for mt in off for a, b in mt.jumps)
+    geometric = [mt for mt in matches if mt.follows_graph and mt.geometric]
     return {"tracks": len(off), "fraction": len(off) / max(len(matches), 1),
             "by_reason": dict(Counter(mt.off_graph_reason for mt in off)),
             "steps_not_in_map": dict(steps.most_common(20)),
+            "geometric_tracks": len(geometric),
+            "geometric_by_reason": dict(Counter(r for mt in geometric for r in sorted({r for _, _, r in mt.geometric}))),
+            "geometric_steps": dict(Counter(f"{a}->{b} {r}" for mt in geometric for a, b, r in mt.geometric).most_common(20)),
             "lane_changing_tracks": sum(bool(mt.lane_changes) for mt in matches if mt.follows_graph),
             "lane_changes": sum(len(mt.lane_changes) for mt in matches if mt.follows_graph)}
 
@@ -108,7 +113,9 @@ def _print_summary(name: str, e: dict) -> None:
           + "; exits " + ", ".join(f"{k} {n} lane(s)" for k, n in m["exit_lanes"].items()))
     og = e["off_graph"]
     print(f"  map matching: {og['tracks']} tracks ({100 * og['fraction']:.1f} %) leave the routing graph ("
-          + ", ".join(f"{k} {v}" for k, v in og["by_reason"].items()) + f"), {og['lane_changing_tracks']} change lanes "
+          + ", ".join(f"{k} {v}" for k, v in og["by_reason"].items()) + f"), {og['geometric_tracks']} follow it through "
+          "steps only the map's geometry holds (" + ", ".join(f"{k} {v}" for k, v in og["geometric_by_reason"].items())
+          + f"), {og['lane_changing_tracks']} change lanes "
           f"({og['lane_changes']} changes), {e['parked_tracks']} parked; "
           f"moving speeds p50/p85/p95/p99 " + "/".join(str(v) for v in e["speed_percentiles_moving"].values()) + " m/s")
     for kind in ("NID", "ID"):
