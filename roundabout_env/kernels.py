@@ -51,3 +51,56 @@ def lerp_rows(tables, rows, pos, step):
         for c in range(C):
             out[c, k] = tables[c, rows[k], i] * (1 - u) + tables[c, rows[k], i + 1] * u
     return out
+
+
+@njit(**_JIT)
+def viterbi_paths(E, lengths, pred, step, cost_jump):
+    """The cheapest lanelet per frame of B tracks at once: emission costs ``E`` (T, B, L), track lengths (B,),
+    per lanelet its predecessors ``pred`` (L, P) and their step costs ``step`` (L, P, infinite where padded),
+    and a jump from the cheapest state at ``cost_jump``. Per step and lanelet: the best predecessor (the first
+    of equal ones) if cheaper than staying, then the jump if cheaper still; a finished track keeps its
+    costs. Returns (T, B) lanelet indices (past a track's end: its last)."""
+    T, B, L = E.shape
+    P = pred.shape[1]
+    cost = E[0].copy()
+    new = np.empty_like(cost)
+    back = np.empty((T, B, L), np.int64)
+    for b in range(B):
+        for l in range(L):
+            back[0, b, l] = l
+    for t in range(1, T):
+        for b in range(B):
+            lo, arg = cost[b, 0], 0
+            for l in range(1, L):
+                if cost[b, l] < lo:
+                    lo, arg = cost[b, l], l
+            jump = lo + cost_jump
+            active = t < lengths[b]
+            for l in range(L):
+                val, k = cost[b, pred[l, 0]] + step[l, 0], 0
+                for p in range(1, P):
+                    c = cost[b, pred[l, p]] + step[l, p]
+                    if c < val:
+                        val, k = c, p
+                best, src = cost[b, l], l
+                if val < best:
+                    best, src = val, pred[l, k]
+                if jump < best:
+                    best, src = jump, arg
+                if active:
+                    back[t, b, l] = src
+                    new[b, l] = best + E[t, b, l]
+                else:
+                    back[t, b, l] = l
+                    new[b, l] = cost[b, l]
+        cost, new = new, cost
+    path = np.empty((T, B), np.int64)
+    for b in range(B):
+        state = 0
+        for l in range(1, L):
+            if cost[b, l] < cost[b, state]:
+                state = l
+        for t in range(T - 1, -1, -1):
+            path[t, b] = state
+            state = back[t, b, state]
+    return path

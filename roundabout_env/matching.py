@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from roundabout_env.geometry import project_to_polyline
+from roundabout_env.kernels import viterbi_paths
 from roundabout_env.roadmap import RoadMap
 from roundabout_env.tracks import Track
 
@@ -88,7 +89,8 @@ class MapMatcher:
         lanes = [roadmap.lanelets[int(i)] for i in self.ids]
         self._polys = shapely.buffer(shapely.polygons([shapely.linearrings(l.polygon) for l in lanes]),
                                      config.radius)
-        self._tree = shapely.STRtree(self._polys)
+        shapely.prepare(self._polys)
+        self._bounds = shapely.bounds(self._polys)
         area = shapely.polygons([shapely.linearrings(l.polygon) for l in lanes])
         self._area = shapely.STRtree(area)
         # where a vehicle matched to a lanelet may be: on it or on a lane beside it, either way
@@ -101,7 +103,7 @@ class MapMatcher:
         """(P, L) emission costs for positions and velocities of P frames."""
         c = self.config
         cost = np.full((len(xy), len(self.ids)), _FAR)
-        pt_idx, ll_idx = self._tree.query(_points(xy), predicate="intersects")
+        pt_idx, ll_idx = self.candidates(xy)
         speed = np.hypot(vel[:, 0], vel[:, 1])
         heading = np.arctan2(vel[:, 1], vel[:, 0])
         for k in np.unique(ll_idx):
@@ -114,6 +116,16 @@ class MapMatcher:
             along = ~moving | (np.abs(dh) <= c.max_heading_deviation)
             cost[pts[along], k] = (0.5 * (dist / c.sigma_lateral) ** 2 + moving * 0.5 * (dh / c.sigma_heading) ** 2)[along]
         return cost
+
+    def candidates(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(position index, lanelet index) of every position within ``radius`` of a lanelet's area, by lanelet
+        (a bounding-box filter, then the prepared area's point test: far fewer tests than one per pair)."""
+        import shapely
+        found = []
+        for k, (x0, y0, x1, y1) in enumerate(self._bounds):
+            box = np.flatnonzero((xy[:, 0] >= x0) & (xy[:, 0] <= x1) & (xy[:, 1] >= y0) & (xy[:, 1] <= y1))
+            found.append(box[shapely.intersects_xy(self._polys[k], xy[box, 0], xy[box, 1])])
+        return np.concatenate(found), np.repeat(np.arange(len(found)), [len(f) for f in found])
 
     def match(self, tracks: list[Track], chunk: int = 32) -> list[Match]:
         """Match all tracks (of one file) at once, in chunks of similar length."""
@@ -149,15 +161,23 @@ class MapMatcher:
         if not tracks:
             return []
         xy = np.concatenate([t.xy for t in tracks])
-        pts, where = _points(xy), np.concatenate(lanelets)
-        far = np.ones(len(xy), bool)
-        far[self._area.query(pts, predicate="dwithin", distance=self.config.off_map_distance)[0]] = False
+        where = np.concatenate(lanelets)
+        pt_idx, ll_idx = self.candidates(xy)
         on = np.zeros(len(xy), bool)
-        on[self._tree.query(pts, predicate="intersects")[0]] = True
+        on[pt_idx] = True
+        # a position within radius of a lanelet is within off_map_distance of it (and of its matched lanelet,
+        # where that is one of its candidates): only the others need the distance test
+        short = self.config.radius <= self.config.off_map_distance
+        far = ~on if short else np.ones(len(xy), bool)
+        rest = np.flatnonzero(far)
+        far[rest[self._area.query(_points(xy[rest]), predicate="dwithin", distance=self.config.off_map_distance)[0]]] = False
+        unsure = on.copy()
+        if short:
+            unsure[pt_idx[self.ids[ll_idx] == where[pt_idx]]] = False
         astray = np.zeros(len(xy), bool)
-        for lid in np.unique(where[on]):
-            sel = np.flatnonzero(on & (where == lid))
-            astray[sel] = ~shapely.dwithin(self._beside[self.index[int(lid)]], pts[sel], self.config.off_map_distance)
+        for lid in np.unique(where[unsure]):
+            sel = np.flatnonzero(unsure & (where == lid))
+            astray[sel] = ~shapely.dwithin(self._beside[self.index[int(lid)]], _points(xy[sel]), self.config.off_map_distance)
         out: list[str | None] = []
         cuts = np.cumsum([len(t) for t in tracks])[:-1]
         for t, ll, bad, wrong in zip(tracks, lanelets, np.split(far, cuts), np.split(astray, cuts)):
@@ -176,35 +196,12 @@ class MapMatcher:
         return [self._result(t, ll, off) for t, ll, off in zip(tracks, lanelets, self.off_map(tracks, lanelets))]
 
     def _viterbi(self, emissions: list[np.ndarray]) -> list[np.ndarray]:
-        c = self.config
         lengths = np.array([len(e) for e in emissions])
         B, T, L = len(emissions), int(lengths.max()), len(self.ids)
         E = np.zeros((T, B, L))
         for b, e in enumerate(emissions):
             E[:len(e), b] = e
-        ar = np.broadcast_to(np.arange(L), (B, L))
-        rows = np.arange(L)
-        cost = E[0].copy()
-        back = np.empty((T, B, L), dtype=np.int16)
-        back[0] = ar
-        for t in range(1, T):
-            cand = cost[:, self._pred] + self._step_cost                # (B, L, P)
-            k = cand.argmin(2)
-            val = np.take_along_axis(cand, k[..., None], 2)[..., 0]
-            better = val < cost
-            best, src = np.where(better, val, cost), np.where(better, self._pred[rows, k], ar)
-            jump = cost.min(1, keepdims=True) + c.cost_jump
-            better = jump < best
-            best = np.where(better, jump, best)
-            src = np.where(better, cost.argmin(1)[:, None], src)
-            active = (t < lengths)[:, None]
-            back[t] = np.where(active, src, ar)
-            cost = np.where(active, best + E[t], cost)
-        state = cost.argmin(1)
-        path = np.empty((T, B), dtype=np.int64)
-        for t in range(T - 1, -1, -1):
-            path[t] = state
-            state = back[t, np.arange(B), state]
+        path = viterbi_paths(E, lengths, self._pred, self._step_cost, self.config.cost_jump)
         return [path[:n, b] for b, n in enumerate(lengths)]
 
     def _result(self, track: Track, lanelet: np.ndarray, off_map: str | None = None) -> Match:

@@ -122,3 +122,32 @@ def test_contraction_equals_the_broadcast_formula():
     nodes = rng.uniform(-20, 20, (7, 11, 2))
     lap = 2 * nodes[1:-1, None, :, None] - nodes[:-2, :, None, None] - nodes[2:, None, None, :]
     assert np.array_equal(_contract(nodes, PathConfig()), np.sqrt((lap ** 2).sum(-1)) / PathConfig().contract_scale)
+
+
+def test_viterbi_equals_the_numpy_recursion():
+    """The matcher's compiled Viterbi against the numpy recursion it replaced, with ties (integer costs) and
+    tracks of different lengths."""
+    from roundabout_env.kernels import viterbi_paths
+    T, B, L, P = 60, 7, 9, 4
+    E = rng.integers(0, 6, (T, B, L)).astype(float)
+    lengths = np.array([60, 1, 2, 17, 60, 33, 5])
+    pred = rng.integers(0, L, (L, P))
+    step = np.where(rng.random((L, P)) < 0.3, np.inf, rng.integers(1, 4, (L, P)).astype(float))
+    ar, rows = np.broadcast_to(np.arange(L), (B, L)), np.arange(L)
+    cost, back = E[0].copy(), np.empty((T, B, L), np.int64)
+    back[0] = ar
+    for t in range(1, T):
+        cand = cost[:, pred] + step
+        k = cand.argmin(2)
+        val = np.take_along_axis(cand, k[..., None], 2)[..., 0]
+        better = val < cost
+        best, src = np.where(better, val, cost), np.where(better, pred[rows, k], ar)
+        jump = cost.min(1, keepdims=True) + 7.0
+        better = jump < best
+        best, src = np.where(better, jump, best), np.where(better, cost.argmin(1)[:, None], src)
+        active = (t < lengths)[:, None]
+        back[t], cost = np.where(active, src, ar), np.where(active, best + E[t], cost)
+    state, want = cost.argmin(1), np.empty((T, B), np.int64)
+    for t in range(T - 1, -1, -1):
+        want[t], state = state, back[t, np.arange(B), state]
+    assert np.array_equal(viterbi_paths(E, lengths, pred, step, 7.0), want)
