@@ -208,6 +208,7 @@ def test_learn_reward_needs_demonstrations():
 
 
 def test_empty_scenario_folder_and_unreadable_map(tmp_path, monkeypatch):
+    import roundabout_env.lanelets as lanelets
     import roundabout_env.roadmap as roadmap
     from roundabout_env.scenario import load_scenario
     (tmp_path / "maps").mkdir()
@@ -219,7 +220,7 @@ def test_empty_scenario_folder_and_unreadable_map(tmp_path, monkeypatch):
 
     def no_permission(path, *a, **k):
         raise PermissionError(13, "Permission denied", str(path))
-    monkeypatch.setattr(roadmap, "open", no_permission, raising=False)
+    monkeypatch.setattr(lanelets, "open", no_permission, raising=False)   # the module that reads map files
     with pytest.raises(DataError, match=r"EMPTY\.osm: cannot read the map file \(Permission denied\)"):
         roadmap.RoadMap.load(tmp_path / "maps" / "EMPTY.osm")
 

@@ -154,7 +154,7 @@ def test_a_u_turn_onto_the_oncoming_lane_is_a_geometric_step(tmp_path):
 def test_lanelets_drawn_over_each_other_the_same_way_overlap():
     """Two lanes merging, drawn as lanelets that overlap without a shared bound, overlap; one crossing them
     does not."""
-    from roundabout_env.roadmap import Lane, _overlapping
+    from roundabout_env.lanelets import Lane, _overlapping
 
     def lane(lid, start, end, width=3.5):
         c = np.linspace(start, end, 20)
