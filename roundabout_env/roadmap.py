@@ -215,9 +215,9 @@ class RoadMap:
         return bool((x * np.roll(y, -1) - np.roll(x, -1) * y).sum() > 0)
 
     def _chains(self, towards_ring: bool) -> list[tuple[int, ...]]:
-        ring = set(self.ring)
+        ring = self.ring_lanelets      # every ring lane has its entries and exits
         chains = []
-        for r in self.ring:
+        for r in sorted(ring, key=_ring_order(self)):
             lane = self.lanelets[r]
             for first in (lane.predecessors if towards_ring else lane.successors):
                 if first in ring:
@@ -261,14 +261,15 @@ class RoadMap:
 
     @cached_property
     def merges(self) -> tuple[Merge, ...]:
-        ring = self.ring
+        ring = self.ring_lanelets
         out = []
         for arm, chain in self.entries.items():
             last = chain[-1]
             for r in self.lanelets[last].successors:
                 if r not in ring:
                     continue
-                pred = ring[ring.index(r) - 1]
+                pred = (self.ring[self.ring.index(r) - 1] if r in self.ring
+                        else next(p for p in self.lanelets[r].predecessors if p in ring))
                 xy = self.lanelets[r].centerline[0]
                 conflicts = [(r, tuple(float(v) for v in xy))]
                 for lane in sum(self.side_neighbours(r), ()):
@@ -368,7 +369,7 @@ class RoadMap:
                 j += 1
             c = self.lanelets[lanelets[k]].centerline
             if j > k:
-                c = _blend(c, self.lanelets[lanelets[j]].centerline)
+                c = blend_centrelines(c, self.lanelets[lanelets[j]].centerline)
             parts.append(c if k == 0 else c[1:])
             k = j + 1
         xy = resample_polyline(np.concatenate(parts), step)
@@ -385,7 +386,7 @@ class RoadMap:
         return ReferencePath(xy, lw, rw, tuple(lanelets))
 
 
-def _blend(a: np.ndarray, b: np.ndarray, n: int = 50) -> np.ndarray:
+def blend_centrelines(a: np.ndarray, b: np.ndarray, n: int = 50) -> np.ndarray:
     """A path from the start of centreline a to the end of centreline b beside it: the same fraction of
     each one's arc length, weighted by 10u^3 - 15u^4 + 6u^5 (zero slope and curvature change at both ends)."""
     u = np.linspace(0.0, 1.0, n)
@@ -393,6 +394,13 @@ def _blend(a: np.ndarray, b: np.ndarray, n: int = 50) -> np.ndarray:
               for c, s in ((a, arc_length(a)), (b, arc_length(b))))
     w = (u ** 3 * (10 - 15 * u + 6 * u ** 2))[:, None]
     return (1 - w) * pa + w * pb
+
+
+def _ring_order(m: RoadMap):
+    """Sort key of ring lanelets: the ring's own in driving order, then the lanes beside them (by id), so
+    that on a one-lane ring the arms are found in the order they always were."""
+    pos = {lid: k for k, lid in enumerate(m.ring)}
+    return lambda lid: (pos.get(lid, len(pos)), lid)
 
 
 def _owner_lanelets(xy: np.ndarray, lanes: list[Lane]) -> tuple[np.ndarray, np.ndarray]:

@@ -5,6 +5,8 @@ and the data of most tests. ``make_synthetic_dataset(root)`` writes::
 
     root/maps/SMIRL_Synthetic_Roundabout.osm
     root/recorded_trackfiles/SMIRL_Synthetic_Roundabout/vehicle_tracks_000.csv
+
+``default_root()`` holds three: that one, a smaller busier one and a two-lane one (unseen by training).
 """
 from __future__ import annotations
 
@@ -28,10 +30,17 @@ SYNTHETIC_SCENARIO = "SMIRL_Synthetic_Roundabout"
 UNSEEN_SCENARIO = "SMIRL_Synthetic_Roundabout_Small"
 UNSEEN_CONFIG = SyntheticConfig(ring_radius=14.0, entry_radius=12.0, arrival_rates=(0.12, 0.12, 0.12, 0.12),
                                 desired_speed=(7.0, 10.0))
-GENERATOR_VERSION = 2          # bump when the map or traffic change, so cached datasets are rebuilt
+# a two-lane ring with two-lane arms, lane changes on the arms and in the ring: the unseen multi-lane
+# roundabout; a short recording, so that it adds a handful of demonstrations to `smirl demo`
+TWO_LANE_SCENARIO = "SMIRL_Synthetic_Roundabout_TwoLane"
+TWO_LANE_CONFIG = SyntheticConfig(ring_radius=22.0, lane_width=3.5, arm_offset=2.5, entry_radius=16.0,
+                                  ring_lanes=2, arm_lanes=2, arrival_rates=(0.2, 0.15, 0.2, 0.15))
+TWO_LANE_DURATION = 120.0      # s
+GENERATOR_VERSION = 3          # bump when the map or traffic change, so cached datasets are rebuilt
 DEFAULT_SEED = 0
 
-__all__ = ["SYNTHETIC_SCENARIO", "UNSEEN_SCENARIO", "UNSEEN_CONFIG", "GENERATOR_VERSION", "SyntheticConfig", "RoundaboutGeometry", "RouteSet",
+__all__ = ["SYNTHETIC_SCENARIO", "UNSEEN_SCENARIO", "UNSEEN_CONFIG", "TWO_LANE_SCENARIO", "TWO_LANE_CONFIG",
+           "TWO_LANE_DURATION", "GENERATOR_VERSION", "SyntheticConfig", "RoundaboutGeometry", "RouteSet",
            "Simulation", "make_synthetic_dataset", "simulate_traffic", "default_root", "ARMS"]
 
 
@@ -81,6 +90,8 @@ def default_root(seed: int = DEFAULT_SEED) -> Path:
     try:
         make_synthetic_dataset(tmp, seed=seed)
         make_synthetic_dataset(tmp, seed=seed + 1, config=UNSEEN_CONFIG, name=UNSEEN_SCENARIO)
+        make_synthetic_dataset(tmp, seed=seed + 2, duration=TWO_LANE_DURATION, config=TWO_LANE_CONFIG,
+                               name=TWO_LANE_SCENARIO)
         files = sorted(p for p in tmp.rglob("*") if p.is_file())
         write_text(tmp / MANIFEST, json.dumps({str(p.relative_to(tmp)): file_digest(p) for p in files}, indent=1))
         if final.exists():   # move the broken copy aside first (a rename is atomic, a removal is not)

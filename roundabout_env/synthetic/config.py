@@ -23,6 +23,10 @@ class SyntheticConfig:
     arm_length: float = 55.0           # length of each entry / exit chain along its centreline
     yield_overlap: float = 0.0         # the yield line is where the entry lane overlaps the ring lane by this much
     point_spacing: float = 1.5         # boundary point spacing on curves
+    # lanes side by side: the ring's lane 0 is the inner one (centreline radius ring_radius, the next ones
+    # lane_width further out); an arm's lane 0 is its left one, and its lanes join the outermost ring lanes
+    ring_lanes: int = 1
+    arm_lanes: int = 1
     # --- traffic ---
     dt: float = 0.1
     arrival_rates: tuple[float, float, float, float] = (0.14, 0.1, 0.14, 0.1)  # veh/s at E, N, W, S
@@ -44,13 +48,17 @@ class SyntheticConfig:
     anticipation: float = 1.0          # s: at a merge, followers count on the room a faster leader will leave
     yield_decel: float = 1.5           # a ring vehicle may have to brake this many comfortable decelerations
     merge_lookahead: float = 60.0      # metres before a merge point at which vehicles see each other
+    # multi-lane only: the share of drivers who arrive in another lane than the one they enter the ring from
+    # (and change lanes on the entry), and the share who change lanes on the exit arm
+    lane_change_share: float = 0.3
 
     def __post_init__(self):
         checks = {
             "ring_radius": self.ring_radius > self.lane_width,
             "lane_width": self.lane_width > 0,
             "arm_offset": self.arm_offset >= self.lane_width / 2 - 1e-9,
-            "entry_radius": self.entry_radius > self.lane_width / 2,
+            # the innermost fillet of a multi-lane arm is lane_width tighter per lane
+            "entry_radius": self.entry_radius - (self.arm_lanes - 1) * self.lane_width > self.lane_width / 2,
             "arm_length": self.arm_length > 20.0,
             "point_spacing": self.point_spacing > 0,
             "dt": self.dt > 0,
@@ -61,6 +69,10 @@ class SyntheticConfig:
             "turn_shares": len(self.turn_shares) == 4 and all(len(w) == 3 and min(w) >= 0 and sum(w) > 0
                                                                for w in self.turn_shares),
             "smoothing": self.smoothing >= 0,
+            # lane changes join neighbouring lanes only, and a ring lane change crosses one divider
+            "ring_lanes": self.ring_lanes in (1, 2),
+            "arm_lanes": 1 <= self.arm_lanes <= self.ring_lanes,
+            "lane_change_share": 0 <= self.lane_change_share <= 1,
         }
         for name in ("desired_speed", "max_accel", "comfort_decel", "time_headway", "min_gap",
                      "lateral_accel", "critical_gap", "length", "width"):

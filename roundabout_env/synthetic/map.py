@@ -47,9 +47,17 @@ def build_map(geometry: RoundaboutGeometry) -> tuple[LaneletMap, dict[str, int]]
             points[key] = Point3d(node_id(), float(xy[0]), float(xy[1]), 0.0)
         return points[key]
 
+    bounds: dict[tuple, LineString3d] = {}
+
     def bound(xy, kind) -> LineString3d:
-        attrs = {"type": kind[0]} | ({"subtype": kind[1]} if kind[1] else {})
-        return LineString3d(way_id(), [point(p) for p in xy], AttributeMap(attrs))
+        """One line string per line: the divider of two lanes side by side is the right bound of the left
+        lanelet and the left bound of the right one, which is how Lanelet2 sees them as neighbours."""
+        pts = [point(p) for p in xy]
+        key = (tuple(p.id for p in pts), kind)
+        if key not in bounds:
+            attrs = {"type": kind[0]} | ({"subtype": kind[1]} if kind[1] else {})
+            bounds[key] = LineString3d(way_id(), pts, AttributeMap(attrs))
+        return bounds[key]
 
     speed = SpeedLimit(re_id(), AttributeMap({"sign_type": SPEED_LIMIT_SIGN}), TrafficSignsWithType([]))
     speed.attributes["subtype"] = "speed_limit"      # the constructor tags it as a generic traffic sign
@@ -58,14 +66,18 @@ def build_map(geometry: RoundaboutGeometry) -> tuple[LaneletMap, dict[str, int]]
         ll = Lanelet(ll_id(), bound(g.left, g.left_type), bound(g.right, g.right_type), AttributeMap(LANELET_TAGS))
         ll.addRegulatoryElement(speed)
         lanelets[name] = ll
-    # right of way: each entry's last lanelet yields to the ring lanelet entering its merge;
-    # the reference line is the yield line (the start of the entry's last lanelet), as in SR
+    # right of way: each entry's last lanelets yield to the ring lanelets entering its merge;
+    # the reference line is the yield line (the start of the entry's last lanelets), as in SR
     for arm in ARMS:
-        yielding, priority = lanelets[f"{arm}_entry_3"], lanelets[f"{arm}_ring_merge_in"]
-        ref = LineString3d(way_id(), [yielding.leftBound[0], yielding.rightBound[0]], AttributeMap({"type": "virtual"}))
-        row = RightOfWay(re_id(), AttributeMap({}), [priority], [yielding], ref)
-        yielding.addRegulatoryElement(row)
-        priority.addRegulatoryElement(row)
+        yielding = [ll for name, ll in lanelets.items() if geometry.lanelets[name].arm == arm
+                    and geometry.lanelets[name].part == "entry_3"]
+        priority = [ll for name, ll in lanelets.items() if geometry.lanelets[name].arm == arm
+                    and geometry.lanelets[name].part == "ring_merge_in"]
+        ref = LineString3d(way_id(), [yielding[0].leftBound[0], yielding[-1].rightBound[0]],
+                           AttributeMap({"type": "virtual"}))
+        row = RightOfWay(re_id(), AttributeMap({}), priority, yielding, ref)
+        for ll in yielding + priority:
+            ll.addRegulatoryElement(row)
     lmap = lanelet2.core.createMapFromLanelets(list(lanelets.values()))
     return lmap, {name: ll.id for name, ll in lanelets.items()}
 

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from roundabout_env.synthetic.config import ARMS, SyntheticConfig
+from roundabout_env.synthetic.geometry import LanePlan
 from roundabout_env.synthetic.routes import DS, RouteSet
 
 MOVING_SPEED = 0.1   # m/s: below it the heading is held (mm rounding makes it noise)
@@ -45,7 +46,11 @@ def sample_drivers(routes: RouteSet, config: SyntheticConfig, duration: float, r
         p = np.asarray(config.turn_shares[k], float) / np.sum(config.turn_shares[k])
         choice = rng.choice(3, size=len(t), p=p)
         arrival.append(t)
-        route.append([routes.index(arm, exits[c]) for c in choice])
+        if config.arm_lanes == 1:
+            route.append([routes.index(arm, exits[c]) for c in choice])
+        else:
+            route.append([routes.index(arm, exits[c], plan) for c, plan in zip(choice, _lane_plans(
+                routes, config, arm, [exits[c] for c in choice], rng))])
     arrival = np.concatenate(arrival) if arrival else np.zeros(0)
     route = np.concatenate(route).astype(int) if route else np.zeros(0, int)
     order = np.argsort(arrival, kind="stable")
@@ -54,6 +59,25 @@ def sample_drivers(routes: RouteSet, config: SyntheticConfig, duration: float, r
     return Drivers(arrival[order], route[order], u(config.desired_speed), u(config.max_accel), u(config.comfort_decel),
                    u(config.time_headway), u(config.min_gap), u(config.lateral_accel), u(config.critical_gap),
                    u(config.length), u(config.width))
+
+
+def _lane_plans(routes: RouteSet, config: SyntheticConfig, arm: str, exits: list[str],
+                rng: np.random.Generator) -> list[LanePlan]:
+    """Each driver's lanes on a multi-lane roundabout: a right turn enters from the right lane, a left turn
+    from the left one, straight on from either; ``lane_change_share`` of the drivers arrive in another lane
+    (and change on the entry), as many leave the ring into one lane and change to another on the exit."""
+    n, g = config.arm_lanes, routes.geometry
+    pick, other = rng.uniform(size=(len(exits), 3)), rng.integers(1, n, size=(len(exits), 2))
+    plans = []
+    for (u_lane, u_arrive, u_leave), (o_arrive, o_leave), exit in zip(pick, other, exits):
+        turn = (ARMS.index(exit) - ARMS.index(arm)) % 4
+        enter = n - 1 if turn == 1 else 0 if turn == 3 else int(u_lane * n)
+        ring_exit = g.plans(arm, exit)[0].ring_exit if turn == 1 else g.ring_lane_of(0)
+        x = ring_exit - g.ring_lane_of(0)
+        arrive = (enter + o_arrive) % n if u_arrive < config.lane_change_share else enter
+        leave = (x + o_leave) % n if u_leave < config.lane_change_share else x
+        plans.append(LanePlan(arrive, enter, ring_exit, leave))
+    return plans
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,6 +93,22 @@ class Simulation:
 
     def positions(self, v: int) -> np.ndarray:
         return self.routes.routes[self.drivers.route[v]].position(self.s[v])
+
+    def lane_changes(self, v: int) -> list[tuple[int, str, str]]:
+        """(frame id, from lanelet, to lanelet) of vehicle ``v``'s lane changes on the map: the frame at which
+        it crosses the divider (the middle of the change)."""
+        out = []
+        for s_cross, a, b in self.routes.routes[self.drivers.route[v]].lane_changes:
+            k = np.flatnonzero(self.s[v] >= s_cross)
+            if len(k) and k[0] > 0:
+                out.append((int(self.first_frame[v] + k[0]), a, b))
+        return out
+
+    def track_ids(self) -> dict[int, int]:
+        """The track id of every vehicle written to the track file (ids in order of appearance)."""
+        order = np.argsort(np.where(self.first_frame > 0, self.first_frame, np.iinfo(int).max), kind="stable")
+        kept = [int(v) for v in order if self.first_frame[v] >= 0 and len(self.s[v]) >= 2]
+        return {v: k + 1 for k, v in enumerate(kept)}
 
 
 def _speed_limits(routes: RouteSet, d: Drivers) -> np.ndarray:
@@ -98,6 +138,8 @@ def simulate(routes: RouteSet, config: SyntheticConfig, duration: float, seed: i
     merge_s = np.array([r.merge_s for r in R])[d.route]
     yield_s = np.array([r.yield_s for r in R])[d.route]
     arm = np.array([ARMS.index(r.entry) for r in R])[d.route]
+    arrive = np.array([r.plan.arrive for r in R])[d.route]     # the entry lane a vehicle appears in
+    enter = np.array([r.plan.enter for r in R])[d.route]
     vlim = _speed_limits(routes, d)
     s_start, s_end = 0.5, length - 0.5        # appear and disappear just inside the outer lanelets
     s = np.zeros(V)
@@ -110,12 +152,13 @@ def simulate(routes: RouteSet, config: SyntheticConfig, duration: float, seed: i
     for step in range(n_steps):
         t = step * dt
         # --- arrivals: the first waiting vehicle of each arm enters when there is room ---
-        for k in range(4):
-            wait = np.flatnonzero((state == 0) & (arm == k) & (d.arrival <= t))
+        for k, lane in ((k, lane) for k in range(4) for lane in range(config.arm_lanes)):
+            wait = np.flatnonzero((state == 0) & (arm == k) & (arrive == lane) & (d.arrival <= t))
             if not len(wait):
                 continue
             i = wait[0]
-            ahead = np.flatnonzero((state == 1) & (arm == k) & (s < yield_s))
+            # the vehicles ahead in its lane, or changing into it
+            ahead = np.flatnonzero((state == 1) & (arm == k) & (s < yield_s) & ((arrive == lane) | (enter == lane)))
             v_in = min(d.v0[i], vlim[i, 0])
             if len(ahead):
                 j = ahead[np.argmin(s[ahead])]
@@ -200,12 +243,7 @@ def track_table(sim: Simulation) -> np.ndarray:
     rounded positions (the last frame repeats the one before) and the heading is held at standstill.
     """
     rows = []
-    tid = 0
-    order = np.argsort(np.where(sim.first_frame > 0, sim.first_frame, np.iinfo(int).max), kind="stable")
-    for vid in order:
-        if sim.first_frame[vid] < 0 or len(sim.s[vid]) < 2:
-            continue
-        tid += 1
+    for vid, tid in sim.track_ids().items():
         xy = np.round(sim.positions(vid), 3)
         vel = np.diff(xy, axis=0) / sim.dt
         vel = np.round(np.vstack([vel, vel[-1:]]), 3) + 0.0     # + 0.0: no "-0.000" in the file

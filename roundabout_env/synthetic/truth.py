@@ -73,3 +73,16 @@ def interaction_pairs(sim: Simulation, max_distance: float = 20.0, min_window: f
                 if window >= min_window - 1e-9 and abs(ae - ao) <= max_arrival_gap:
                     pairs.append(InteractionPair(arm, e, o, ae, ao, window))
     return pairs
+
+
+@dataclass(frozen=True)
+class LaneChange:
+    track_id: int
+    frame: int            # frame id at which it crosses the divider
+    from_lanelet: str     # lanelet names (``write_map`` returns their ids)
+    to_lanelet: str
+
+
+def lane_changes(sim: Simulation) -> list[LaneChange]:
+    """Every lane change the generator made, by track id of the written track file."""
+    return [LaneChange(tid, frame, a, b) for v, tid in sim.track_ids().items() for frame, a, b in sim.lane_changes(v)]
