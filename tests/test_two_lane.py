@@ -1,0 +1,151 @@
+"""The two-lane synthetic roundabout of the embedded data: its map, matching and lane changes against the
+generator's truth, demonstrations, sampling and SMIRL, and SMIRLRoundabout-v0 on it."""
+from __future__ import annotations
+
+import json
+import os
+
+os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
+
+import numpy as np
+import pytest
+
+from roundabout_env.dataset import InteractionDataset
+from roundabout_env.scenario import load_scenario
+from roundabout_env.synthetic import (DEFAULT_SEED, TWO_LANE_CONFIG, TWO_LANE_DURATION, TWO_LANE_SCENARIO,
+                                      RoundaboutGeometry, default_root, simulate_traffic)
+from roundabout_env.synthetic.map import build_map
+from roundabout_env.synthetic.truth import lane_changes
+
+# A detected change counts as the generator's when it is the same vehicle, the same pair of lanelets and
+# within this many frames of the divider crossing. A change spans a whole lanelet (12 m or more, over 1 s
+# at the speed limit), and the matcher switches where the two lanes' emission costs cross, at the divider:
+# a second either side stays inside the manoeuvre, while a vehicle changes lanes at most once per lanelet.
+FRAME_TOLERANCE = 10
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario(InteractionDataset(default_root()), TWO_LANE_SCENARIO, progress=False)
+
+
+@pytest.fixture(scope="module")
+def truth():
+    # the default root's two-lane recording: seed + 2 (make_synthetic_dataset's order in default_root)
+    sim = simulate_traffic(DEFAULT_SEED + 2, TWO_LANE_DURATION, TWO_LANE_CONFIG)
+    _, ids = build_map(RoundaboutGeometry(TWO_LANE_CONFIG))
+    return sim, ids
+
+
+def test_the_map_is_a_two_lane_ring_with_two_lane_arms(tmp_path):
+    from irl.cli import main
+    out = tmp_path / "summary.json"
+    assert main(["data", "summary", "--scenario", TWO_LANE_SCENARIO, "--json", str(out), "--quiet"]) == 0
+    m = json.loads(out.read_text())["scenarios"][TWO_LANE_SCENARIO]["map"]
+    assert m["ring_lanes"] == 2
+    assert m["entry_lanes"] == {"E": 2, "N": 2, "S": 2, "W": 2} and m["exit_lanes"] == m["entry_lanes"]
+    assert len(m["merges"]) == 8                                       # one per entry lane
+
+
+def test_the_generator_is_deterministic_and_changes_lanes_on_arms_and_in_the_ring(truth):
+    sim, ids = truth
+    again = simulate_traffic(DEFAULT_SEED + 2, TWO_LANE_DURATION, TWO_LANE_CONFIG)
+    assert all(np.array_equal(a, b) for a, b in zip(sim.s, again.s)) and lane_changes(sim) == lane_changes(again)
+    g = sim.routes.geometry.lanelets
+    parts = {g[c.from_lanelet].part for c in lane_changes(sim)}
+    assert {"entry_1", "ring_merge", "exit_3"} <= parts
+    for c in lane_changes(sim):
+        a, b = g[c.from_lanelet], g[c.to_lanelet]
+        assert (a.arm, a.part) == (b.arm, b.part) and abs(a.lane - b.lane) == 1
+    ring_lanes = {g[n].lane for v in range(len(sim.s)) for n in sim.routes.routes[sim.drivers.route[v]].lanelets
+                  if g[n].part == "ring_merge" and sim.first_frame[v] >= 0}
+    assert ring_lanes == {0, 1}                                          # traffic merges on both ring lanes
+
+
+def test_tracks_follow_the_graph_and_lane_changes_match_the_truth(scenario, truth):
+    sim, ids = truth
+    matches = [(t, mt) for f in scenario.files for t, mt in zip(f.tracks, f.matches)]
+    assert sum(mt.follows_graph for _, mt in matches) >= 0.97 * len(matches)
+    found = [(t.track_id, int(t.frames[k]), a, b) for t, mt in matches for k, a, b in mt.lane_changes]
+    true = [(c.track_id, c.frame, ids[c.from_lanelet], ids[c.to_lanelet]) for c in lane_changes(sim)]
+    assert len(true) >= 10
+
+    def hit(x, pool):
+        return any(x[0] == y[0] and x[2:] == y[2:] and abs(x[1] - y[1]) <= FRAME_TOLERANCE for y in pool)
+
+    precision = np.mean([hit(x, true) for x in found])
+    recall = np.mean([hit(y, found) for y in true])
+    assert precision >= 0.9 and recall >= 0.9, (precision, recall)
+
+
+def test_nid_and_id_demonstrations_with_the_other_vehicle_on_either_ring_lane(scenario):
+    from irl.data.demonstrations import load_demonstrations
+    nid = load_demonstrations(scenario, TWO_LANE_SCENARIO, "NID", progress=False)
+    ids = load_demonstrations(scenario, TWO_LANE_SCENARIO, "ID", progress=False)
+    assert len(nid) >= 2 and len(ids) >= 4
+    merges = {mg.arm: mg for mg in scenario.map.merges}
+    lanes = set()
+    for d in ids.demos:
+        mg = merges[d.meta["merge"]]
+        lane = next(lane for lane, q in mg.conflicts if np.allclose(q, d.interaction.conflict_xy))
+        lanes.add(lane == mg.ring_lanelet)          # the other vehicle on the ego's ring lane, or on the other
+    assert lanes == {True, False}
+
+
+def test_sampling_and_smirl_run_on_the_two_lane_roundabout(scenario):
+    from irl.data.demonstrations import load_demonstrations
+    from irl.evaluation.experiments import ExperimentConfig, run_study
+    from irl.executor import ExecutorConfig
+    from irl.learning.sample_features import RedistributionConfig
+    dset = load_demonstrations(scenario, TWO_LANE_SCENARIO, "ID", progress=False)
+    cfg = ExperimentConfig(methods=("SMIRL",), redistribution=RedistributionConfig(n_samples=100),
+                           executor=ExecutorConfig(workers=1))
+    res = run_study("ID", TWO_LANE_SCENARIO, dset.demos[:4], dset.demos[4:6], {}, cfg, progress=False,
+                    log=lambda s: None)
+    theta = res.rewards["SMIRL"].theta_array
+    assert np.isfinite(theta).all() and np.abs(theta).sum() > 0
+    assert np.isfinite(res.test.f_samples).any()
+
+
+@pytest.fixture(scope="module")
+def env():
+    import gymnasium
+    from roundabout_env.registration import ENV_ID, register_envs
+    register_envs()
+    env = gymnasium.make(ENV_ID, config={"data_root": str(default_root()), "scenario": TWO_LANE_SCENARIO,
+                                         "episodes": "ID", "split": "all"})
+    yield env
+    env.close()
+
+
+def test_the_env_replays_the_two_lane_traffic_and_lane_changers_keep_a_valid_lane(env, scenario):
+    u = env.unwrapped
+    changers = {t.track_id for f in scenario.files for t, mt in zip(f.tracks, f.matches) if mt.lane_changes}
+    seen = set()
+    for episode in range(len(u.demonstrations)):
+        env.reset(seed=0, options={"episode": episode})
+        ag = u.demonstration.agents
+        done = False
+        while not done:
+            _, _, term, trunc, _ = env.step(u.log_action())
+            done = term or trunc
+            f = u.frame
+            for v in u.road.vehicles[1:]:
+                i = int(np.flatnonzero(ag.ids == v.track_id)[0])
+                np.testing.assert_array_equal(v.position, ag.xy[i, f])
+                if v.track_id in changers:
+                    seen.add(v.track_id)
+                    lane = u.road.network.get_lane(v.lane_index)   # a lane of the network, and the agent on it
+                    _, lat = lane.local_coordinates(v.position)
+                    assert abs(lat) <= lane.width_at(lane.local_coordinates(v.position)[0]) / 2 + 0.5
+        if len(seen) >= 3:
+            break
+    assert len(seen) >= 3
+
+
+def test_check_env_on_the_two_lane_roundabout():
+    from gymnasium.utils.env_checker import check_env
+    from irl.rl.environment import make_env
+    env = make_env(config={"data_root": str(default_root()), "scenario": TWO_LANE_SCENARIO,
+                           "episodes": "ID", "split": "all"})
+    check_env(env, skip_render_check=True)
