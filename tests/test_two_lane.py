@@ -149,3 +149,33 @@ def test_check_env_on_the_two_lane_roundabout():
     env = make_env(config={"data_root": str(default_root()), "scenario": TWO_LANE_SCENARIO,
                            "episodes": "ID", "split": "all"})
     check_env(env, skip_render_check=True)
+
+
+def test_idm_agents_change_lanes_by_mobil_and_stay_on_the_road():
+    import gymnasium
+    from roundabout_env.registration import ENV_ID
+    env = gymnasium.make(ENV_ID, config={"data_root": str(default_root()), "scenario": TWO_LANE_SCENARIO,
+                                         "episodes": "ID", "split": "all", "agents": {"mode": "idm"}})
+    u = env.unwrapped
+    changed = []
+    for episode in range(len(u.demonstrations)):
+        env.reset(seed=0, options={"episode": episode})
+        done = False
+        while not done:
+            _, _, term, trunc, _ = env.step(u.log_action())
+            done = term or trunc
+            for v in u.road.vehicles[1:]:
+                if v.lane_changes and v.driving:
+                    frame, old, new = v.lane_changes[-1]
+                    assert old[:2] == new[:2] and abs(old[2] - new[2]) == 1     # to the lane beside it
+                    assert u.road.network.on_road(v.position)
+        changed += [a for a in u.agents if a.lane_changes]
+        if changed:
+            break
+    env.close()
+    assert changed
+    a = next(a for a in changed if len(a.lane_changes) == 1)
+    _, old, new = a.lane_changes[0]
+    lanes = [a.road.network.lane_indices[int(k)] for k in a.path_lanes]
+    after = {lane for lane, s in zip(lanes, a.path.s) if s > a.change_until}
+    assert new in lanes and after and old not in after            # past the change its path has left the old lane

@@ -39,6 +39,10 @@ class AgentsConfig:
     idm_delta: float = 4.0
     idm_look_ahead: float = 40.0       # m along the route within which leaders are searched
     idm_lateral_margin: float = 1.0    # m added to half widths when deciding a vehicle is on the route
+    # IDM agents change to a lane beside theirs when highway-env's MOBIL says so (checked once a second),
+    # over this many seconds of driving; only where the road network has lanes side by side
+    idm_lane_change: bool = True
+    idm_lane_change_time: float = 3.0  # s
 
     def __post_init__(self):
         _validate(self)
@@ -169,7 +173,8 @@ def _validate(c: Any) -> None:
         for k, m in c.modes.items():
             _check(m in AGENT_MODES, f"agents.modes[{k!r}] = {m!r} is not one of {AGENT_MODES}")
         _check(c.handover_distance >= 0, f"agents.handover_distance must be >= 0, got {c.handover_distance}")
-        for name in ("idm_time_headway", "idm_comfort_acc", "idm_comfort_dec", "idm_delta", "idm_look_ahead"):
+        for name in ("idm_time_headway", "idm_comfort_acc", "idm_comfort_dec", "idm_delta", "idm_look_ahead",
+                     "idm_lane_change_time"):
             _check(getattr(c, name) > 0, f"agents.{name} must be > 0, got {getattr(c, name)}")
         for name in ("idm_min_gap", "idm_lateral_margin"):
             _check(getattr(c, name) >= 0, f"agents.{name} must be >= 0, got {getattr(c, name)}")

@@ -15,6 +15,7 @@ from highway_env.road.road import Road
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
+from roundabout_env.env.lane_change import changed_path
 from roundabout_env.kinematics import DT
 from roundabout_env.reference import ReferencePath, arc_length, resample_polyline
 
@@ -139,6 +140,8 @@ class IDMParams:
         self.delta = cfg.idm_delta
         self.look_ahead = cfg.idm_look_ahead
         self.margin = cfg.idm_lateral_margin
+        self.lane_change = cfg.idm_lane_change
+        self.lane_change_time = cfg.idm_lane_change_time
         self.v0 = max(float(v0), 0.1)
 
 
@@ -203,9 +206,11 @@ class RecordedAgent(_LazyLane, IDMVehicle):
         self.path, self.path_lanes = path, path_lanes
         self.s = 0.0
         self.finished = False                   # left the simulation (end of its log or of its route)
-        self.enable_lane_change = False
+        self.enable_lane_change = False         # highway-env's own policy steers to lanes; _change_lane replaces it
         self.route = None
-        self.timer = 0.0
+        self.timer = 0.0                        # s driven since the last lane-change decision
+        self.change_until = 0.0                 # arc length on the path where the current lane change ends
+        self.lane_changes: list[tuple[int, tuple, tuple]] = []   # (frame, from lane, to lane) it made
         self.frame = 0                          # the episode starts at frame 0
         self._path_lane = None
         self.target_lane_index = None
@@ -272,6 +277,25 @@ class RecordedAgent(_LazyLane, IDMVehicle):
             acc -= p.a * (s_star / max(gap, 0.1)) ** 2
         self.idm_acc = float(np.clip(acc, -3.0 * p.b, p.a))
         self.action = {"acceleration": self.idm_acc, "steering": 0.0}
+        self._change_lane()
+
+    def _change_lane(self) -> None:
+        """highway-env's lane-change policy, on this agent's path: once every ``LANE_CHANGE_DELAY`` seconds
+        of driving, and not during a change, ask MOBIL about each lane beside the current one; on a yes,
+        drive onto it (:func:`~roundabout_env.env.lane_change.changed_path`)."""
+        p = self.params
+        if not p.lane_change or self.s < self.change_until or self.timer < self.LANE_CHANGE_DELAY \
+                or self.speed < 1.0 or self._path_lane is None:
+            return
+        self.timer = 0.0
+        net = self.road.network
+        for side in net.side_lanes(self.lane_index):
+            if self.mobil(side):
+                length = max(p.lane_change_time * self.speed, 10.0)
+                self.path, self.path_lanes = changed_path(net.road_map, net, self.path, self.s, side, length)
+                self.s, self.change_until = 0.0, length
+                self.lane_changes.append((self.frame, self.lane_index, side))
+                return
 
     def _leader(self) -> tuple[float, float] | None:
         """Nearest vehicle ahead on the route within the look-ahead: (bumper gap [m], speed along the route)."""
@@ -303,6 +327,7 @@ class RecordedAgent(_LazyLane, IDMVehicle):
                 return
             self.s += max(self.speed, 0.0) * dt
             self.speed = max(self.speed + self.action["acceleration"] * dt, 0.0)
+            self.timer += dt
             if self.s >= self.path.length:
                 self.finished = True
                 return

@@ -204,20 +204,18 @@ class RoundaboutGeometry:
         """The lane plans the traffic drives from ``entry`` to ``exit``.
 
         Lane use of a multi-lane roundabout that keeps paths from crossing: a right turn enters from the
-        right lane and keeps to the outermost ring lane; any other turn may enter from any lane and leaves
-        the ring from the innermost lane that has exits (changing to it on its first ring lanelet), so that
-        no vehicle drives on in an outer ring lane past an exit while another leaves from the lane inside it.
-        A driver may arrive in, and leave in, any lane of the arm (changing lanes on the arm's outer lanelet).
+        right lane and keeps to the outermost ring lane; a left turn enters from the left lane, straight on
+        from any; both leave the ring from the innermost lane that has exits (changing to it on their first
+        ring lanelet), so that no vehicle drives on in an outer ring lane past an exit while another leaves
+        from the lane inside it. A driver may arrive in, and leave in, any lane of the arm (changing lanes
+        on the arm's outer lanelet).
         """
-        right = (ARMS.index(exit) - ARMS.index(entry)) % 4 == 1
+        turn = (ARMS.index(exit) - ARMS.index(entry)) % 4          # 1 right, 2 straight, 3 left
         n = self.config.arm_lanes
         lanes = range(n)
-        enters = [n - 1] if right else lanes
-        out = []
-        for e in enters:
-            ring_exit = self.ring_lane_of(n - 1 if right else 0)
-            out += [LanePlan(a, e, ring_exit, x) for a in lanes for x in lanes]
-        return out
+        enters = {1: [n - 1], 3: [0]}.get(turn, lanes)
+        ring_exit = self.ring_lane_of(n - 1 if turn == 1 else 0)
+        return [LanePlan(a, e, ring_exit, x) for e in enters for a in lanes for x in lanes]
 
     def route(self, entry: str, exit: str, plan: LanePlan | None = None) -> list[str]:
         """Lanelet names from the outer end of ``entry`` to the outer end of ``exit`` (no U-turns).

@@ -63,21 +63,22 @@ def sample_drivers(routes: RouteSet, config: SyntheticConfig, duration: float, r
 
 def _lane_plans(routes: RouteSet, config: SyntheticConfig, arm: str, exits: list[str],
                 rng: np.random.Generator) -> list[LanePlan]:
-    """Each driver's lanes on a multi-lane roundabout: a right turn enters from the right lane, a left turn
-    from the left one, straight on from either; ``lane_change_share`` of the drivers arrive in another lane
-    (and change on the entry), as many leave the ring into one lane and change to another on the exit."""
-    n, g = config.arm_lanes, routes.geometry
+    """Each driver's lanes on a multi-lane roundabout: an entry lane among those its turn may use
+    (:meth:`RoundaboutGeometry.plans`), uniformly; ``lane_change_share`` of the drivers arrive in another
+    lane (and change on the entry), as many leave the ring into one lane and change to another on the exit."""
+    n = config.arm_lanes
     pick, other = rng.uniform(size=(len(exits), 3)), rng.integers(1, n, size=(len(exits), 2))
-    plans = []
+    out = []
     for (u_lane, u_arrive, u_leave), (o_arrive, o_leave), exit in zip(pick, other, exits):
-        turn = (ARMS.index(exit) - ARMS.index(arm)) % 4
-        enter = n - 1 if turn == 1 else 0 if turn == 3 else int(u_lane * n)
-        ring_exit = g.plans(arm, exit)[0].ring_exit if turn == 1 else g.ring_lane_of(0)
-        x = ring_exit - g.ring_lane_of(0)
+        plans = routes.geometry.plans(arm, exit)
+        enters = sorted({p.enter for p in plans})
+        enter = enters[int(u_lane * len(enters))]
+        ring_exit = next(p.ring_exit for p in plans if p.enter == enter)
+        x = ring_exit - routes.geometry.ring_lane_of(0)
         arrive = (enter + o_arrive) % n if u_arrive < config.lane_change_share else enter
         leave = (x + o_leave) % n if u_leave < config.lane_change_share else x
-        plans.append(LanePlan(arrive, enter, ring_exit, leave))
-    return plans
+        out.append(LanePlan(arrive, enter, ring_exit, leave))
+    return out
 
 
 @dataclass(frozen=True, eq=False)
