@@ -15,7 +15,7 @@ from roundabout_env.scenario import load_scenario
 from roundabout_env.synthetic import (DEFAULT_SEED, TWO_LANE_CONFIG, TWO_LANE_DURATION, TWO_LANE_SCENARIO,
                                       RoundaboutGeometry, default_root, simulate_traffic)
 from roundabout_env.synthetic.map import build_map
-from roundabout_env.synthetic.truth import lane_changes
+from roundabout_env.synthetic.truth import lane_change_scores, lane_changes
 
 # A detected change counts as the generator's when it is the same vehicle, the same pair of lanelets and
 # within this many frames of the divider crossing. A change spans a whole lanelet (12 m or more, over 1 s
@@ -69,13 +69,15 @@ def test_tracks_follow_the_graph_and_lane_changes_match_the_truth(scenario, trut
     found = [(t.track_id, int(t.frames[k]), a, b) for t, mt in matches for k, a, b in mt.lane_changes]
     true = [(c.track_id, c.frame, ids[c.from_lanelet], ids[c.to_lanelet]) for c in lane_changes(sim)]
     assert len(true) >= 10
+    score = lane_change_scores(found, true, FRAME_TOLERANCE)
+    assert score["precision"] >= 0.9 and score["recall"] >= 0.9, score
 
-    def hit(x, pool):
-        return any(x[0] == y[0] and x[2:] == y[2:] and abs(x[1] - y[1]) <= FRAME_TOLERANCE for y in pool)
 
-    precision = np.mean([hit(x, true) for x in found])
-    recall = np.mean([hit(y, found) for y in true])
-    assert precision >= 0.9 and recall >= 0.9, (precision, recall)
+def test_lane_change_scores_count_only_the_same_vehicle_lanes_and_time():
+    true = [(1, 100, 5, 6), (2, 50, 7, 8)]
+    found = [(1, 104, 5, 6), (1, 300, 5, 6), (2, 50, 8, 7), (3, 50, 7, 8)]
+    score = lane_change_scores(found, true, tolerance=10)
+    assert score["precision"] == 0.25 and score["recall"] == 0.5 and score["frame_errors"] == [4]
 
 
 def test_nid_and_id_demonstrations_with_the_other_vehicle_on_either_ring_lane(scenario):

@@ -86,3 +86,19 @@ class LaneChange:
 def lane_changes(sim: Simulation) -> list[LaneChange]:
     """Every lane change the generator made, by track id of the written track file."""
     return [LaneChange(tid, frame, a, b) for v, tid in sim.track_ids().items() for frame, a, b in sim.lane_changes(v)]
+
+
+def lane_change_scores(found: list[tuple[int, int, int, int]], true: list[tuple[int, int, int, int]],
+                       tolerance: int) -> dict:
+    """Precision and recall of detected lane changes against the truth, both as (track id, frame id, from
+    lanelet id, to lanelet id): a detection is right when the truth has the same track and lanelet pair
+    within ``tolerance`` frames; ``frame_errors``: |frame difference| of each right detection."""
+    def nearest(x, pool) -> int | None:
+        d = [abs(x[1] - y[1]) for y in pool if x[0] == y[0] and x[2:] == y[2:]]
+        return min(d) if d and min(d) <= tolerance else None
+
+    errors = [nearest(x, true) for x in found]
+    right = [e for e in errors if e is not None]
+    return {"found": len(found), "true": len(true), "precision": len(right) / len(found) if found else 1.0,
+            "recall": sum(nearest(y, found) is not None for y in true) / len(true) if true else 1.0,
+            "frame_errors": right}

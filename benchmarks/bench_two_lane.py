@@ -1,0 +1,108 @@
+"""The two-lane synthetic roundabout: generation time, map matching and lane changes against the generator's truth.
+
+    PYTHONPATH=. python benchmarks/bench_two_lane.py [--plot examples/figures/synthetic_two_lane.png]
+
+Prints the done-when figures of issue 13 on the embedded two-lane roundabout (the default root's
+``SMIRL_Synthetic_Roundabout_TwoLane``): the CPU and wall seconds of generating it (traffic, map and track
+file), the roundabout as the road map describes it (ring lanes, entry and exit lane counts), the share of
+tracks that follow the routing graph, the precision and recall of the matched lane changes against the
+generator's (same track, same lanelet pair, within the tests' frame tolerance), and the NID and ID counts.
+``--plot PATH`` draws the map with a few lane-changing tracks coloured by the lane they are matched to.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from collections import Counter
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+import numpy as np
+
+from roundabout_env.dataset import InteractionDataset
+from roundabout_env.scenario import load_scenario
+from roundabout_env.synthetic import (DEFAULT_SEED, TWO_LANE_CONFIG, TWO_LANE_DURATION, TWO_LANE_SCENARIO,
+                                      RoundaboutGeometry, default_root, make_synthetic_dataset, simulate_traffic)
+from roundabout_env.synthetic.map import build_map
+from roundabout_env.synthetic.truth import lane_change_scores, lane_changes
+
+LANE_COLOURS = ("tab:blue", "tab:orange")   # lane 0 (the ring's inner lane, an arm's left lane), lane 1
+
+
+def main() -> None:
+    from test_two_lane import FRAME_TOLERANCE
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--plot", type=Path, default=None, help="PNG of the map with lane-changing tracks")
+    ap.add_argument("--tracks", type=int, default=6, help="lane-changing tracks drawn")
+    args = ap.parse_args()
+    print(f"load average {os.getloadavg()[0]:.1f}")
+    with tempfile.TemporaryDirectory() as tmp:
+        c0, w0 = time.process_time(), time.perf_counter()
+        make_synthetic_dataset(tmp, seed=DEFAULT_SEED + 2, duration=TWO_LANE_DURATION, config=TWO_LANE_CONFIG,
+                               name=TWO_LANE_SCENARIO)
+        print(f"generation ({TWO_LANE_DURATION:.0f} s of traffic, map, track file): "
+              f"{time.process_time() - c0:.2f} CPU-s, {time.perf_counter() - w0:.2f} s wall")
+    sim = simulate_traffic(DEFAULT_SEED + 2, TWO_LANE_DURATION, TWO_LANE_CONFIG)
+    _, ids = build_map(RoundaboutGeometry(TWO_LANE_CONFIG))
+    sc = load_scenario(InteractionDataset(default_root()), TWO_LANE_SCENARIO, progress=False)
+    m = sc.map
+    print(f"map: {m.ring_lanes}-lane ring; entries "
+          + ", ".join(f"{k} {len(v)}" for k, v in m.arm_lanes(m.entries).items()) + "; exits "
+          + ", ".join(f"{k} {len(v)}" for k, v in m.arm_lanes(m.exits).items()) + f"; {len(m.merges)} merges")
+    pairs = [(t, mt) for f in sc.files for t, mt in zip(f.tracks, f.matches)]
+    follow = sum(mt.follows_graph for _, mt in pairs)
+    reasons = Counter(mt.off_graph_reason for _, mt in pairs if not mt.follows_graph)
+    print(f"tracks following the routing graph: {follow} / {len(pairs)} ({100 * follow / len(pairs):.1f} %)"
+          + (f"; off: {dict(reasons)}" if reasons else ""))
+    found = [(t.track_id, int(t.frames[k]), a, b) for t, mt in pairs for k, a, b in mt.lane_changes]
+    true = [(c.track_id, c.frame, ids[c.from_lanelet], ids[c.to_lanelet]) for c in lane_changes(sim)]
+    s = lane_change_scores(found, true, FRAME_TOLERANCE)
+    g = sim.routes.geometry.lanelets
+    where = Counter(g[c.from_lanelet].part for c in lane_changes(sim))
+    print(f"lane changes: {s['true']} made by the generator ({', '.join(f'{k} {v}' for k, v in sorted(where.items()))}), "
+          f"{s['found']} matched; precision {s['precision']:.3f}, recall {s['recall']:.3f} "
+          f"(within {FRAME_TOLERANCE} frames; |frame error| median {np.median(s['frame_errors']):.0f}, "
+          f"max {max(s['frame_errors'])})")
+    from irl.data.demonstrations import load_demonstrations
+    for kind in ("NID", "ID"):
+        d = load_demonstrations(sc, TWO_LANE_SCENARIO, kind, progress=False)
+        extra = (", by merge " + ", ".join(f"{k} {v}" for k, v in sorted(Counter(x.meta["merge"] for x in d.demos).items()))
+                 if kind == "ID" else "")
+        print(f"{kind}: {len(d)} ({', '.join(f'{k} {v}' for k, v in sorted(Counter(x.split for x in d.demos).items()))}){extra}")
+    if args.plot:
+        plot(args.plot, m, pairs, {v: k for k, v in ids.items()}, g, args.tracks)
+        print(f"wrote {args.plot} ({args.plot.stat().st_size / 1e3:.0f} kB)")
+
+
+def plot(path: Path, m, pairs, name_of, g, n_tracks: int) -> None:
+    from roundabout_env.plotting import draw_map, figure, save_figure, zoom_to
+    fig, ax = figure(figsize=(7.5, 7.5))
+    draw_map(ax, m)
+    changers = [(t, mt) for t, mt in pairs if mt.follows_graph and len({g[name_of[int(x)]].part
+                                                                          for _, x, _ in mt.lane_changes}) >= 2]
+    changers += [(t, mt) for t, mt in pairs if mt.lane_changes and (t, mt) not in changers]
+    for t, mt in changers[:n_tracks]:
+        lane = np.array([g[name_of[int(x)]].lane for x in mt.lanelet])
+        for k, colour in enumerate(LANE_COLOURS):
+            xy = np.where((lane == k)[:, None], t.xy, np.nan)
+            ax.plot(*xy.T, color=colour, lw=1.6, zorder=3)
+        for k, _, _ in mt.lane_changes:
+            ax.plot(*t.xy[k], "kx", ms=6, zorder=4)
+    for k, colour in enumerate(LANE_COLOURS):
+        ax.plot([], [], color=colour, lw=1.6, label=f"matched to lane {k} ({'inner / left' if k == 0 else 'outer / right'})")
+    ax.plot([], [], "kx", label="matched lane change")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(f"{TWO_LANE_SCENARIO}: {min(n_tracks, len(changers))} lane-changing tracks")
+    zoom_to(ax, np.concatenate([lane.centerline for lane in m.lanelets.values()]), margin=3.0)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    save_figure(fig, path, dpi=90)
+
+
+if __name__ == "__main__":
+    main()
