@@ -35,7 +35,7 @@ UNSEEN_CONFIG = SyntheticConfig(ring_radius=14.0, entry_radius=12.0, arrival_rat
 TWO_LANE_SCENARIO = "SMIRL_Synthetic_Roundabout_TwoLane"
 TWO_LANE_CONFIG = SyntheticConfig(ring_radius=22.0, lane_width=3.5, arm_offset=2.5, entry_radius=16.0,
                                   ring_lanes=2, arm_lanes=2, arrival_rates=(0.2, 0.15, 0.2, 0.15))
-TWO_LANE_DURATION = 120.0      # s
+TWO_LANE_DURATION = 60.0       # s
 GENERATOR_VERSION = 3          # bump when the map or traffic change, so cached datasets are rebuilt
 DEFAULT_SEED = 0
 
