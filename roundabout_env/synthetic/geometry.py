@@ -242,15 +242,13 @@ class RoundaboutGeometry:
         while k != j:
             ring += [(ARMS[k], part) for part in ("ring_before", "ring_merge_in", "ring_merge")]
             k = (k + 1) % 4
-        lane = [r0] * len(ring)
-        if r1 < r0:      # inwards: change on the first ring lanelet
-            lane = [r1] * len(ring)
-        for n_, ((arm, part), ln) in enumerate(zip(ring, lane)):
-            if n_ == 0 and r1 < r0:
-                names.append(lanelet_name(arm, part, r0))
-            names.append(lanelet_name(arm, part, ln))
-            if n_ == len(ring) - 1 and r1 > r0:   # outwards: change on the last ring lanelet
-                names.append(lanelet_name(arm, part, r1))
+        # inwards the change is on the first ring lanelet, outwards on the last
+        lanes = [[r0]] * len(ring)
+        if r1 < r0:
+            lanes = [[r0, r1]] + [[r1]] * (len(ring) - 1)
+        elif r1 > r0:
+            lanes = [[r0]] * (len(ring) - 1) + [[r0, r1]]
+        names += [lanelet_name(arm, part, lane) for (arm, part), on in zip(ring, lanes) for lane in on]
         names += self.exit_chain(exit, x)
         return names + ([lanelet_name(exit, "exit_3", p.leave)] if p.leave != x else [])
 

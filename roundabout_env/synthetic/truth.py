@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from roundabout_env.synthetic.config import ARMS
+from roundabout_env.synthetic.geometry import lanelet_name
 from roundabout_env.synthetic.traffic import Simulation
 
 
@@ -46,11 +47,11 @@ def _arrival(t: np.ndarray, dist: np.ndarray) -> float:
 
 def interaction_pairs(sim: Simulation, max_distance: float = 20.0, min_window: float = 2.0,
                       max_arrival_gap: float = 2.0) -> list[InteractionPair]:
-    """Entrant / ring-vehicle pairs at each merge point that satisfy the ID rules."""
-    R = sim.routes.routes
+    """Entrant / ring-vehicle pairs at each merge point (of every ring lane) that satisfy the ID rules."""
+    R, g = sim.routes.routes, sim.routes.geometry
     pairs = []
-    for arm in ARMS:
-        merge = f"{arm}_ring_merge"
+    for arm, lane in ((arm, lane) for arm in ARMS for lane in range(g.config.ring_lanes)):
+        merge = lanelet_name(arm, "ring_merge", lane)
         ego, ring = [], []
         for v, r in enumerate(sim.drivers.route):
             names = R[r].lanelets
@@ -59,7 +60,7 @@ def interaction_pairs(sim: Simulation, max_distance: float = 20.0, min_window: f
             k = names.index(merge)
             t = (sim.first_frame[v] + np.arange(len(sim.s[v]))) * sim.dt
             dist = R[r].starts[k] - sim.s[v]
-            (ego if names[k - 1] == f"{arm}_entry_3" else ring).append((v, t, dist))
+            (ego if g.lanelets[names[k - 1]].part == "entry_3" else ring).append((v, t, dist))
         for e, te, de in ego:
             for o, to, do in ring:
                 lo, hi = max(te[0], to[0]), min(te[-1], to[-1])
