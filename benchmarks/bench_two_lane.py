@@ -7,7 +7,9 @@ Prints the done-when figures of issue 13 on the embedded two-lane roundabout (th
 file), the roundabout as the road map describes it (ring lanes, entry and exit lane counts), the share of
 tracks that follow the routing graph, the precision and recall of the matched lane changes against the
 generator's (same track, same lanelet pair, within the tests' frame tolerance), and the NID and ID counts.
-``--plot PATH`` draws the map with a few lane-changing tracks coloured by the lane they are matched to.
+``--plot PATH`` draws the map with a few lane-changing tracks coloured by the lane they are matched to;
+``--seeds 10,11,...`` also scores 300 s recordings of other seeds, and ``--noise 0.1,0.3`` the first of them with
+Gaussian noise of that many metres added to every position before matching.
 """
 from __future__ import annotations
 
@@ -39,6 +41,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--plot", type=Path, default=None, help="PNG of the map with lane-changing tracks")
     ap.add_argument("--tracks", type=int, default=6, help="lane-changing tracks drawn")
+    ap.add_argument("--seeds", default="", help="comma-separated seeds of 300 s recordings to score as well")
+    ap.add_argument("--noise", default="", help="comma-separated position noise [m] for the first of --seeds")
     args = ap.parse_args()
     print(f"load average {os.getloadavg()[0]:.1f}")
     with tempfile.TemporaryDirectory() as tmp:
@@ -77,6 +81,32 @@ def main() -> None:
     if args.plot:
         plot(args.plot, m, pairs, {v: k for k, v in ids.items()}, g, args.tracks)
         print(f"wrote {args.plot} ({args.plot.stat().st_size / 1e3:.0f} kB)")
+    seeds = [int(x) for x in args.seeds.split(",") if x.strip()]
+    for k, seed in enumerate(seeds):
+        for sigma in [0.0] + ([float(x) for x in args.noise.split(",") if x.strip()] if k == 0 else []):
+            s, follow, n = other_recording(seed, sigma, ids, FRAME_TOLERANCE)
+            print(f"seed {seed}, 300 s, position noise {sigma:.2f} m: {follow} / {n} tracks follow the graph; "
+                  f"lane changes {s['true']} true, {s['found']} matched, precision {s['precision']:.3f}, "
+                  f"recall {s['recall']:.3f}, |frame error| max {max(s['frame_errors'], default=0)}")
+
+
+def other_recording(seed: int, sigma: float, ids: dict, tolerance: int):
+    """Lane-change scores of a 300 s two-lane recording of ``seed``, positions perturbed by N(0, sigma^2)."""
+    from dataclasses import replace
+    from roundabout_env.dataset import read_tracks
+    from roundabout_env.matching import MapMatcher
+    from roundabout_env.roadmap import RoadMap
+    rng = np.random.default_rng(seed)
+    with tempfile.TemporaryDirectory() as tmp:
+        make_synthetic_dataset(tmp, seed=seed, duration=300.0, config=TWO_LANE_CONFIG, name=TWO_LANE_SCENARIO)
+        m = RoadMap.load(Path(tmp) / "maps" / f"{TWO_LANE_SCENARIO}.osm")
+        tracks = [replace(t, xy=t.xy + rng.normal(0.0, sigma, t.xy.shape)) if sigma else t
+                  for t in read_tracks(Path(tmp) / "recorded_trackfiles" / TWO_LANE_SCENARIO / "vehicle_tracks_000.csv")]
+    ms = MapMatcher(m).match(tracks)
+    found = [(t.track_id, int(t.frames[k]), a, b) for t, mt in zip(tracks, ms) for k, a, b in mt.lane_changes]
+    true = [(c.track_id, c.frame, ids[c.from_lanelet], ids[c.to_lanelet])
+            for c in lane_changes(simulate_traffic(seed, 300.0, TWO_LANE_CONFIG))]
+    return lane_change_scores(found, true, tolerance), sum(mt.follows_graph for mt in ms), len(ms)
 
 
 def plot(path: Path, m, pairs, name_of, g, n_tracks: int) -> None:
