@@ -6,7 +6,7 @@ Prints the done-when figures of issue 13 on the embedded two-lane roundabout (th
 ``SMIRL_Synthetic_Roundabout_TwoLane``): the CPU and wall seconds of generating it (traffic, map and track
 file), the roundabout as the road map describes it (ring lanes, entry and exit lane counts), the share of
 tracks that follow the routing graph, the precision and recall of the matched lane changes against the
-generator's (same track, same lanelet pair, within the tests' frame tolerance), and the NID and ID counts.
+generator's (same track, same lanelet pair, within ``truth.FRAME_TOLERANCE`` frames), and the NID and ID counts.
 ``--plot PATH`` draws the map with a few lane-changing tracks coloured by the lane they are matched to;
 ``--seeds 10,11,...`` also scores 300 s recordings of other seeds, and ``--noise 0.1,0.3`` the first of them with
 Gaussian noise of that many metres added to every position before matching.
@@ -15,14 +15,12 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import tempfile
 import time
 from collections import Counter
 from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 import numpy as np
 
@@ -31,13 +29,12 @@ from roundabout_env.scenario import load_scenario
 from roundabout_env.synthetic import (DEFAULT_SEED, TWO_LANE_CONFIG, TWO_LANE_DURATION, TWO_LANE_SCENARIO,
                                       RoundaboutGeometry, default_root, make_synthetic_dataset, simulate_traffic)
 from roundabout_env.synthetic.map import build_map
-from roundabout_env.synthetic.truth import lane_change_scores, lane_changes
+from roundabout_env.synthetic.truth import FRAME_TOLERANCE, lane_change_scores, lane_changes
 
 LANE_COLOURS = ("tab:blue", "tab:orange")   # lane 0 (the ring's inner lane, an arm's left lane), lane 1
 
 
 def main() -> None:
-    from test_two_lane import FRAME_TOLERANCE
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--plot", type=Path, default=None, help="PNG of the map with lane-changing tracks")
     ap.add_argument("--tracks", type=int, default=6, help="lane-changing tracks drawn")

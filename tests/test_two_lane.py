@@ -15,13 +15,8 @@ from roundabout_env.scenario import load_scenario
 from roundabout_env.synthetic import (DEFAULT_SEED, TWO_LANE_CONFIG, TWO_LANE_DURATION, TWO_LANE_SCENARIO,
                                       RoundaboutGeometry, default_root, simulate_traffic)
 from roundabout_env.synthetic.map import build_map
-from roundabout_env.synthetic.truth import lane_change_scores, lane_changes
+from roundabout_env.synthetic.truth import FRAME_TOLERANCE, lane_change_scores, lane_changes
 
-# A detected change counts as the generator's when it is the same vehicle, the same pair of lanelets and
-# within this many frames of the divider crossing. A change spans a whole lanelet (12 m or more, over 1 s
-# at the speed limit), and the matcher switches where the two lanes' emission costs cross, at the divider:
-# a second either side stays inside the manoeuvre, while a vehicle changes lanes at most once per lanelet.
-FRAME_TOLERANCE = 10
 
 
 @pytest.fixture(scope="module")
@@ -181,3 +176,12 @@ def test_idm_agents_change_lanes_by_mobil_and_stay_on_the_road():
     lanes = [a.road.network.lane_indices[int(k)] for k in a.path_lanes]
     after = {lane for lane, s in zip(lanes, a.path.s) if s > a.change_until}
     assert new in lanes and after and old not in after            # past the change its path has left the old lane
+
+
+@pytest.mark.parametrize("bad,named", [(dict(ring_lanes=3, arm_lanes=1), "ring_lanes=3"),
+                                       (dict(ring_lanes=1, arm_lanes=2), "arm_lanes=2"),
+                                       (dict(ring_lanes=2, arm_lanes=2, entry_radius=6.0), "entry_radius=6.0")])
+def test_a_lane_count_the_generator_cannot_build_is_a_clear_error(bad, named):
+    from roundabout_env.synthetic import SyntheticConfig
+    with pytest.raises(ValueError, match=f"invalid SyntheticConfig value.*{named}"):
+        SyntheticConfig(**bad)

@@ -76,6 +76,13 @@ def interaction_pairs(sim: Simulation, max_distance: float = 20.0, min_window: f
     return pairs
 
 
+# A detected change counts as the generator's when it is the same vehicle, the same pair of lanelets and
+# within this many frames of the divider crossing. A change spans a whole lanelet (12 m or more, over 1 s
+# at the speed limit), and the matcher switches where the two lanes' emission costs cross, at the divider:
+# a second either side stays inside the manoeuvre, while a vehicle changes lanes at most once per lanelet.
+FRAME_TOLERANCE = 10
+
+
 @dataclass(frozen=True)
 class LaneChange:
     track_id: int
