@@ -192,7 +192,7 @@ class LaneletMap:
                 j += 1
             c = self.lanelets[lanelets[k]].centerline
             if j > k:
-                c = _blend(c, self.lanelets[lanelets[j]].centerline)
+                c = blend_centrelines(c, self.lanelets[lanelets[j]].centerline)
             parts.append(c if k == 0 else c[1:])
             k = j + 1
         xy = resample_polyline(np.concatenate(parts), step)
@@ -237,7 +237,7 @@ def _overlapping(lanes: dict[int, Lane], lid: int) -> tuple[int, ...]:
     return tuple(out)
 
 
-def _blend(a: np.ndarray, b: np.ndarray, n: int = 50) -> np.ndarray:
+def blend_centrelines(a: np.ndarray, b: np.ndarray, n: int = 50) -> np.ndarray:
     """A path from the start of centreline a to the end of centreline b beside it: the same fraction of
     each one's arc length, weighted by 10u^3 - 15u^4 + 6u^5 (zero slope and curvature change at both ends)."""
     u = np.linspace(0.0, 1.0, n)

@@ -111,9 +111,9 @@ class RoadMap(LaneletMap):
         return bool((x * np.roll(y, -1) - np.roll(x, -1) * y).sum() > 0)
 
     def _chains(self, towards_ring: bool) -> list[tuple[int, ...]]:
-        ring = set(self.ring)
+        ring = self.ring_lanelets      # every ring lane has its entries and exits
         chains = []
-        for r in self.ring:
+        for r in sorted(ring, key=_ring_order(self)):
             lane = self.lanelets[r]
             for first in (lane.predecessors if towards_ring else lane.successors):
                 if first in ring:
@@ -157,14 +157,15 @@ class RoadMap(LaneletMap):
 
     @cached_property
     def merges(self) -> tuple[Merge, ...]:
-        ring = self.ring
+        ring = self.ring_lanelets
         out = []
         for arm, chain in self.entries.items():
             last = chain[-1]
             for r in self.lanelets[last].successors:
                 if r not in ring:
                     continue
-                pred = ring[ring.index(r) - 1]
+                pred = (self.ring[self.ring.index(r) - 1] if r in self.ring
+                        else next(p for p in self.lanelets[r].predecessors if p in ring))
                 xy = self.lanelets[r].centerline[0]
                 conflicts = [(r, tuple(float(v) for v in xy))]
                 for lane in sum(self.side_neighbours(r), ()):
@@ -211,6 +212,13 @@ class RoadMap(LaneletMap):
             if ang >= 180 - tolerance_deg:
                 out.append((e, x))
         return out
+
+def _ring_order(m: RoadMap):
+    """Sort key of ring lanelets: the ring's own in driving order, then the lanes beside them (by id), so
+    that on a one-lane ring the arms are found in the order they always were."""
+    pos = {lid: k for k, lid in enumerate(m.ring)}
+    return lambda lid: (pos.get(lid, len(pos)), lid)
+
 
 def bearing_label(vec: np.ndarray) -> str:
     """Compass label (E, NE, N, ...) of a direction in the map frame (x east, y north)."""

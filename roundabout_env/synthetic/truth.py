@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from roundabout_env.synthetic.config import ARMS
+from roundabout_env.synthetic.geometry import lanelet_name
 from roundabout_env.synthetic.traffic import Simulation
 
 
@@ -46,11 +47,11 @@ def _arrival(t: np.ndarray, dist: np.ndarray) -> float:
 
 def interaction_pairs(sim: Simulation, max_distance: float = 20.0, min_window: float = 2.0,
                       max_arrival_gap: float = 2.0) -> list[InteractionPair]:
-    """Entrant / ring-vehicle pairs at each merge point that satisfy the ID rules."""
-    R = sim.routes.routes
+    """Entrant / ring-vehicle pairs at each merge point (of every ring lane) that satisfy the ID rules."""
+    R, g = sim.routes.routes, sim.routes.geometry
     pairs = []
-    for arm in ARMS:
-        merge = f"{arm}_ring_merge"
+    for arm, lane in ((arm, lane) for arm in ARMS for lane in range(g.config.ring_lanes)):
+        merge = lanelet_name(arm, "ring_merge", lane)
         ego, ring = [], []
         for v, r in enumerate(sim.drivers.route):
             names = R[r].lanelets
@@ -59,7 +60,7 @@ def interaction_pairs(sim: Simulation, max_distance: float = 20.0, min_window: f
             k = names.index(merge)
             t = (sim.first_frame[v] + np.arange(len(sim.s[v]))) * sim.dt
             dist = R[r].starts[k] - sim.s[v]
-            (ego if names[k - 1] == f"{arm}_entry_3" else ring).append((v, t, dist))
+            (ego if g.lanelets[names[k - 1]].part == "entry_3" else ring).append((v, t, dist))
         for e, te, de in ego:
             for o, to, do in ring:
                 lo, hi = max(te[0], to[0]), min(te[-1], to[-1])
@@ -73,3 +74,39 @@ def interaction_pairs(sim: Simulation, max_distance: float = 20.0, min_window: f
                 if window >= min_window - 1e-9 and abs(ae - ao) <= max_arrival_gap:
                     pairs.append(InteractionPair(arm, e, o, ae, ao, window))
     return pairs
+
+
+# A detected change counts as the generator's when it is the same vehicle, the same pair of lanelets and
+# within this many frames of the divider crossing. A change spans a whole lanelet (12 m or more, over 1 s
+# at the speed limit), and the matcher switches where the two lanes' emission costs cross, at the divider:
+# a second either side stays inside the manoeuvre, while a vehicle changes lanes at most once per lanelet.
+FRAME_TOLERANCE = 10
+
+
+@dataclass(frozen=True)
+class LaneChange:
+    track_id: int
+    frame: int            # frame id at which it crosses the divider
+    from_lanelet: str     # lanelet names (``write_map`` returns their ids)
+    to_lanelet: str
+
+
+def lane_changes(sim: Simulation) -> list[LaneChange]:
+    """Every lane change the generator made, by track id of the written track file."""
+    return [LaneChange(tid, frame, a, b) for v, tid in sim.track_ids().items() for frame, a, b in sim.lane_changes(v)]
+
+
+def lane_change_scores(found: list[tuple[int, int, int, int]], true: list[tuple[int, int, int, int]],
+                       tolerance: int) -> dict:
+    """Precision and recall of detected lane changes against the truth, both as (track id, frame id, from
+    lanelet id, to lanelet id): a detection is right when the truth has the same track and lanelet pair
+    within ``tolerance`` frames; ``frame_errors``: |frame difference| of each right detection."""
+    def nearest(x, pool) -> int | None:
+        d = [abs(x[1] - y[1]) for y in pool if x[0] == y[0] and x[2:] == y[2:]]
+        return min(d) if d and min(d) <= tolerance else None
+
+    errors = [nearest(x, true) for x in found]
+    right = [e for e in errors if e is not None]
+    return {"found": len(found), "true": len(true), "precision": len(right) / len(found) if found else 1.0,
+            "recall": sum(nearest(y, found) is not None for y in true) / len(true) if true else 1.0,
+            "frame_errors": right}
