@@ -51,3 +51,42 @@ def lerp_rows(tables, rows, pos, step):
         for c in range(C):
             out[c, k] = tables[c, rows[k], i] * (1 - u) + tables[c, rows[k], i + 1] * u
     return out
+
+
+@njit(**_JIT)
+def interp_one(x, xp, fp):
+    """``np.interp(x, xp, fp)`` of one value, by numpy's own steps: NaN passes through, the ends are held, a
+    knot is returned as is, else slope * (x - xp[j]) + fp[j], retried from the right knot when that is NaN."""
+    n = xp.shape[0]
+    if np.isnan(x):
+        return x
+    if x < xp[0]:
+        return fp[0]
+    if x > xp[n - 1]:
+        return fp[n - 1]
+    lo, hi = 0, n   # the last j with xp[j] <= x
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if xp[mid] <= x:
+            lo = mid
+        else:
+            hi = mid
+    j = lo
+    if j == n - 1 or xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    out = slope * (x - xp[j]) + fp[j]
+    if np.isnan(out):
+        out = slope * (x - xp[j + 1]) + fp[j + 1]
+        if np.isnan(out) and fp[j] == fp[j + 1]:
+            out = fp[j]
+    return out
+
+
+@njit(**_JIT)
+def interp_many(x, xp, fp):
+    """:func:`interp_one` of every value of a flat array (what the tests compare with ``np.interp``)."""
+    out = np.empty(x.shape[0])
+    for i in range(x.shape[0]):
+        out[i] = interp_one(x[i], xp, fp)
+    return out

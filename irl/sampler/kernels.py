@@ -1,10 +1,11 @@
-"""Compiled (numba) time loops of the sampler's speed profiles (see :mod:`roundabout_env.kernels` for the rules:
+"""Compiled (numba) time loops of the sampler's speed profiles and path smoothing (see :mod:`roundabout_env.kernels` for the rules:
 the same operations in the same order as the numpy formulas, so the samples are bit-identical)."""
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
 
+from roundabout_env.kernels import interp_one
 from roundabout_env.kinematics import DT
 
 _JIT = dict(cache=True, nogil=True, error_model="numpy")
@@ -78,6 +79,57 @@ def contraction(nodes, scale):
     return out
 
 
+@njit(**_JIT)
+def _remainder(a, b):
+    """numpy's float ``a % b`` (npy_divmod: fmod, moved to the divisor's sign)."""
+    mod = np.fmod(a, b)
+    if mod:
+        if (b < 0) != (mod < 0):
+            mod += b
+    else:
+        mod = np.copysign(0.0, b)
+    return mod
+
+
+@njit(**_JIT)
+def pursuit_targets(ref_s, ref_x, ref_y, ref_h, look, d, s_k0, dk, x, y, s_est, dx, dy):
+    """The first half of one step of :func:`irl.sampler.smoothing.smooth_paths` for P paths: the Newton step
+    of the projection (``s_est`` (P,) updated in place) and the offsets (dx, dy) (P,) from (x, y) to each
+    path's look-ahead target. The angle to it is ``np.arctan2(dy, dx)``, taken in numpy: numba's arctan2 is
+    not numpy's to the last bit, its sin, cos and hypot are."""
+    length, nk = ref_s[ref_s.shape[0] - 1], d.shape[1]
+    for p in range(x.shape[0]):
+        s = min(max(s_est[p], 0.0), length)
+        h = interp_one(s, ref_s, ref_h)
+        se = s_est[p] + (x[p] - interp_one(s, ref_s, ref_x)) * np.cos(h) + (y[p] - interp_one(s, ref_s, ref_y)) * np.sin(h)
+        s_est[p] = se
+        st = se + interp_one(se, ref_s, look)
+        f = min(max((st - s_k0) / dk, 0.0), nk - 1.0)
+        i = min(np.int64(f), nk - 2)
+        u = f - i
+        off = d[p, i] * (1 - u) + d[p, i + 1] * u
+        sc = min(max(st, 0.0), length)
+        ht = interp_one(sc, ref_s, ref_h)
+        dx[p] = (interp_one(sc, ref_s, ref_x) + -np.sin(ht) * off) - x[p]
+        dy[p] = (interp_one(sc, ref_s, ref_y) + np.cos(ht) * off) - y[p]
+
+
+@njit(**_JIT)
+def pursuit_advance(to_target, dx, dy, x, y, yaw, s_est, kmax, step, m, xy, heading, curvature, s_ref):
+    """The second half of the step: the pure-pursuit curvature from the direction ``to_target`` (P,) and
+    distance of the target, row ``m`` of the outputs (P, M[, 2]) written, and the pose (x, y, yaw) (P,)
+    moved ``step`` metres along the arc (in place)."""
+    for p in range(x.shape[0]):
+        ang = _remainder(to_target[p] - yaw[p] + np.pi, 2 * np.pi) - np.pi
+        ld = max(np.hypot(dx[p], dy[p]), 1e-3)
+        k = min(max(2 * np.sin(ang) / ld, -kmax), kmax)
+        xy[p, m, 0], xy[p, m, 1], heading[p, m], curvature[p, m], s_ref[p, m] = x[p], y[p], yaw[p], k, s_est[p]
+        mid = yaw[p] + 0.5 * k * step
+        x[p] = x[p] + step * np.cos(mid)
+        y[p] = y[p] + step * np.sin(mid)
+        yaw[p] = yaw[p] + k * step
+
+
 _warm = False
 
 
@@ -96,4 +148,7 @@ def warm() -> None:
                      i[:1].copy(), f[:1].copy(), np.zeros((1, 0, 2)), np.zeros((0, 2)), np.zeros(0), 1.0, 1.0, 1.0, DT)
     hermite_eval(i, f, f, f, f, f, f, f, f, f, np.ones((1, 2)), np.ones((1, 2)))
     contraction(np.zeros((3, 2, 2)), 1.0)
+    z, o = np.zeros(1), np.zeros((1, 1))
+    pursuit_targets(f, f, f, f, f, np.zeros((1, 2)), 0.0, 1.0, z.copy(), z.copy(), z.copy(), z.copy(), z.copy())
+    pursuit_advance(z, z, z, z.copy(), z.copy(), z.copy(), z, 1.0, 0.1, 0, np.zeros((1, 1, 2)), o.copy(), o.copy(), o.copy())
     _warm = True

@@ -14,6 +14,7 @@ from roundabout_env.kernels import lerp_rows
 from roundabout_env.reference import ReferencePath
 
 from irl.sampler.config import SmoothingConfig
+from irl.sampler.kernels import pursuit_advance, pursuit_targets
 from irl.sampler.paths import PathSet
 
 
@@ -66,28 +67,12 @@ def smooth_paths(ref: ReferencePath, paths: PathSet, xy0: np.ndarray, heading0: 
     hd = np.empty((P, M))
     kap = np.empty((P, M))
     sr = np.empty((P, M))
-    rows = np.arange(P)
-    s_k0, dk = paths.s[0], paths.s[1] - paths.s[0]
-    nk = len(paths.s)
-    for m in range(M):
-        # one Newton step of the projection keeps s_est on the reference
-        p_ref, h_ref = ref.point(s_est)
-        s_est = s_est + (x - p_ref[:, 0]) * np.cos(h_ref) + (y - p_ref[:, 1]) * np.sin(h_ref)
-        st = s_est + np.interp(s_est, ref.s, look)
-        f = np.clip((st - s_k0) / dk, 0.0, nk - 1.0)
-        i = np.minimum(f.astype(np.int64), nk - 2)
-        u = f - i
-        dt_ = paths.d[rows, i] * (1 - u) + paths.d[rows, i + 1] * u
-        tgt = ref.frenet_point(st, dt_)
-        ang = np.arctan2(tgt[:, 1] - y, tgt[:, 0] - x) - yaw
-        ang = (ang + np.pi) % (2 * np.pi) - np.pi
-        ld = np.maximum(np.hypot(tgt[:, 0] - x, tgt[:, 1] - y), 1e-3)
-        k = np.clip(2 * np.sin(ang) / ld, -kmax, kmax)
-        xy[:, m, 0], xy[:, m, 1], hd[:, m], kap[:, m], sr[:, m] = x, y, yaw, k, s_est
-        mid = yaw + 0.5 * k * cfg.step
-        x = x + cfg.step * np.cos(mid)
-        y = y + cfg.step * np.sin(mid)
-        yaw = yaw + k * cfg.step
+    tables = [np.ascontiguousarray(a, float) for a in (ref.s, ref.xy[:, 0], ref.xy[:, 1], ref.heading, look)]
+    d = np.ascontiguousarray(paths.d, float)
+    dx, dy = np.empty(P), np.empty(P)
+    for m in range(M):   # the step's loops are compiled; the angle to the target is numpy's arctan2
+        pursuit_targets(*tables, d, float(paths.s[0]), float(paths.s[1] - paths.s[0]), x, y, s_est, dx, dy)
+        pursuit_advance(np.arctan2(dy, dx), dx, dy, x, y, yaw, s_est, kmax, float(cfg.step), m, xy, hd, kap, sr)
     # the steering command is piecewise constant per step; average neighbours for a continuous curvature
     kap[:, 1:-1] = 0.25 * kap[:, :-2] + 0.5 * kap[:, 1:-1] + 0.25 * kap[:, 2:]
     return SmoothPaths(cfg.step, xy, hd, kap, sr)
