@@ -25,7 +25,6 @@ import numpy as np
 CACHE_ENV = "SMIRL_CACHE"
 KINDS = ("samples", "matches")   # the cache's entry folders (the synthetic data sits beside them)
 TMP_MARK = ".tmp"                # in the names of temporary files (left only by a killed run)
-ENTRY_COMPRESSION = 1          # zlib level of the entries (see save_entry)
 
 
 class CacheWarning(UserWarning):
@@ -107,17 +106,18 @@ def check_writable(path: str | os.PathLike, option: str = "output", folder: bool
 
 # --- cache entries -------------------------------------------------------------------------------
 
-def pack(a: np.ndarray) -> np.ndarray:
-    """A lossless, better-compressible form of a float array: the bit patterns' differences along the
-    last axis, split into byte planes (neighbouring values share their high bytes, so these planes are
-    mostly zeros)."""
-    a = np.ascontiguousarray(a)
-    bits = a.view(f"<i{a.itemsize}")
-    delta = np.diff(bits, axis=-1, prepend=np.zeros_like(bits[..., :1])) if a.ndim and a.shape[-1] else bits
-    return np.ascontiguousarray(np.moveaxis(delta.view(np.uint8).reshape(a.shape + (a.itemsize,)), -1, 0))
+def narrowed(a: np.ndarray) -> np.ndarray:
+    """``a`` as float32 when that holds every float64 value bit for bit (e.g. :func:`reduced_precision`
+    arrays), else ``a``: half the bytes to write and read back."""
+    if a.dtype != np.float64 or a.size == 0:
+        return a
+    a32 = a.astype(np.float32)
+    return a32 if np.array_equal(a32.astype(np.float64).view(np.int64), a.view(np.int64)) else a
 
 
 def unpack(planes: np.ndarray, dtype: str, shape: tuple[int, ...]) -> np.ndarray:
+    """A float array of an entry written before the stored layout (delta-coded byte planes, deflated): those
+    entries (map matches) are still read."""
     dt = np.dtype(dtype)
     if planes.shape != (dt.itemsize, *shape) or planes.dtype != np.uint8:
         raise ValueError(f"packed array of shape {planes.shape}, expected {(dt.itemsize, *shape)}")
@@ -128,22 +128,24 @@ def unpack(planes: np.ndarray, dtype: str, shape: tuple[int, ...]) -> np.ndarray
 
 def save_entry(path: str | os.PathLike, key: str, version: int, arrays: dict[str, np.ndarray],
                meta: dict | None = None) -> Path:
-    """Write a cache entry atomically: compressed arrays (floats packed) and a JSON header."""
+    """Write a cache entry atomically: an .npz (np.load reads it) of the arrays, stored uncompressed, and a
+    JSON header written last with every array's dtype, shape and the CRC-32 the zip computed of it.
+
+    Uncompressed because deflating cost more than sampling the set (0.2 s of CPU per SR set at level 1,
+    and 0.07 s to inflate it again) for files only a quarter smaller than these once float32-exact arrays
+    are stored as float32 (:func:`narrowed`)."""
     header = {"version": version, "key": key, "meta": meta or {}, "arrays": {}}
-    stored = {}
-    for name, a in arrays.items():
-        a = np.asarray(a)
-        info = {"dtype": a.dtype.str, "shape": list(a.shape), "digest": array_digest(a)}
-        if a.dtype.kind == "f":
-            a, info["packed"] = pack(a), True
-        header["arrays"][name] = info
-        stored[name] = a
-    with atomic_path(path) as tmp:   # an .npz (np.load reads it) deflated at level 1: the byte planes are
-        # mostly zeros, so the files are barely larger than at numpy's default level 6, and written 3-4x faster
-        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=ENTRY_COMPRESSION) as z:
-            for name, a in {"__header__": np.array(json.dumps(header)), **stored}.items():
+    with atomic_path(path) as tmp:
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_STORED) as z:
+            for name, a in arrays.items():
+                a = np.asarray(a)
+                stored = narrowed(a)
                 with z.open(f"{name}.npy", "w", force_zip64=True) as f:
-                    np.lib.format.write_array(f, np.asanyarray(a), allow_pickle=False)
+                    np.lib.format.write_array(f, np.ascontiguousarray(stored), allow_pickle=False)
+                header["arrays"][name] = {"dtype": a.dtype.str, "shape": list(a.shape),
+                                          "crc": z.getinfo(f"{name}.npy").CRC}
+            with z.open("__header__.npy", "w") as f:
+                np.lib.format.write_array(f, np.array(json.dumps(header)), allow_pickle=False)
     return Path(path)
 
 
@@ -152,7 +154,10 @@ def load_entry(path: str | os.PathLike, key: str | None, version: int,
                ) -> tuple[dict[str, np.ndarray], dict] | None:
     """(arrays, meta) of a cache entry, or None when it is absent; an entry that does not load, has
     another version or key (None: any), fails a checksum or ``validate`` (which raises ValueError/KeyError) is
-    discarded with a :class:`CacheWarning`."""
+    discarded with a :class:`CacheWarning`.
+
+    The checksums: the zip checks every member's bytes against its CRC-32 as it reads them, and the header
+    says which CRC each array's member must have (so an archive rewritten with other arrays fails too)."""
     path = Path(path)
     if not path.exists():
         return None
@@ -165,10 +170,14 @@ def load_entry(path: str | os.PathLike, key: str | None, version: int,
                 raise ValueError("written for another key")
             arrays = {}
             for name, info in header["arrays"].items():
+                if "crc" in info and z.zip.getinfo(f"{name}.npy").CRC != info["crc"]:
+                    raise ValueError(f"array {name!r} does not match its checksum")
                 a = z[name]
                 if info.get("packed"):
                     a = unpack(a, info["dtype"], tuple(info["shape"]))
-                if a.dtype.str != info["dtype"] or list(a.shape) != info["shape"] or array_digest(a) != info["digest"]:
+                if a.dtype.str != info["dtype"]:
+                    a = a.astype(info["dtype"])   # narrowed: exact by construction
+                if list(a.shape) != info["shape"] or ("digest" in info and array_digest(a) != info["digest"]):
                     raise ValueError(f"array {name!r} does not match its checksum")
                 arrays[name] = a
         if validate is not None:

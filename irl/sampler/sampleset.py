@@ -7,7 +7,8 @@ all recorded agents (:mod:`.collision`); what remains is feasible by constructio
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
+from functools import lru_cache
 
 import numpy as np
 
@@ -22,7 +23,7 @@ from irl.sampler.smoothing import SmoothPaths, smooth_paths
 from irl.sampler.speed import (Leaders, braking_envelope, conflict_window, decisions, local_samples,
                     smoothed_suggestions, suggested_profiles, within_limits)
 
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3   # 3: stored uncompressed, with the features computed of the set
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,22 +75,29 @@ class SampleSet:
 
     def save(self, path, entry_key: str | None = None) -> None:
         """Write the set as a cache entry named ``entry_key`` (default: its demonstration's key), atomically
-        (see :func:`roundabout_env.cache.save_entry`)."""
+        (see :func:`roundabout_env.cache.save_entry`), with the features remembered on it
+        (:func:`irl.learning.sample_features.set_features`), so that a cached run does not compute them again."""
         from roundabout_env.cache import save_entry
         if self.s is None or self.suggested_s is None or self.paths_heading is None or self.path_step is None:
             raise ValueError(f"sample set {self.key}: built without arc lengths, cannot be stored")
         arrays = {k: getattr(self, k) for k in self._STORED}
         arrays["decision"], arrays["suggested_decision"] = (np.asarray(a, "U5") for a in
                                                             (self.decision, self.suggested_decision))
+        features = []
+        for i, ((names, config), f) in enumerate(self.__dict__.get("_features", {}).items()):
+            arrays[f"features_{i}"] = f
+            features.append({"names": list(names), "config": asdict(config), "code": feature_code()})
         meta = {"key": self.key, "seed": self.seed, "config_hash": self.config_hash, "stats": self.stats,
-                "path_step": self.path_step}
+                "path_step": self.path_step, "features": features}
         save_entry(path, entry_key or self.key, FORMAT_VERSION, arrays, meta)
 
     @classmethod
     def load(cls, path, entry_key: str | None = None) -> "SampleSet | None":
         """The set stored at ``path`` (as entry ``entry_key``, if given), or None (with a warning) when the entry is
-        absent or does not validate."""
+        absent or does not validate. Its stored features are remembered on it if the same feature code
+        computed them."""
         from roundabout_env.cache import load_entry
+        from roundabout_env.features import FeatureConfig
         found = load_entry(path, entry_key, FORMAT_VERSION, _validate)
         if found is None:
             return None
@@ -98,10 +106,24 @@ class SampleSet:
                             np.zeros_like(a["paths_heading"]), np.zeros_like(a["paths_heading"]))
         xy, heading, _ = paths.at(a["path_index"][:, None], a["s"])
         sug_xy = paths.at(a["suggested_path"][:, None], a["suggested_s"])[0]
-        return cls(meta["key"], xy, a["speed"], a["accel"], heading, a["decision"], a["path_index"],
-                   a["suggestion_index"], a["suggested_speed"], sug_xy, a["suggested_path"],
-                   a["suggested_decision"], a["paths_xy"], meta["seed"], meta["config_hash"], meta["stats"],
-                   a["s"], a["suggested_s"], a["paths_heading"], float(meta["path_step"]))
+        ss = cls(meta["key"], xy, a["speed"], a["accel"], heading, a["decision"], a["path_index"],
+                 a["suggestion_index"], a["suggested_speed"], sug_xy, a["suggested_path"],
+                 a["suggested_decision"], a["paths_xy"], meta["seed"], meta["config_hash"], meta["stats"],
+                 a["s"], a["suggested_s"], a["paths_heading"], float(meta["path_step"]))
+        memo = {(tuple(f["names"]), FeatureConfig(**f["config"])): a[f"features_{i}"]
+                for i, f in enumerate(meta["features"]) if f["code"] == feature_code()}
+        if memo:
+            ss.__dict__["_features"] = memo
+        return ss
+
+
+@lru_cache(maxsize=None)
+def feature_code() -> str:
+    """A digest of the feature code's source files: features stored in an entry are used only by the code
+    that computed them (the entry's key covers the demonstration, the sampler config and the seed, not this)."""
+    from importlib import import_module   # (the package's names `features`, `kinematics` are functions)
+    from roundabout_env.cache import file_digest, key_of
+    return key_of([file_digest(import_module(f"roundabout_env.{m}").__file__) for m in ("features", "kinematics")])
 
 
 def _validate(a: dict, meta: dict) -> None:
@@ -118,6 +140,9 @@ def _validate(a: dict, meta: dict) -> None:
             raise ValueError(f"{name} out of range")
     if not (meta.get("path_step", 0) > 0):
         raise ValueError("no path step")
+    for i, f in enumerate(meta["features"]):
+        if a[f"features_{i}"].shape != (K, len(f["names"])):
+            raise ValueError(f"features_{i} has shape {a[f'features_{i}'].shape}, expected {(K, len(f['names']))}")
 
 
 def sample(demo, config: SamplerConfig | None = None, rng: np.random.Generator | int | None = 0) -> SampleSet:

@@ -61,15 +61,15 @@ def cache_path(demo, config: SamplerConfig, seed: int, directory=None) -> Path:
 
 
 def _one(demo, config: SamplerConfig, seed: int, directory=None, prepare=None) -> SampleSet:
-    """The set of one demonstration; with ``directory``, also written to the cache there (by the worker, so
-    that the compression runs in parallel rather than in the driver); ``prepare(demo, set)`` then runs on it
-    in the worker too (e.g. computing the features the caller will need, remembered on the set)."""
+    """The set of one demonstration; ``prepare(demo, set)`` runs on it in the worker (e.g. computing the
+    features the caller will need, remembered on the set); with ``directory``, the set (and what prepare
+    remembered) is then also written to the cache there, by the worker, in parallel."""
     ss = sample(demo, config, demo_seed(seed, demo.key))
     ss = SampleSet(**{**ss.__dict__, "seed": int(seed)})
+    if prepare is not None:   # first: the features it remembers are stored in the entry too
+        prepare(demo, ss)
     if directory is not None:
         ss.save(cache_path(demo, config, seed, directory), entry_key(demo, config, seed))
-    if prepare is not None:
-        prepare(demo, ss)
     return ss
 
 
@@ -83,7 +83,8 @@ def sample_split(demos, config: SamplerConfig | None = None, seed: int = 0, work
     work runs (default: a local pool of ``workers``, or Ray when $SMIRL_RAY_ADDRESS is set); each
     demonstration is saved as soon as it arrives, and the ones that raised are reported by key at the end.
     prepare: a picklable ``f(demo, sample_set)`` run on each newly sampled set where it was sampled (in the
-    workers), e.g. :func:`irl.learning.sample_features.remember_features`; cached sets are returned as loaded.
+    workers), e.g. :func:`irl.learning.sample_features.remember_features`; cached sets are returned as loaded
+    (with the features stored in their entries).
     """
     config = config or SamplerConfig()
     demos = list(demos)

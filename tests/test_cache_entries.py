@@ -1,0 +1,85 @@
+"""The stored (uncompressed) entry layout: exact round trips with float32-exact arrays narrowed, checks of
+every byte, entries of the earlier deflated layout still read, and the features stored with a sample set."""
+import json
+import sys
+import warnings
+import zipfile
+from functools import partial
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from roundabout_env.cache import CacheWarning, array_digest, load_entry, reduced_precision, save_entry
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_sampler import make_demo  # noqa: E402
+
+rng = np.random.default_rng(5)
+
+
+def test_float32_exact_arrays_are_stored_narrow_and_read_back_bit_for_bit(tmp_path):
+    exact = reduced_precision(rng.normal(0, 5, (40, 30)))
+    exact[0, :3] = [-0.0, 0.0, np.inf]
+    tiny = exact.copy()
+    tiny[1, 1] = 1e-310                                   # a float64 subnormal: not a float32 value
+    arrays = {"exact": exact, "full": rng.normal(size=(40, 30)), "tiny": tiny, "i": np.arange(4)}
+    p = save_entry(tmp_path / "a.npz", "k", 1, arrays)
+    with np.load(p) as z:
+        assert z["exact"].dtype == np.float32 and z["full"].dtype == z["tiny"].dtype == np.float64
+    back, _ = load_entry(p, "k", 1)
+    for k, a in arrays.items():
+        assert back[k].dtype == a.dtype and np.array_equal(back[k].view(np.uint8), a.view(np.uint8))
+    with zipfile.ZipFile(p) as z:
+        assert {i.compress_type for i in z.infolist()} == {zipfile.ZIP_STORED}
+
+
+def test_a_flipped_byte_in_an_array_is_detected(tmp_path):
+    x = rng.normal(size=(50, 100))
+    p = save_entry(tmp_path / "a.npz", "k", 1, {"x": x})
+    raw = bytearray(p.read_bytes())
+    at = raw.find(x[25].tobytes()[:16])           # inside the stored array's bytes
+    raw[at + 3] ^= 0x10
+    p.write_bytes(bytes(raw))
+    with pytest.warns(CacheWarning, match="discarding cache entry"):
+        assert load_entry(p, "k", 1) is None
+
+
+def test_entries_of_the_deflated_packed_layout_still_load(tmp_path):
+    """Map-matching entries written before this layout: byte planes of the bit patterns' differences."""
+    x = rng.normal(size=(6, 9))
+    bits = x.view("<i8")
+    delta = np.diff(bits, axis=-1, prepend=np.zeros_like(bits[..., :1]))
+    planes = np.ascontiguousarray(np.moveaxis(delta.view(np.uint8).reshape(x.shape + (8,)), -1, 0))
+    header = {"version": 4, "key": "k", "meta": {"m": 1}, "arrays": {
+        "x": {"dtype": x.dtype.str, "shape": list(x.shape), "digest": array_digest(x), "packed": True},
+        "n": {"dtype": "<i8", "shape": [3], "digest": array_digest(np.arange(3))}}}
+    p = tmp_path / "old.npz"
+    with open(p, "wb") as f:
+        np.savez_compressed(f, __header__=np.array(json.dumps(header)), x=planes, n=np.arange(3))
+    back, meta = load_entry(p, "k", 4)
+    assert meta == {"m": 1} and np.array_equal(back["x"], x) and np.array_equal(back["n"], np.arange(3))
+
+
+def test_features_are_stored_with_the_set_and_used_only_by_the_same_feature_code(tmp_path, monkeypatch):
+    import irl.sampler.sampleset as sampleset
+    from irl.learning.sample_features import remember_features, set_features
+    from irl.sampler import SamplerConfig, sample_split
+    cfg = SamplerConfig().replace(speed={"n_local": 2})
+    demos = [make_demo(n=50, v=v, key=f"syn/000/{i}") for i, v in enumerate((4.0, 7.0))]
+    names = ("v_des", "a_lon")
+    fresh = sample_split(demos, cfg, seed=3, workers=1, cache=tmp_path, progress=False,
+                         prepare=partial(remember_features, names=names))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", CacheWarning)
+        cached = sample_split(demos, cfg, seed=3, workers=1, cache=tmp_path, progress=False)
+    recomputed = set_features(demos, sample_split(demos, cfg, seed=3, workers=1, cache=False, progress=False), names)
+    for d in demos:
+        stored = list(cached[d.key].__dict__["_features"].values())
+        assert len(stored) == 1 and np.array_equal(stored[0], recomputed[d.key])
+        assert np.array_equal(stored[0], list(fresh[d.key].__dict__["_features"].values())[0])
+    assert all(np.array_equal(set_features(demos, cached, names)[k], recomputed[k]) for k in recomputed)
+    sampleset.feature_code.cache_clear()
+    monkeypatch.setattr(sampleset, "feature_code", lambda: "other feature code")
+    again = sample_split(demos, cfg, seed=3, workers=1, cache=tmp_path, progress=False)
+    assert all("_features" not in s.__dict__ for s in again.values())
