@@ -101,6 +101,9 @@ def sample_split(demos, config: SamplerConfig | None = None, seed: int = 0, work
                 out[d.key] = found
                 continue
         todo.append(d)
+    # longest horizons first (a set's arrays grow with its frames), so that the pool's last tasks are short
+    # ones and the slow few do not decide the tail; every set has its own seed: the order changes no result
+    todo.sort(key=lambda d: -d.n)
     bar = tqdm(total=len(todo), desc="sampling", unit="demo", disable=not progress or not todo)
     if cache is not False and todo:
         cache_dir(directory).mkdir(parents=True, exist_ok=True)
