@@ -23,11 +23,15 @@ def save_figure(fig, path, dpi: int = 110, **savefig_kwargs):
 
 def draw_map(ax, roadmap, labels: bool = True, color: str = "0.55"):
     """Lanelet bounds, the ring shaded, arm labels at their outer ends."""
+    from matplotlib.collections import LineCollection, PolyCollection
     ring = set(roadmap.ring)
-    for lane in roadmap.lanelets.values():
-        ax.fill(*lane.polygon.T, color="#e9eef2" if lane.id not in ring else "#dde6ee", lw=0, zorder=0)
-        for b in (lane.left, lane.right):
-            ax.plot(*b.T, color=color, lw=0.6, zorder=1)
+    lanes = list(roadmap.lanelets.values())
+    # two collections, not three artists per lanelet: a figure of four maps drew (and laid out) 3000 lines
+    ax.add_collection(PolyCollection([lane.polygon for lane in lanes], linewidths=0, zorder=0,
+                                     facecolors=["#e9eef2" if lane.id not in ring else "#dde6ee" for lane in lanes]))
+    ax.add_collection(LineCollection([b for lane in lanes for b in (lane.left, lane.right)], colors=color,
+                                     linewidths=0.6, zorder=1))
+    ax.autoscale_view()
     if labels:
         for arms, end, tag in ((roadmap.entries, 0, "in"), (roadmap.exits, -1, "out")):
             for name, chain in arms.items():

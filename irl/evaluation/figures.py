@@ -71,6 +71,7 @@ def med_per_demo(studies, path: Path) -> Path:
 def predictions_on_map(study, roadmap, path: Path, n: int = 4) -> Path:
     """Best to worst test demonstrations (by the first method's MED): paths on the map (top) and speed
     over time (bottom), the human's and every method's prediction."""
+    from matplotlib.collections import LineCollection
     from roundabout_env.kinematics import DT, kinematics
     methods = list(study.seen)
     sf = study.test
@@ -84,9 +85,10 @@ def predictions_on_map(study, roadmap, path: Path, n: int = 4) -> Path:
         draw_map(ax, roadmap, labels=False)
         xy_s = sf.xy_samples[i]
         t = np.arange(sf.xy_demo[i].shape[0]) * DT
-        for k in range(0, len(xy_s), max(1, len(xy_s) // 60)):
-            ax.plot(*xy_s[k].T, color="0.6", lw=0.4, alpha=0.5)
-            sp.plot(t, kinematics(xy_s[k]).speed, color="0.7", lw=0.4, alpha=0.5)
+        shown_samples = xy_s[::max(1, len(xy_s) // 60)]   # about 60 samples, one collection each panel
+        ax.add_collection(LineCollection(list(shown_samples), colors="0.6", linewidths=0.4, alpha=0.5))
+        sp.add_collection(LineCollection([np.c_[t, kinematics(x).speed] for x in shown_samples], colors="0.7",
+                                         linewidths=0.4, alpha=0.5))
         ax.plot(*sf.xy_demo[i].T, color="k", lw=2, label="human (ground truth)")
         sp.plot(t, kinematics(sf.xy_demo[i]).speed, color="k", lw=2)
         shown = [sf.xy_demo[i]]
