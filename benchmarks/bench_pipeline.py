@@ -131,6 +131,24 @@ def run(argv: list[str]) -> tuple[Stages, float, float, int]:
     return st, wall, cpu, rc
 
 
+# issue 15's done-when, wall seconds on the 2-core machine: (study, cached rerun) -> target
+TARGETS = {("nid", False): 20.0, ("id", False): 30.0, ("demo", False): 15.0, ("all", False): 240.0,
+           ("nid", True): 5.0, ("id", True): 5.0, ("demo", True): 5.0, ("all", True): 5.0}
+SPLIT_TARGET = 1.0   # s of features + re-distribution per split
+
+
+def done_when(study: str, rerun: bool, st: Stages, wall: float) -> None:
+    """The figures the issue's done-when names, each beside its target."""
+    target = TARGETS[study, rerun]
+    print(f"done-when: {'cached rerun' if rerun else 'empty cache'} {wall:.1f} s wall, target <= {target:g} s: "
+          f"{'met' if wall <= target else 'NOT met'} (on a quiet machine only; load {os.getloadavg()[0]:.1f})")
+    for p in sorted({p for _, p in st.wall} - {SHARED}):
+        splits = sum(1 for (n, q) in st.wall if q == p and n.startswith("sample"))
+        per = (st.wall["features", p] + st.wall["re-distribution", p]) / max(splits, 1)
+        print(f"done-when: {p}: features + re-distribution {per:.2f} s per split ({splits} splits), target <= "
+              f"{SPLIT_TARGET:g} s: {'met' if per <= SPLIT_TARGET else 'NOT met'}")
+
+
 def report(title: str, st: Stages, wall: float, cpu: float, kinds: list[str]) -> None:
     from irl.evaluation.paper import MINUTES
     order = ["load + match", "extract", "sample train", "sample test", "sample unseen", "features",
@@ -180,6 +198,7 @@ def main(argv=None) -> None:
             if rc:
                 sys.exit(f"the command failed (exit {rc})")
             report(f"{args.study}: {attempt}", st, wall, cpu, kinds)
+            done_when(args.study, attempt == "cached rerun", st, wall)
 
 
 if __name__ == "__main__":

@@ -260,19 +260,20 @@ def _sample(demo, cfg: SamplerConfig, rng: np.random.Generator, seed: int | None
     s, v, a, sidx, p = s[ok], v[ok], a[ok], sidx[ok], p[ok]
     dips = ~(v >= -sc.negative_speed_tol).all(1, keepdims=True)
     v = np.where(dips, v, np.maximum(v, 0.0))   # clip tiny dips below zero; bigger ones are rejected below
-    xy, hd, kap = smooth.at(p[:, None], s)
+    kap = smooth.curvature_at(p[:, None], s)   # positions and headings: below, of the samples kept
     lim = within_limits(v, a, v ** 2 * kap, v_hard, sc.a_acc_max, sc.a_dec_max, sc.a_lat_max, 0.0)
     stats["rejected_limits"] = int((~lim).sum()) + int((~ok).sum())
-    s, v, a, sidx, p, xy, hd = s[lim], v[lim], a[lim], sidx[lim], p[lim], xy[lim], hd[lim]
+    s, v, a, sidx, p = s[lim], v[lim], a[lim], sidx[lim], p[lim]
     dec = decisions(s, s_conf[p], conflict, cfg.interaction)
     good = dec != ""
     stats["rejected_decision"] = int((~good).sum())
-    s, v, a, sidx, p, xy, hd, dec = s[good], v[good], a[good], sidx[good], p[good], xy[good], hd[good], dec[good]
+    s, v, a, sidx, p, dec = s[good], v[good], a[good], sidx[good], p[good], dec[good]
     # duplicates (e.g. caps above the curve limit give equal suggestions) carry no information
     _, first = np.unique(np.c_[p, np.round(s[:, ::5], 3)], axis=0, return_index=True)
     first = np.sort(first)
     stats["duplicates"] = int(len(s) - len(first))
-    s, v, a, sidx, p, xy, hd, dec = s[first], v[first], a[first], sidx[first], p[first], xy[first], hd[first], dec[first]
+    s, v, a, sidx, p, dec = s[first], v[first], a[first], sidx[first], p[first], dec[first]
+    xy, hd, _ = smooth.at(p[:, None], s)
     hit = collides(xy, hd, demo.length, demo.width, obstacles, cfg.collision.n_disks, cfg.collision.margin)
     stats["rejected_collision"] = int(hit.sum())
     free = ~hit

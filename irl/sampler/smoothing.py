@@ -41,6 +41,13 @@ class SmoothPaths:
         x, y, h, k = lerp_rows(tables, rows, np.broadcast_to(s, shape).ravel(), float(self.ds)).reshape(4, *shape)
         return np.stack([x, y], -1), h, k
 
+    def curvature_at(self, p: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """The curvatures of :meth:`at` alone (the same interpolation, without positions and headings)."""
+        s = np.asarray(s, float)
+        shape = np.broadcast_shapes(np.shape(p), s.shape)
+        rows = np.broadcast_to(np.asarray(p, np.int64), shape).ravel()
+        return lerp_rows(self.curvature[None], rows, np.broadcast_to(s, shape).ravel(), float(self.ds)).reshape(shape)
+
     def subset(self, idx: np.ndarray) -> "SmoothPaths":
         return SmoothPaths(self.ds, self.xy[idx], self.heading[idx], self.curvature[idx], self.s_ref[idx])
 
