@@ -7,6 +7,9 @@ stage and protocol, peak memory, and the ratio to the paper's time table. The RE
     PYTHONPATH=$PWD python benchmarks/bench_pipeline.py --study all      # smirl compare, every study, SMIRL
     ... --rerun     # then the same command again on the filled cache (the cached rerun)
 
+Each run ends with "done-when:" lines: the wall time beside issue 15's target, and features + re-distribution per
+split beside its 1 s (the targets hold on a quiet machine; the load average is printed with them).
+
 Studies: ``nid`` = ``smirl compare --kinds NID --unseen DR_USA_Roundabout_EP`` (SR NID, issue 15's command),
 ``id`` = ``--kinds ID --unseen DR_USA_Roundabout_EP`` (FT ID), ``all`` = every kind and unseen roundabout,
 ``demo`` = ``smirl demo``. Always SMIRL only, both protocols (the default), seed 0, from an empty cache (a new
