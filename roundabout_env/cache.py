@@ -131,9 +131,9 @@ def save_entry(path: str | os.PathLike, key: str, version: int, arrays: dict[str
     """Write a cache entry atomically: an .npz (np.load reads it) of the arrays, stored uncompressed, and a
     JSON header written last with every array's dtype, shape and the CRC-32 the zip computed of it.
 
-    Uncompressed because deflating cost more than sampling the set (0.2 s of CPU per SR set at level 1,
-    and 0.07 s to inflate it again) for files only a quarter smaller than these once float32-exact arrays
-    are stored as float32 (:func:`narrowed`)."""
+    Uncompressed because deflating cost about as much as sampling the set (0.16 s of CPU per SR NID set at
+    zlib level 1, and 0.07 s to inflate it again), for files 1.75x smaller than these (5.0 against 8.7 MB;
+    float32-exact arrays are stored as float32, :func:`narrowed`)."""
     header = {"version": version, "key": key, "meta": meta or {}, "arrays": {}}
     with atomic_path(path) as tmp:
         with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_STORED) as z:
