@@ -1,8 +1,12 @@
 """Pictures of a study: every method's learning curves, per-demonstration MED, ground truth against every
 method's prediction on the map. Each PNG records its legend entries in its ``Legend`` metadata text, so a
-reader (or a test) can tell which methods a figure shows without looking."""
+reader (or a test) can tell which methods a figure shows without looking, and a digest of what it draws in
+``Inputs``: a figure whose PNG already shows the same inputs is not drawn again (a cached rerun's figures cost
+more than the rest of it)."""
 from __future__ import annotations
 
+import hashlib
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -10,14 +14,60 @@ import numpy as np
 from roundabout_env.plotting import draw_map, figure, save_figure, zoom_to
 
 
-def _save(fig, axes, path: Path, dpi: int) -> Path:
+@lru_cache(maxsize=None)
+def _code() -> str:
+    """The drawing code itself (this module, the map drawing, matplotlib's version): part of every digest."""
+    import matplotlib
+    import roundabout_env.plotting
+    from roundabout_env.cache import file_digest
+    return "|".join([file_digest(__file__), file_digest(roundabout_env.plotting.__file__), matplotlib.__version__])
+
+
+def _digest(inputs) -> str:
+    """A hash of everything a figure draws: arrays by dtype, shape and bytes, containers in their order."""
+    h = hashlib.sha1(_code().encode())
+
+    def walk(x):
+        if isinstance(x, np.ndarray):
+            h.update(f"a{x.dtype.str}{x.shape}".encode())
+            h.update(np.ascontiguousarray(x).tobytes())
+        elif isinstance(x, dict):
+            h.update(b"{")
+            for k, v in x.items():
+                walk(k)
+                walk(v)
+            h.update(b"}")
+        elif isinstance(x, (list, tuple)):
+            h.update(b"[")
+            for v in x:
+                walk(v)
+            h.update(b"]")
+        elif x is None or isinstance(x, (str, int, float, bool, np.generic)):
+            h.update(f"{type(x).__name__}:{x!r};".encode())
+        else:   # an object would hash by its address: a figure must list plain data
+            raise TypeError(f"figure input of type {type(x).__name__}: list its arrays instead")
+    walk(inputs)
+    return h.hexdigest()
+
+
+def _drawn(path: Path, digest: str) -> bool:
+    """Whether the PNG at ``path`` already shows inputs of this digest."""
+    try:
+        from PIL import Image
+        with Image.open(path) as im:
+            return im.text.get("Inputs") == digest
+    except (OSError, ValueError):   # absent, or not a PNG we can read: draw it
+        return False
+
+
+def _save(fig, axes, path: Path, dpi: int, digest: str) -> Path:
     labels = []
     for ax in np.ravel(axes):
         for label in ax.get_legend_handles_labels()[1]:
             if label not in labels:
                 labels.append(label)
     fig.tight_layout()
-    save_figure(fig, path, dpi=dpi, metadata={"Legend": "\n".join(labels)})
+    save_figure(fig, path, dpi=dpi, metadata={"Legend": "\n".join(labels), "Inputs": digest})
     return path
 
 
@@ -33,6 +83,10 @@ def learning_curves(studies, path: Path) -> Path:
     """One panel per curve name over all methods' histories (SMIRL: objective, gap, theta; a baseline its
     own); a 2-D curve (one column per feature, e.g. theta) draws every column."""
     names = _curve_names(studies) or ["(no curves)"]
+    digest = _digest([names, [(s.label, list(s.names), {m: {k: np.asarray(c, dtype=float) for k, c in h.curves.items()}
+                                                        for m, h in s.histories.items()}) for s in studies]])
+    if _drawn(path, digest):
+        return path
     fig, axes = figure(1, len(names), figsize=(5.5 * len(names), 4), squeeze=False)
     for ax, name in zip(axes[0], names):
         for s in studies:
@@ -51,10 +105,15 @@ def learning_curves(studies, path: Path) -> Path:
         ax.grid(alpha=0.3)
         if ax.get_legend_handles_labels()[1]:
             ax.legend(fontsize=7)
-    return _save(fig, axes, path, 110)
+    return _save(fig, axes, path, 110, digest)
 
 
 def med_per_demo(studies, path: Path) -> Path:
+    digest = _digest([(s.label, s.scenario, {m: ev.med for m, ev in s.seen.items()},
+                       (s.redistribution["without"].method, s.redistribution["without"].med)
+                       if "without" in s.redistribution else None) for s in studies])
+    if _drawn(path, digest):
+        return path
     fig, axes = figure(1, len(studies), figsize=(5.5 * len(studies), 4), squeeze=False)
     for ax, s in zip(axes[0], studies):
         for m, ev in s.seen.items():
@@ -65,7 +124,7 @@ def med_per_demo(studies, path: Path) -> Path:
         ax.set(title=f"{s.label} test ({s.scenario})", xlabel="test demonstrations (sorted)", ylabel="MED [m] (paper's)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    return _save(fig, axes, path, 110)
+    return _save(fig, axes, path, 110, digest)
 
 
 def predictions_on_map(study, roadmap, path: Path, n: int = 4) -> Path:
@@ -75,6 +134,14 @@ def predictions_on_map(study, roadmap, path: Path, n: int = 4) -> Path:
     from roundabout_env.kinematics import DT, kinematics
     methods = list(study.seen)
     sf = study.test
+    digest = _digest([n, {m: (study.seen[m].med, study.seen[m].pred_index) for m in methods}, sf.xy_demo,
+                      sf.xy_samples, [(d.key, None if d.interaction is None else
+                                       (d.interaction.other_xy, np.asarray(d.interaction.conflict_xy, float)))
+                                      for d in study.test_demos],
+                      [(lane.id, lane.polygon, lane.left, lane.right) for lane in roadmap.lanelets.values()],
+                      list(roadmap.ring)])
+    if _drawn(path, digest):
+        return path
     order = np.argsort(study.seen[methods[0]].med)
     picks = order[np.linspace(0, len(order) - 1, min(n, len(order))).astype(int)]
     fig, axes = figure(2, len(picks), figsize=(4.5 * len(picks), 7.5), squeeze=False,
@@ -108,4 +175,4 @@ def predictions_on_map(study, roadmap, path: Path, n: int = 4) -> Path:
         sp.set(xlabel="t [s]", ylabel="speed [m/s]")
         sp.grid(alpha=0.3)
     axes[0][0].legend(fontsize=7, loc="lower left")
-    return _save(fig, axes, path, 100)
+    return _save(fig, axes, path, 100, digest)
