@@ -1,13 +1,16 @@
-"""Ablations of SMIRL's sample sets on the VALIDATION split: fit on "fit", score on "val" (the test split is
-never read). Rows: both protocols (goal-conditioned "station", the paper's, and free-end), the goal tolerance,
+"""Ablations of SMIRL's sample sets on the TRAINING split only (the test split is never read): k-fold
+cross-validation (``--cv 5``, the default: the sets are sampled once per variant, each fold is fitted on the
+other k-1 and scores its own held-out demonstrations, so every training demonstration counts), or ``--cv 0``:
+fit on the project's "fit" split, score its "val" split. Rows: both protocols (goal-conditioned "station", the paper's, and free-end), the goal tolerance,
 the final speed as a second goal condition, racing lines, knot perturbations, the number of local samples, the four
-re-distribution modes and SMIRL's own options. Prints a Markdown table per kind (NID on SR, ID on FT): val MED (m)
-of the argmax and of the closest sample, ADE / FDE of the argmax, log-likelihood per demonstration, where the
+re-distribution modes and SMIRL's own options. Prints a Markdown table per kind (NID on SR, ID on FT): held-out MED (m, mean ±
+standard error over the demonstrations) of the argmax and of the closest sample, ADE / FDE of the argmax, log-likelihood per demonstration, where the
 humans sit in their samples' a_lon / j_lon (median percentile, after re-distribution), feasible samples per
-demonstration and distinct samples kept; then the worst val demonstrations of the first row.
+demonstration, distinct samples kept and with ``--known-reward SEEDS`` the row's known-reward recovery on the
+synthetic sets (cosine min / mean, as bench_known_reward.py); then the worst held-out demonstrations of the first row.
 
     PYTHONPATH=$PWD python benchmarks/bench_ablations.py --data-root ../shared/interaction [--kinds NID,ID]
-        [--rows "default,free end"] [--workers 2] [--json out.json]
+        [--rows "default,free end"] [--cv 5] [--known-reward 10] [--workers 2] [--json out.json]
 """
 from __future__ import annotations
 
@@ -16,7 +19,9 @@ import json
 import time
 
 import numpy as np
+from tqdm import tqdm
 
+from bench_known_reward import known_reward
 from irl.data.demonstrations import load_demonstrations
 from irl.evaluation.metrics import evaluate
 from irl.learning.sample_features import RedistributionConfig, default_names, sample_features
@@ -31,6 +36,10 @@ SCENARIOS = {"NID": "DR_USA_Roundabout_SR", "ID": "DR_USA_Roundabout_FT"}
 ROWS = {
     "default": ({}, "bins"),
     "tolerance 1 m": ({"goal_tolerance": 1.0}, "bins"),
+    "tolerance 1 m edges": ({"goal_tolerance": 1.0, "goal_band": "edges"}, "bins"),
+    "tolerance 1.5 m": ({"goal_tolerance": 1.5}, "bins"),
+    "tolerance 1.5 m edges": ({"goal_tolerance": 1.5, "goal_band": "edges"}, "bins"),
+    "tolerance 2 m": ({"goal_tolerance": 2.0}, "bins"),
     "tolerance 5 m": ({"goal_tolerance": 5.0}, "bins"),
     "tolerance 10 m": ({"goal_tolerance": 10.0}, "bins"),
     "end speed free": ({"goal_speed_tolerance": None}, "bins"),
@@ -56,48 +65,88 @@ ROWS = {
 }
 
 
-def percentile_of_demo(sf, feature: str) -> float:
-    """Median over demonstrations of the percentage of a demonstration's samples below it in ``feature``."""
+def percentile_of_demo(sf, feature: str) -> np.ndarray:
+    """(M,) percentage of each demonstration's samples below it in ``feature``."""
     j = sf.names.index(feature)
     below = np.where(sf.mask, sf.f_samples[..., j] < sf.f_demo[:, None, j], False).sum(1)
-    return float(np.median(100.0 * below / np.maximum(sf.mask.sum(1), 1)))
+    return 100.0 * below / np.maximum(sf.mask.sum(1), 1)
 
 
-def validation_row(fit: list, val: list, sampler: SamplerConfig, mode: str, seed: int = 0,
+def cv_folds(train: list, k: int, seed: int = 0) -> list[tuple[list, list]]:
+    """k seeded folds of the training split as (fit, held-out) pairs: every training demonstration is held
+    out exactly once (k-fold cross-validation; the folds depend on ``seed`` and the demonstrations' order)."""
+    if not 2 <= k <= len(train):
+        raise SystemExit(f"--cv must be between 2 and the {len(train)} training demonstrations, got {k}")
+    fold = np.empty(len(train), int)
+    fold[np.random.default_rng([seed, 2]).permutation(len(train))] = np.arange(len(train)) % k
+    return [([d for d, f in zip(train, fold) if f != i], [d for d, f in zip(train, fold) if f == i])
+            for i in range(k)]
+
+
+def validation_row(train: list, folds: list[tuple[list, list]], sampler: SamplerConfig, mode: str, seed: int = 0,
                    workers: int | None = None, smirl: dict | None = None) -> dict:
-    """Fit SMIRL (options ``smirl``) on ``fit`` and score it on ``val`` with one sampler config and
-    re-distribution mode."""
-    names = default_names(fit)
+    """Sample ``train`` once with one sampler config, then for each (fit, held-out) fold fit SMIRL (options
+    ``smirl``, re-distribution ``mode``) on fit and score it on held-out; per-demonstration figures of all folds."""
+    names = default_names(train)
     rc = RedistributionConfig(mode=mode, seed=seed)
     t0 = time.perf_counter()
-    sets = sample_split(fit + val, sampler, seed=seed, workers=workers, progress=False)
+    sets = sample_split(train, sampler, seed=seed, workers=workers, progress=False)
     t_sample = time.perf_counter() - t0
-    reward, history = SMIRL(merge_config(SMIRLConfig(), smirl or {}, "smirl")).fit(
-        TrainingData.of(fit, sets, names, rc, seed=seed))
-    sf = sample_features(val, sets, names, rc)
-    ev = evaluate(reward, sf.f_demo, sf.f_samples, sf.mask, sf.xy_demo, sf.xy_samples, method="SMIRL")
-    distinct = [len(np.unique(sf.f_samples[i][sf.mask[i]], axis=0)) for i in range(len(val))]
-    closest = [float(np.sqrt(((x - xd[None]) ** 2).sum((1, 2))).min() / len(xd))   # the paper's MED
-               for x, xd in zip(sf.xy_samples, sf.xy_demo)]
-    return {"med": float(np.mean(ev.med)), "med_closest": float(np.mean(closest)),
-            "ade": float(np.mean(ev.ade)), "fde": float(np.mean(ev.fde)),
-            "per_demo": {"key": sf.keys, "med": ev.med.tolist(), "closest": closest, "ade": ev.ade.tolist(),
-                         "fde": ev.fde.tolist(), "n_samples": [len(sets[d.key]) for d in val],
-                         "goal": [sets[d.key].stats.get("goal", sampler.goal) for d in val]},
-            "loglik": float(np.mean(ev.log_likelihood)),
-            "pct_a_lon": percentile_of_demo(sf, "a_lon"), "pct_j_lon": percentile_of_demo(sf, "j_lon"),
-            "samples": float(np.median([len(sets[d.key]) for d in val])), "distinct": float(np.median(distinct)),
-            "weights": reward.normalized_weights(), "sampling_s": t_sample}
+    per = {k: [] for k in ("key", "med", "closest", "ade", "fde", "loglik", "pct_a_lon", "pct_j_lon", "distinct",
+                           "n_samples", "goal")}
+    for fit, held in folds:
+        reward, history = SMIRL(merge_config(SMIRLConfig(), smirl or {}, "smirl")).fit(
+            TrainingData.of(fit, sets, names, rc, seed=seed))
+        sf = sample_features(held, sets, names, rc)
+        ev = evaluate(reward, sf.f_demo, sf.f_samples, sf.mask, sf.xy_demo, sf.xy_samples, method="SMIRL")
+        per["key"] += sf.keys
+        per["med"] += ev.med.tolist()
+        per["closest"] += [float(np.sqrt(((x - xd[None]) ** 2).sum((1, 2))).min() / len(xd))   # the paper's MED
+                           for x, xd in zip(sf.xy_samples, sf.xy_demo)]
+        per["ade"] += ev.ade.tolist()
+        per["fde"] += ev.fde.tolist()
+        per["loglik"] += np.asarray(ev.log_likelihood, float).tolist()
+        per["pct_a_lon"] += percentile_of_demo(sf, "a_lon").tolist()
+        per["pct_j_lon"] += percentile_of_demo(sf, "j_lon").tolist()
+        per["distinct"] += [len(np.unique(sf.f_samples[i][sf.mask[i]], axis=0)) for i in range(len(held))]
+        per["n_samples"] += [len(sets[d.key]) for d in held]
+        per["goal"] += [sets[d.key].stats.get("goal", sampler.goal) for d in held]
+    mean_se = lambda x: (float(np.mean(x)), float(np.std(x, ddof=1) / np.sqrt(len(x))) if len(x) > 1 else 0.0)
+    return {"med": mean_se(per["med"]), "med_closest": mean_se(per["closest"]), "loglik": mean_se(per["loglik"]),
+            "ade": float(np.mean(per["ade"])), "fde": float(np.mean(per["fde"])), "per_demo": per,
+            "pct_a_lon": float(np.median(per["pct_a_lon"])), "pct_j_lon": float(np.median(per["pct_j_lon"])),
+            "samples": float(np.median(per["n_samples"])), "distinct": float(np.median(per["distinct"])),
+            "sampling_s": t_sample, "n_scored": len(per["med"])}
 
 
-def table(kind: str, rows: dict[str, dict]) -> str:
+def known_reward_column(kind: str, sampler: SamplerConfig, mode: str, seeds: int, seed: int,
+                        workers: int | None, smirl: dict | None) -> dict:
+    """The row's known-reward recovery on the synthetic sets (its sampler, re-distribution and SMIRL options
+    on top of the recovery's l1 = 0): cosine min / mean over ``seeds``."""
+    cfg = merge_config(SMIRLConfig(l1=0.0), smirl or {}, "smirl")
+    r = known_reward(kind, seeds, sampler=sampler, redistribution=RedistributionConfig(mode=mode, seed=seed),
+                     smirl=cfg, workers=workers)
+    return {"cos_min": float(r["cosine"].min()), "cos_mean": float(r["cosine"].mean()),
+            "cosines": r["cosine"].tolist()}
+
+
+def table(kind: str, rows: dict[str, dict], protocol: str) -> str:
     first = next(iter(rows.values()))
-    head = (f"{kind}: fit {first['n_fit']}, val {first['n_val']} demonstrations\n\n"
-            "| variant | val MED (m) | closest (m) | ADE / FDE (m) | log-lik / demo | a_lon pct | j_lon pct | samples "
-            "| distinct |\n|---|---|---|---|---|---|---|---|---|")
-    lines = [f"| {name} | {r['med']:.3f} | {r['med_closest']:.3f} | {r['ade']:.2f} / {r['fde']:.2f} | "
-             f"{r['loglik']:.2f} | {r['pct_a_lon']:.0f} | {r['pct_j_lon']:.0f} | {r['samples']:.0f} | "
-             f"{r['distinct']:.0f} |" for name, r in rows.items()]
+    pm = lambda x, d=3: f"{x[0]:.{d}f} ± {x[1]:.{d}f}"
+    kr = lambda r: f"{r['cos_min']:.3f} / {r['cos_mean']:.3f}" if "cos_min" in r else ""
+    base = np.asarray(first["per_demo"]["med"])
+
+    def paired(r: dict) -> str:   # the same demonstrations in every row: the paired difference is far less noisy
+        d = np.asarray(r["per_demo"]["med"]) - base
+        return f"{d.mean():+.3f} ± {d.std(ddof=1) / np.sqrt(len(d)) if len(d) > 1 else 0.0:.3f}"
+
+    head = (f"{kind}: {protocol}, {first['n_scored']} demonstrations scored (mean ± standard error over them; "
+            f"ΔMED: paired difference to the first row)\n\n"
+            "| variant | MED (m) | ΔMED (m) | closest (m) | ADE / FDE (m) | log-lik / demo | a_lon pct | j_lon pct | samples "
+            "| distinct | known-reward cosine min / mean |\n|---|---|---|---|---|---|---|---|---|---|---|")
+    lines = [f"| {name} | {pm(r['med'])} | {paired(r)} | {pm(r['med_closest'])} | {r['ade']:.2f} / {r['fde']:.2f} | "
+             f"{pm(r['loglik'], 2)} | {r['pct_a_lon']:.0f} | {r['pct_j_lon']:.0f} | {r['samples']:.0f} | "
+             f"{r['distinct']:.0f} | {kr(r)} |" for name, r in rows.items()]
     return "\n".join(["", head, *lines])
 
 
@@ -109,7 +158,7 @@ def worst(kind: str, name: str, r: dict, count: int = 5) -> str:
     lines = [f"| {d['key'][i]} | {d['med'][i]:.3f} | {d['closest'][i]:.3f} | {d['ade'][i]:.2f} | "
              f"{d['fde'][i]:.2f} | {d['n_samples'][i]} | {d['goal'][i]} |" for i in order]
     share = float(np.mean(np.asarray(d["med"]) - np.asarray(d["closest"])))
-    return "\n".join([f"\n{kind}, {name}: the {count} worst val demonstrations (mean MED above the closest "
+    return "\n".join([f"\n{kind}, {name}: the {count} worst held-out demonstrations (mean MED above the closest "
                       f"sample's: {share:.3f} m)\n", "| demonstration | MED | closest | ADE | FDE | samples | goal |",
                       "|---|---|---|---|---|---|---|", *lines])
 
@@ -119,6 +168,10 @@ def main() -> None:
     ap.add_argument("--data-root", default="../shared/interaction")
     ap.add_argument("--kinds", default="NID,ID")
     ap.add_argument("--rows", default=None, help=f"comma-separated rows (default all: {', '.join(ROWS)})")
+    ap.add_argument("--cv", type=int, default=5, help="k-fold cross-validation over the training split "
+                    "(0: fit on the project's fit split, score its val split)")
+    ap.add_argument("--known-reward", type=int, default=0, metavar="SEEDS",
+                    help="also each row's known-reward recovery on the synthetic sets over this many seeds")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--json", default=None)
@@ -131,16 +184,25 @@ def main() -> None:
     for kind in (k.strip() for k in args.kinds.split(",")):
         sc = load_scenario(args.data_root, SCENARIOS[kind], progress=False)
         dset = load_demonstrations(sc, sc.name, kind, progress=False)
-        fit, val = dset.split("fit"), dset.split("val")
+        if args.cv:
+            train = dset.split("train")
+            folds, protocol = cv_folds(train, args.cv, args.seed), f"{args.cv}-fold cross-validation over training"
+        else:
+            train = dset.split("fit") + dset.split("val")
+            folds, protocol = [(dset.split("fit"), dset.split("val"))], "fit -> val"
         out[kind] = {}
-        for name in names:
+        for name in tqdm(names, desc=f"{kind} variants", unit="row"):
             overrides, mode, *smirl = ROWS[name]
-            r = validation_row(fit, val, SamplerConfig().replace(**overrides), mode, args.seed, args.workers,
-                               smirl[0] if smirl else None)
-            out[kind][name] = {**r, "n_fit": len(fit), "n_val": len(val)}
-            print(f"[{kind}] {name}: val MED {r['med']:.3f} m, log-lik {r['loglik']:.2f}, "
-                  f"distinct {r['distinct']:.0f} ({r['sampling_s']:.0f} s sampling)", flush=True)
-        print(table(kind, out[kind]), flush=True)
+            sampler = SamplerConfig().replace(**overrides)
+            r = validation_row(train, folds, sampler, mode, args.seed, args.workers, smirl[0] if smirl else None)
+            if args.known_reward:
+                r.update(known_reward_column(kind, sampler, mode, args.known_reward, args.seed, args.workers,
+                                             smirl[0] if smirl else None))
+            out[kind][name] = r
+            tqdm.write(f"[{kind}] {name}: MED {r['med'][0]:.3f} ± {r['med'][1]:.3f} m, log-lik {r['loglik'][0]:.2f}, "
+                       f"distinct {r['distinct']:.0f} ({r['sampling_s']:.0f} s sampling)"
+                       + (f", known-reward cosine {r['cos_min']:.3f} / {r['cos_mean']:.3f}" if "cos_min" in r else ""))
+        print(table(kind, out[kind], protocol), flush=True)
         print(worst(kind, names[0], out[kind][names[0]]), flush=True)
     if args.json:
         with open(args.json, "w") as fh:

@@ -1,6 +1,8 @@
 """Known-reward recovery on sample sets of the embedded synthetic roundabout (prints the figures).
 
-    python benchmarks/bench_known_reward.py [--seeds 5]
+    python benchmarks/bench_known_reward.py [--seeds 5] [--demos 100]
+
+:func:`known_reward` is also the known-reward column of ``bench_ablations.py`` (any sampler config).
 """
 from __future__ import annotations
 
@@ -11,11 +13,27 @@ import numpy as np
 
 from irl.data.demonstrations import load_demonstrations
 from irl.learning.recovery import recover
-from irl.learning.sample_features import sample_features
-from irl.sampler import sample_split
+from irl.learning.sample_features import RedistributionConfig, sample_features
+from irl.learning.smirl import SMIRLConfig
+from irl.sampler import SamplerConfig, sample_split
 from roundabout_env.synthetic import SYNTHETIC_SCENARIO, default_root
 
 THETA = {"NID": [40.0, 10.0, 30.0, 60.0], "ID": [40.0, 10.0, 30.0, 60.0, 20.0, 50.0]}
+
+
+def known_reward(kind: str, seeds: int, n_demos: int = 100, sampler: SamplerConfig | None = None,
+                 redistribution: RedistributionConfig | None = None, smirl: SMIRLConfig = SMIRLConfig(l1=0.0),
+                 workers: int | None = None) -> dict:
+    """Recovery of THETA[kind] from ``n_demos`` Boltzmann demonstrations on the synthetic sets, seeds 0..seeds-1."""
+    demos = load_demonstrations(default_root(), SYNTHETIC_SCENARIO, kind, progress=False).demos
+    t0 = time.perf_counter()
+    sf = sample_features(demos, sample_split(demos, sampler, workers=workers, progress=False),
+                         redistribution=redistribution or RedistributionConfig())
+    t_prep = time.perf_counter() - t0
+    rows = [recover(sf, THETA[kind], n_demos, seed, smirl) for seed in range(seeds)]
+    return {"cosine": np.array([r["cosine"] for r in rows]), "scale_ratio": np.array([r["scale_ratio"] for r in rows]),
+            "theta0": rows[0]["theta"], "fit_s": float(np.mean([r["seconds"] for r in rows])), "prep_s": t_prep,
+            "n_sets": len(demos), "n_samples": sf.f_samples.shape[1], "names": sf.names}
 
 
 def main() -> None:
@@ -24,19 +42,14 @@ def main() -> None:
     ap.add_argument("--demos", type=int, default=100)
     args = ap.parse_args()
     for kind in ("NID", "ID"):
-        demos = load_demonstrations(default_root(), SYNTHETIC_SCENARIO, kind, progress=False).demos
-        t0 = time.perf_counter()
-        sf = sample_features(demos, sample_split(demos, progress=False))
-        t_prep = time.perf_counter() - t0
-        rows = [recover(sf, THETA[kind], args.demos, seed) for seed in range(args.seeds)]
-        cos = np.array([r["cosine"] for r in rows])
-        ratio = np.array([r["scale_ratio"] for r in rows])
-        print(f"{kind}: {len(demos)} sample sets x {sf.f_samples.shape[1]} samples, {args.demos} drawn demos, "
-              f"theta* = {THETA[kind]} ({', '.join(sf.names)})")
+        r = known_reward(kind, args.seeds, args.demos)
+        cos, ratio = r["cosine"], r["scale_ratio"]
+        print(f"{kind}: {r['n_sets']} sample sets x {r['n_samples']} samples, {args.demos} drawn demos, "
+              f"theta* = {THETA[kind]} ({', '.join(r['names'])})")
         print(f"  cosine min/mean {cos.min():.4f}/{cos.mean():.4f}; scale ratio min/mean/max "
-              f"{ratio.min():.3f}/{ratio.mean():.3f}/{ratio.max():.3f}; fit {np.mean([r['seconds'] for r in rows]) * 1e3:.0f} ms; "
-              f"sampling + features {t_prep:.1f} s")
-        print(f"  seed 0: theta = {np.round(rows[0]['theta'], 2).tolist()}")
+              f"{ratio.min():.3f}/{ratio.mean():.3f}/{ratio.max():.3f}; fit {r['fit_s'] * 1e3:.0f} ms; "
+              f"sampling + features {r['prep_s']:.1f} s")
+        print(f"  seed 0: theta = {np.round(r['theta0'], 2).tolist()}")
 
 
 if __name__ == "__main__":

@@ -123,6 +123,7 @@ class CollisionConfig:
 
 
 GOALS = ("station", "free")
+GOAL_BANDS = ("uniform", "edges")
 PROTOCOL_LABELS = {"station": "paper protocol: goal-conditioned sample sets",
                    "free": "free-end protocol: forecasting"}
 # Bumped whenever the sampler's code changes what it generates for the same parameters: it is part of the
@@ -152,6 +153,14 @@ class SamplerConfig:
     # 0.893/0.963 over 10 seeds (benchmarks/bench_known_reward.py --seeds 10; 0.964/0.986 at 2.5), below the 0.95
     # that tests/test_experiments.py::test_known_reward_is_recovered asserts
     goal_tolerance: float = 2.5
+    # How the perturbed samples' end stations are drawn from the band: "uniform" over it, or "edges", at
+    # +- goal_tolerance. With the distance pinned, the mean speed, hence v_des, varies across a set only through
+    # the spread of the end stations and the path lengths: the Fisher information of synthetic NID's known reward
+    # (Boltzmann-weighted within-set covariance) is smallest along v_des, and its predicted angle error 0.201 rad
+    # at a uniform 1 m band (0.174 at 2.5 m) falls to 0.188 at 1 m edges, as at a uniform 2 m band (0.185),
+    # while no sample leaves the 1 m band. Wider da_knot (1.2, 1.6), dv_knot 2, knot intervals 2 / 3.5 s, n_local 6
+    # or three perturbation scales do not lower it (0.200-0.221)
+    goal_band: str = "uniform"
     # m/s: with a value, the goal also fixes the final speed (the demonstration's, within +- this), a second
     # closed-form condition per sample (:func:`irl.sampler.speed.steer_to_goal_state`); None leaves it free.
     # Off by default although SR NID validation favours it (fit 64 -> val 16, paper protocol,
@@ -169,6 +178,8 @@ class SamplerConfig:
     def __post_init__(self):
         if self.goal not in GOALS:
             raise ValueError(f"sampler goal must be one of {', '.join(GOALS)}, got {self.goal!r}")
+        if self.goal_band not in GOAL_BANDS:
+            raise ValueError(f"sampler goal_band must be one of {', '.join(GOAL_BANDS)}, got {self.goal_band!r}")
         if not self.goal_tolerance > 0:
             raise ValueError(f"goal_tolerance must be positive (m), got {self.goal_tolerance!r}")
         if self.goal_speed_tolerance is not None and not self.goal_speed_tolerance >= 0:

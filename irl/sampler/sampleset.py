@@ -220,6 +220,8 @@ def _sample(demo, cfg: SamplerConfig, rng: np.random.Generator, seed: int | None
     goal = None
     if s_goal is not None:   # each sample ends at its own draw from the goal band, on its own path
         band = rng.uniform(-cfg.goal_tolerance, cfg.goal_tolerance, size=(len(sug_v), sc.n_local))
+        if cfg.goal_band == "edges":   # the largest spread of end stations, hence mean speeds, within the band
+            band = np.copysign(cfg.goal_tolerance, band)
         band[:, 0] = 0.0     # the unperturbed sample of each suggestion ends on the goal itself
         goal = smooth.own_s(s_goal)[sug_path][:, None] + band
     goal_speed = None
