@@ -290,3 +290,17 @@ def test_goal_conditioned_samples_end_at_the_demonstrations_station(free_road, t
     assert SamplerConfig(goal="free").hash != SamplerConfig().hash   # the protocol is part of the cache key
     with pytest.raises(ValueError, match="goal"):
         SamplerConfig(goal="somewhere")
+
+
+def test_goal_band_edges_puts_every_perturbed_sample_on_an_edge_of_the_band(free_road):
+    demo, _ = free_road
+    goal = demo.reference.project(demo.kin.xy[-1:])[0][0]
+    ss = sample(demo, SamplerConfig(goal_tolerance=1.0, goal_band="edges"), rng=0)
+    offset = demo.reference.project(ss.xy[:, -1])[0] - goal
+    on_goal, on_edge = np.abs(offset) <= 0.05, np.abs(np.abs(offset) - 1.0) <= 0.05
+    assert len(ss) >= 300 and (on_goal | on_edge).all()
+    # the unperturbed sample of each suggestion on the goal, the others on both edges
+    assert on_edge.mean() > 0.5 and (offset > 0.9).any() and (offset < -0.9).any()
+    assert SamplerConfig(goal_band="edges").hash != SamplerConfig().hash
+    with pytest.raises(ValueError, match="goal_band"):
+        SamplerConfig(goal_band="middle")

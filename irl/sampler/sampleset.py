@@ -219,17 +219,12 @@ def _sample(demo, cfg: SamplerConfig, rng: np.random.Generator, seed: int | None
     # --- local samples around each suggestion ---
     goal = None
     if s_goal is not None:   # each sample ends at its own draw from the goal band, on its own path
-        band = rng.uniform(-cfg.goal_tolerance, cfg.goal_tolerance, size=(len(sug_v), sc.n_local))
-        if cfg.goal_band == "edges":   # the largest spread of end stations, hence mean speeds, within the band
-            band = np.copysign(cfg.goal_tolerance, band)
-        band[:, 0] = 0.0     # the unperturbed sample of each suggestion ends on the goal itself
-        goal = smooth.own_s(s_goal)[sug_path][:, None] + band
+        goal = smooth.own_s(s_goal)[sug_path][:, None] + goal_offsets(rng, cfg.goal_tolerance, cfg.goal_band,
+                                                                      (len(sug_v), sc.n_local))
     goal_speed = None
     if s_goal is not None and cfg.goal_speed_tolerance is not None:   # ... and at the final speed's band
-        tol = cfg.goal_speed_tolerance
-        band = rng.uniform(-tol, tol, size=(len(sug_v), sc.n_local))
-        band[:, 0] = 0.0
-        goal_speed = np.maximum(float(demo.kin.speed[-1]) + band, 0.0)
+        goal_speed = np.maximum(float(demo.kin.speed[-1]) + goal_offsets(rng, cfg.goal_speed_tolerance, cfg.goal_band,
+                                                                          (len(sug_v), sc.n_local)), 0.0)
     s, v, a, sidx = local_samples(sug_v, v0, a0, sc, rng, goal, goal_speed)
     p = sug_path[sidx]
     stats = {"paths": int(keep.sum()), "suggestions": int(len(sug_v)), "raw": int(len(s))}
@@ -258,6 +253,17 @@ def _sample(demo, cfg: SamplerConfig, rng: np.random.Generator, seed: int | None
     return SampleSet(demo.key, xy[free], reduced_precision(v[free]), reduced_precision(a[free]), hd[free],
                      dec[free], p[free], sidx[free], reduced_precision(sug_v), sug_xy, sug_path, sug_dec,
                      smooth.xy, seed, cfg.hash, stats, s[free], sug_s, smooth.heading, smooth.ds)
+
+
+def goal_offsets(rng: np.random.Generator, tolerance: float, band: str, shape: tuple[int, int]) -> np.ndarray:
+    """(S, n_local) offsets of the samples' goals from the demonstration's: uniform over +- ``tolerance``, or with
+    ``band`` "edges" at +- ``tolerance`` (the largest spread within the band, see ``SamplerConfig.goal_band``);
+    the first, unperturbed sample of each suggestion ends on the goal itself."""
+    offsets = rng.uniform(-tolerance, tolerance, size=shape)
+    if band == "edges":
+        offsets = np.copysign(tolerance, offsets)
+    offsets[:, 0] = 0.0
+    return offsets
 
 
 def goal_station(demo, s0: float) -> float:
