@@ -32,23 +32,25 @@ from roundabout_env.configs import merge_config
 from roundabout_env.scenario import load_scenario
 
 SCENARIOS = {"NID": "DR_USA_Roundabout_SR", "ID": "DR_USA_Roundabout_FT"}
+# The goal rows name every goal field (tolerance, band, end speed), so that they do not depend on the defaults
+GOAL_25 = {"goal_tolerance": 2.5, "goal_band": "uniform", "goal_speed_tolerance": None}   # previous defaults
 # name: (sampler overrides, re-distribution mode[, SMIRL options]); the first row is the default configuration
 ROWS = {
     "default": ({}, "bins"),
-    "tolerance 1 m": ({"goal_tolerance": 1.0}, "bins"),
-    "tolerance 1 m edges": ({"goal_tolerance": 1.0, "goal_band": "edges"}, "bins"),
-    "tolerance 1.5 m": ({"goal_tolerance": 1.5}, "bins"),
-    "tolerance 1.5 m edges": ({"goal_tolerance": 1.5, "goal_band": "edges"}, "bins"),
-    "tolerance 2 m": ({"goal_tolerance": 2.0}, "bins"),
-    "tolerance 5 m": ({"goal_tolerance": 5.0}, "bins"),
-    "tolerance 10 m": ({"goal_tolerance": 10.0}, "bins"),
-    "end speed free": ({"goal_speed_tolerance": None}, "bins"),
-    "end speed +-0.5 m/s": ({"goal_speed_tolerance": 0.5}, "bins"),
-    "end speed +-1 m/s": ({"goal_speed_tolerance": 1.0}, "bins"),
-    "end speed +-2 m/s": ({"goal_speed_tolerance": 2.0}, "bins"),
-    "end speed +-0.5 m/s edges": ({"goal_speed_tolerance": 0.5, "goal_band": "edges"}, "bins"),
-    "end speed +-1 m/s edges": ({"goal_speed_tolerance": 1.0, "goal_band": "edges"}, "bins"),
-    "tolerance 1 m + end speed +-0.5 m/s": ({"goal_tolerance": 1.0, "goal_speed_tolerance": 0.5}, "bins"),
+    "previous defaults (2.5 m uniform + end speed free)": (GOAL_25, "bins"),
+    "tolerance 1 m": ({**GOAL_25, "goal_tolerance": 1.0}, "bins"),
+    "tolerance 1 m edges": ({**GOAL_25, "goal_tolerance": 1.0, "goal_band": "edges"}, "bins"),
+    "tolerance 1.5 m": ({**GOAL_25, "goal_tolerance": 1.5}, "bins"),
+    "tolerance 1.5 m edges": ({**GOAL_25, "goal_tolerance": 1.5, "goal_band": "edges"}, "bins"),
+    "tolerance 2 m": ({**GOAL_25, "goal_tolerance": 2.0}, "bins"),
+    "tolerance 5 m": ({**GOAL_25, "goal_tolerance": 5.0}, "bins"),
+    "tolerance 10 m": ({**GOAL_25, "goal_tolerance": 10.0}, "bins"),
+    "end speed +-0.5 m/s": ({**GOAL_25, "goal_speed_tolerance": 0.5}, "bins"),
+    "end speed +-1 m/s": ({**GOAL_25, "goal_speed_tolerance": 1.0}, "bins"),
+    "end speed +-2 m/s": ({**GOAL_25, "goal_speed_tolerance": 2.0}, "bins"),
+    "end speed +-0.5 m/s edges": ({**GOAL_25, "goal_speed_tolerance": 0.5, "goal_band": "edges"}, "bins"),
+    "end speed +-1 m/s edges": ({**GOAL_25, "goal_speed_tolerance": 1.0, "goal_band": "edges"}, "bins"),
+    "tolerance 1 m + end speed +-0.5 m/s": ({**GOAL_25, "goal_tolerance": 1.0, "goal_speed_tolerance": 0.5}, "bins"),
     "tolerance 1 m + end speed +-0.5 m/s edges": ({"goal_tolerance": 1.0, "goal_speed_tolerance": 0.5,
                                                    "goal_band": "edges"}, "bins"),
     "tolerance 1 m + end speed +-1 m/s edges": ({"goal_tolerance": 1.0, "goal_speed_tolerance": 1.0,
@@ -70,6 +72,7 @@ ROWS = {
     "free end + density": ({"goal": "free"}, "density"),
     "free end + random": ({"goal": "free"}, "random"),
 }
+assert not [name for name in ROWS if "," in name]   # --rows splits on commas
 
 
 def percentile_of_demo(sf, feature: str) -> np.ndarray:

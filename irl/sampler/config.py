@@ -137,38 +137,42 @@ class SamplerConfig:
 
     ``goal`` is the protocol. "station" is the paper's: eq. (4) defines a demonstration's sample set as the
     trajectories sharing its initial *and goal* conditions, and the paper's goal is the state the driver got
-    to over the horizon: its final station (arc length) along the route, within ``goal_tolerance`` (about a
-    vehicle length), and optionally its final speed, within ``goal_speed_tolerance`` (off by default, see
-    there). The lateral offset stays free, and so does the speed profile (they are what the reward explains:
+    to over the horizon: its final station (arc length) along the route, within ``goal_tolerance``, and its
+    final speed, within ``goal_speed_tolerance`` (``None`` frees it; the defaults' figures are there). The
+    lateral offset stays free, and so does the speed profile (they are what the reward explains:
     the path's shape and how the driver gets to the goal). Profiles are generated towards the goal
     (closed-form speed shapes per sample, :func:`irl.sampler.speed.steer_to_goal_state`), not filtered.
     "free" leaves the end free (the forecasting question: where will the car be after the horizon?).
     """
 
     goal: str = "station"
-    # m, half width of the band around the final station the samples end in (about half a car length each
-    # way). Validation, paper protocol (benchmarks/bench_ablations.py --rows "tolerance 1 m,default"): SR NID val
-    # MED 0.241 m at 1, 0.274 at 2.5, 0.307 at 5, 0.322 at 10; FT ID val MED 0.086 at 1, 0.101 at 2.5. Kept at 2.5
-    # although validation favours 1: at 1 m known-reward recovery on synthetic NID falls to cosine min/mean
-    # 0.893/0.963 over 10 seeds (benchmarks/bench_known_reward.py --seeds 10; 0.964/0.986 at 2.5), below the 0.95
-    # that tests/test_experiments.py::test_known_reward_is_recovered asserts
-    goal_tolerance: float = 2.5
-    # How the perturbed samples' end stations are drawn from the band: "uniform" over it, or "edges", at
-    # +- goal_tolerance. With the distance pinned, the mean speed, hence v_des, varies across a set only through
-    # the spread of the end stations and the path lengths: the Fisher information of synthetic NID's known reward
-    # (Boltzmann-weighted within-set covariance) is smallest along v_des, and its predicted angle error 0.201 rad
-    # at a uniform 1 m band (0.174 at 2.5 m) falls to 0.188 at 1 m edges, as at a uniform 2 m band (0.185),
-    # while no sample leaves the 1 m band. Wider da_knot (1.2, 1.6), dv_knot 2, knot intervals 2 / 3.5 s, n_local 6
-    # or three perturbation scales do not lower it (0.200-0.221)
-    goal_band: str = "uniform"
+    # Defaults of the three goal fields below chosen together by 5-fold cross-validation over the training
+    # split (SR NID 80, FT ID 150 demonstrations; benchmarks/bench_ablations.py --cv 5 --known-reward 10; the
+    # test split was not read), under the constraint that known-reward recovery on synthetic NID keep cosine
+    # >= 0.95 on each of 10 seeds. Held-out MED, NID / ID (m, ± se over demonstrations; known-reward NID min):
+    #   station +-2.5 m uniform, end speed free (the previous defaults)  0.284 ± 0.014 / 0.110 ± 0.007  (0.963)
+    #   station +-1 m uniform                                           0.260 / 0.087                    (0.893)
+    #   station +-2.5 m, end speed +-0.5 m/s uniform                     0.230 / 0.099                    (0.942)
+    #   station +-1 m, end speed +-0.5 m/s, edges                        0.231 / 0.084                    (0.941)
+    #   station +-1 m, end speed +-1 m/s, edges (chosen)                 0.243 ± 0.012 / 0.083 ± 0.006    (0.986)
+    #   station +-2.5 m, end speed +-0.5 m/s, edges                      0.248 / 0.087                    (0.978)
+    # Both kinds favour the same goal, so one default serves both (paired ΔMED to the previous defaults
+    # -0.041 ± 0.012 m NID, -0.026 ± 0.005 m ID).
+    # m, half width of the band around the final station the samples end in (about a quarter car length
+    # each way)
+    goal_tolerance: float = 1.0
+    # How the perturbed samples' goal offsets (station and, if fixed, final speed) are drawn from their bands:
+    # "uniform" over them, or "edges", at +- the tolerance (the unperturbed sample of each suggestion still ends
+    # on the goal). With the distance pinned, the mean speed, hence v_des, varies across a set only through the
+    # spread of the end stations and the path lengths: the Fisher information of synthetic NID's known reward
+    # (Boltzmann-weighted within-set covariance) is smallest along v_des, and its predicted angle error, 0.201
+    # rad at a uniform 1 m band (0.174 at 2.5 m), falls to 0.188 at 1 m edges, as at a uniform 2 m band (0.185),
+    # with no sample outside the 1 m band. Wider da_knot (1.2, 1.6), dv_knot 2, knot intervals 2 / 3.5 s,
+    # n_local 6 or three perturbation scales do not lower it (0.200-0.221)
+    goal_band: str = "edges"
     # m/s: with a value, the goal also fixes the final speed (the demonstration's, within +- this), a second
-    # closed-form condition per sample (:func:`irl.sampler.speed.steer_to_goal_state`); None leaves it free.
-    # Off by default although SR NID validation favours it (fit 64 -> val 16, paper protocol,
-    # benchmarks/bench_ablations.py: val MED 0.274 m free, 0.263 at +-1, 0.243 at +-0.5), FT ID validation
-    # does not (fit 120 -> val 30: 0.101 free, 0.107 at +-1, 0.110 at +-0.5), and at +-0.5 known-reward recovery on
-    # synthetic NID falls to cosine 0.942 on one of 10 seeds (benchmarks/bench_known_reward.py --seeds 10),
-    # below the 0.95 the weights need to stay interpretable
-    goal_speed_tolerance: float | None = None
+    # closed-form condition per sample (:func:`irl.sampler.speed.steer_to_goal_state`); None leaves it free
+    goal_speed_tolerance: float | None = 1.0
     paths: PathConfig = field(default_factory=PathConfig)
     smoothing: SmoothingConfig = field(default_factory=SmoothingConfig)
     speed: SpeedConfig = field(default_factory=SpeedConfig)
