@@ -91,7 +91,8 @@ def test_samples_start_at_initial_state_and_respect_limits(free_road):
     assert (np.abs(ss.xy[..., 1]) <= 1.75 - EGO_W / 2 + 0.25).all()
     # diverse: several paths, end points spread over the goal band (paper protocol) and different speed profiles
     assert len(np.unique(ss.path_index)) >= 5 and np.ptp(ss.xy[:, -1, 0]) > SamplerConfig().goal_tolerance
-    assert np.ptp(ss.speed[:, -1]) > 3.0
+    # (the final speeds sit in the goal's +-1 m/s band, the profiles spread in mid-horizon)
+    assert np.ptp(ss.speed[:, ss.speed.shape[1] // 2]) > 3.0
     assert set(ss.decision) == {"free"}
 
 
@@ -301,6 +302,6 @@ def test_goal_band_edges_puts_every_perturbed_sample_on_an_edge_of_the_band(free
     assert len(ss) >= 300 and (on_goal | on_edge).all()
     # the unperturbed sample of each suggestion on the goal, the others on both edges
     assert on_edge.mean() > 0.5 and (offset > 0.9).any() and (offset < -0.9).any()
-    assert SamplerConfig(goal_band="edges").hash != SamplerConfig().hash
+    assert SamplerConfig(goal_band="edges").hash != SamplerConfig(goal_band="uniform").hash
     with pytest.raises(ValueError, match="goal_band"):
         SamplerConfig(goal_band="middle")
