@@ -1,13 +1,16 @@
-"""Ablations of SMIRL's sample sets on the TRAINING split only (the test split is never read): k-fold
-cross-validation (``--cv 5``, the default: the sets are sampled once per variant, each fold is fitted on the
-other k-1 and scores its own held-out demonstrations, so every training demonstration counts), or ``--cv 0``:
-fit on the project's "fit" split, score its "val" split. Rows: both protocols (goal-conditioned "station", the paper's, and free-end), the goal tolerance,
-the final speed as a second goal condition, racing lines, knot perturbations, the number of local samples, the four
-re-distribution modes and SMIRL's own options. Prints a Markdown table per kind (NID on SR, ID on FT): held-out MED (m, mean ±
-standard error over the demonstrations) of the argmax and of the closest sample, ADE / FDE of the argmax, log-likelihood per demonstration, where the
-humans sit in their samples' a_lon / j_lon (median percentile, after re-distribution), feasible samples per
-demonstration, distinct samples kept and with ``--known-reward SEEDS`` the row's known-reward recovery on the
-synthetic sets (cosine min / mean, as bench_known_reward.py); then the worst held-out demonstrations of the first row.
+"""Ablations of SMIRL's sample sets on the TRAINING split only (the test split is never read).
+
+k-fold cross-validation (``--cv 5``, the default): the sets are sampled once per variant, each fold is fitted on
+the other k-1 and scores its own held-out demonstrations, so every training demonstration counts; ``--cv 0``
+fits on the project's "fit" split and scores its "val" split. Rows: both protocols (goal-conditioned "station",
+the paper's, and free-end), the goal's station and final-speed bands and how offsets are drawn from them,
+racing lines, knot perturbations, the number of local samples, the four re-distribution modes and SMIRL's own
+options. Prints a Markdown table per kind (NID on SR, ID on FT): held-out MED (m, mean ± standard error over the
+demonstrations) of the argmax, its paired difference to the first row, the closest sample's MED, ADE / FDE of
+the argmax, log-likelihood per demonstration, where the humans sit in their samples' a_lon / j_lon (median
+percentile, after re-distribution), feasible samples per demonstration, distinct samples kept and, with
+``--known-reward SEEDS``, the row's known-reward recovery on the synthetic sets (cosine min / mean, as
+bench_known_reward.py); then the worst held-out demonstrations of the first row.
 
     PYTHONPATH=$PWD python benchmarks/bench_ablations.py --data-root ../shared/interaction [--kinds NID,ID]
         [--rows "default,free end"] [--cv 5] [--known-reward 10] [--workers 2] [--json out.json]
