@@ -80,31 +80,43 @@ def _curve_names(studies) -> list[str]:
 
 
 def learning_curves(studies, path: Path) -> Path:
-    """One panel per curve name over all methods' histories (SMIRL: objective, gap, theta; a baseline its
-    own); a 2-D curve (one column per feature, e.g. theta) draws every column."""
+    """Every method's learning curves (SMIRL: objective, gap, theta; a baseline its own). A 1-D curve gets one
+    panel over all studies and methods; a 2-D curve (one column per feature, e.g. theta) one panel per study
+    and method, so that each legend stays short. Panels are laid out four to a row."""
     names = _curve_names(studies) or ["(no curves)"]
     digest = _digest([names, [(s.label, list(s.names), {m: {k: np.asarray(c, dtype=float) for k, c in h.curves.items()}
                                                         for m, h in s.histories.items()}) for s in studies]])
     if _drawn(path, digest):
         return path
-    fig, axes = figure(1, len(names), figsize=(5.5 * len(names), 4), squeeze=False)
-    for ax, name in zip(axes[0], names):
-        for s in studies:
-            for m, h in s.histories.items():
-                c = h.curve(name)
-                if c is None or len(c) == 0:
-                    continue
-                c = np.asarray(c, dtype=float).reshape(len(c), -1)
-                cols = s.names if c.shape[1] == len(s.names) and c.shape[1] > 1 else [""] * c.shape[1]
-                for j in range(c.shape[1]):
-                    label = f"{s.label} {m}" + (f" {cols[j]}" if cols[j] else "")
-                    ax.plot(np.arange(len(c)), c[:, j], marker=".", ms=3, label=label)
-                if (c > 0).all() and c.max() > 100 * c.min():
-                    ax.set_yscale("log")
-        ax.set(xlabel="iteration", ylabel=name, title=name)
+    panels = []   # (title, [(study, method, curve array)])
+    for name in names:
+        lines = [(s, m, np.asarray(c, dtype=float).reshape(len(c), -1)) for s in studies
+                 for m, h in s.histories.items() if (c := h.curve(name)) is not None and len(c)]
+        wide = [ln for ln in lines if ln[2].shape[1] > 1]
+        panels += [(f"{name}: {s.label} {m}", name, [(s, m, c)]) for s, m, c in wide]
+        narrow = [ln for ln in lines if ln[2].shape[1] == 1]
+        if narrow or not lines:
+            panels.append((name, name, narrow))
+    cols = min(4, len(panels))
+    rows = -(-len(panels) // cols)
+    fig, axes = figure(rows, cols, figsize=(5.5 * cols, 4 * rows), squeeze=False)
+    for ax, (title, name, lines) in zip(axes.ravel(), panels):
+        short = []
+        for s, m, c in lines:
+            feats = s.names if c.shape[1] == len(s.names) and c.shape[1] > 1 else [""] * c.shape[1]
+            for j in range(c.shape[1]):
+                # the full label goes into the PNG's legend metadata; the panel shows what varies in it
+                ax.plot(np.arange(len(c)), c[:, j], marker=".", ms=3,
+                        label=f"{s.label} {m}" + (f" {feats[j]}" if feats[j] else ""))
+                short.append(feats[j] or f"{s.label} {m}")
+            if (c > 0).all() and c.max() > 100 * c.min():
+                ax.set_yscale("log")
+        ax.set(xlabel="iteration", ylabel=name, title=title)
         ax.grid(alpha=0.3)
-        if ax.get_legend_handles_labels()[1]:
-            ax.legend(fontsize=7)
+        if short:
+            ax.legend(ax.get_lines(), short, fontsize=7)
+    for ax in axes.ravel()[len(panels):]:
+        ax.set_visible(False)
     return _save(fig, axes, path, 110, digest)
 
 
