@@ -202,16 +202,64 @@ class RoadMap(LaneletMap):
                     out[(e, x)] = path
         return out
 
-    def opposite_routes(self, tolerance_deg: float = 30.0) -> list[tuple[str, str]]:
-        """Routes between arms whose bearings from the centre are about 180 degrees apart."""
-        out = []
-        for (e, x) in self.routes:
-            a = self.lanelets[self.entries[e][0]].centerline[0] - self.center
-            b = self.lanelets[self.exits[x][-1]].centerline[-1] - self.center
-            ang = abs(math.degrees(math.atan2(a[0] * b[1] - a[1] * b[0], a @ b)))
-            if ang >= 180 - tolerance_deg:
-                out.append((e, x))
-        return out
+    def outer_bearing(self, arm: str, entry: bool) -> float:
+        """Bearing of an arm's outer end seen from the ring centre, degrees anticlockwise from east."""
+        chain = self.entries[arm] if entry else self.exits[arm]
+        end = self.lanelets[chain[0]].centerline[0] if entry else self.lanelets[chain[-1]].centerline[-1]
+        return bearing(end - self.center)
+
+    def opposite_roads(self, tolerance_deg: float = 30.0) -> list[Road]:
+        """Roads across the roundabout: the routes from an entry approach to an exit approach about 180 degrees
+        away (the lanes of one approach together, see :meth:`arm_lanes`; an approach's bearing is the circular
+        mean of its arms' outer ends), both directions of one road together. Two directions are one road
+        when each one's entry lies within the tolerance of the other's exit. Sorted by their first entry's
+        bearing."""
+        bearings = {}
+        for entry, arms in ((True, self.entries), (False, self.exits)):
+            for name, group in self.arm_lanes(arms).items():
+                u = np.radians([self.outer_bearing(a, entry) for a in group])
+                bearings[entry, name] = (bearing(np.array([np.cos(u).sum(), np.sin(u).sum()])), group)
+        ins = {k[1]: v for k, v in bearings.items() if k[0]}
+        outs = {k[1]: v for k, v in bearings.items() if not k[0]}
+        directions = sorted(((e, x) for e in ins for x in outs
+                             if angle_between(ins[e][0], outs[x][0]) >= 180 - tolerance_deg),
+                            key=lambda d: (ins[d[0]][0], outs[d[1]][0]))
+        road_of = list(range(len(directions)))   # union-find over the directions
+        def find(k):
+            while road_of[k] != k:
+                k = road_of[k]
+            return k
+        for i, (e1, x1) in enumerate(directions):
+            for j, (e2, x2) in enumerate(directions[:i]):
+                if (angle_between(ins[e2][0], outs[x1][0]) <= tolerance_deg
+                        and angle_between(outs[x2][0], ins[e1][0]) <= tolerance_deg):
+                    road_of[find(i)] = find(j)
+        roads = []
+        for root in sorted({find(k) for k in range(len(directions))}):
+            dirs = tuple(d for k, d in enumerate(directions) if find(k) == root)
+            routes = tuple((a, b) for e, x in dirs for a in ins[e][1] for b in outs[x][1])
+            opposition = float(np.mean([angle_between(ins[e][0], outs[x][0]) for e, x in dirs]))
+            roads.append(Road(dirs, routes, opposition))
+        return roads
+
+
+@dataclass(frozen=True)
+class Road:
+    """A road across the roundabout: its directions (entry approach, exit approach), named after the
+    approaches' first arms; the (entry arm, exit arm) routes they hold, every lane of the entry approach to
+    every lane of the exit approach (some drivable only with lane changes, so not in ``RoadMap.routes``);
+    and the mean angle in degrees between the entry and exit bearings of its directions (180: straight
+    across)."""
+
+    directions: tuple[tuple[str, str], ...]
+    routes: tuple[tuple[str, str], ...]
+    opposition_deg: float
+
+
+def angle_between(a: float, b: float) -> float:
+    """The angle in degrees between two bearings given in degrees (0..180)."""
+    return abs((a - b + 180.0) % 360.0 - 180.0)
+
 
 def _ring_order(m: RoadMap):
     """Sort key of ring lanelets: the ring's own in driving order, then the lanes beside them (by id), so
@@ -220,7 +268,11 @@ def _ring_order(m: RoadMap):
     return lambda lid: (pos.get(lid, len(pos)), lid)
 
 
+def bearing(vec: np.ndarray) -> float:
+    """Bearing of a direction in the map frame (x east, y north): degrees anticlockwise from east, 0..360."""
+    return math.degrees(math.atan2(vec[1], vec[0])) % 360
+
+
 def bearing_label(vec: np.ndarray) -> str:
     """Compass label (E, NE, N, ...) of a direction in the map frame (x east, y north)."""
-    ang = math.degrees(math.atan2(vec[1], vec[0])) % 360
-    return COMPASS[int(((ang + 22.5) % 360) // 45)]
+    return COMPASS[int(((bearing(vec) + 22.5) % 360) // 45)]

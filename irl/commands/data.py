@@ -24,7 +24,7 @@ def register(sub) -> None:
 
 
 def summary(args) -> dict:
-    from irl.data.demonstrations import load_demonstrations
+    from irl.data.demonstrations import load_demonstrations, nid_routes
     from roundabout_env.features import ID_FEATURES, NID_FEATURES, FeatureContext, feature_array
     from roundabout_env.scenario import load_scenario
 
@@ -78,6 +78,10 @@ def summary(args) -> dict:
                     info["window_s"] = {"min": float(min(d.duration for d in demos)),
                                         "median": float(np.median([d.duration for d in demos])),
                                         "max": float(max(d.duration for d in demos))}
+            if kind == "NID":
+                choice, _ = nid_routes(sc)
+                info["route_choice"] = {"rule": choice.rule, "routes": [f"{a}->{b}" for a, b in choice.routes],
+                                        "candidates": list(choice.candidates)}
             info["seconds"] = time.perf_counter() - t1
             entry[kind] = info
         entry["seconds"] = time.perf_counter() - t0
@@ -132,6 +136,13 @@ def _print_summary(name: str, e: dict) -> None:
                 f"{n} {v['mean']:.3g} +- {v['std']:.2g}" for n, v in i["features_raw"].items()))
         else:
             print(line)
+        if kind == "NID":
+            c = i["route_choice"]
+            why = "the road across with the most free drives" if c["rule"] == "main road" else "NIDRules.routes"
+            print(f"     routes ({c['rule']}: {why}): "
+                  + ", ".join(c["routes"]) + "; roads across: " + "; ".join(
+                      f"{' / '.join(r['directions'])} {r['free_drives']} free of {r['tracks']} tracks ("
+                      + ", ".join(f"{k} {v}" for k, v in r["routes"].items() if v) + ")" for r in c["candidates"]))
     print(f"  time: {e['seconds']:.1f} s (loading and map matching {e['load_seconds']:.1f} s)")
 
 
