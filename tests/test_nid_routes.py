@@ -2,6 +2,8 @@
 never by the arms' names; explicit routes still work and bad ones are refused."""
 from __future__ import annotations
 
+import json
+
 import pytest
 
 from irl.data.demonstrations import NIDRules, load_demonstrations, nid_routes
@@ -73,12 +75,29 @@ def test_lanes_of_one_approach_count_together_and_match_the_generator(two_lane):
         assert d.lanelets[-1] in {c[-1] for c in two_lane.map.exits.values()}
 
 
-def test_explicit_routes_are_kept_as_given(default):
+def test_explicit_routes_are_kept_as_given(default, two_lane):
     rules = NIDRules(routes=[["W", "E"]])
     choice, _ = nid_routes(default, rules)
     assert choice.rule == "explicit" and choice.routes == (("W", "E"),)
     demos = load_demonstrations(default, SYNTHETIC_SCENARIO, "NID", rules=rules, progress=False).demos
     assert demos and {d.route for d in demos} == {("W", "E")}
+    # a route that exists only with a lane change (second entry lane, inner ring lane, first exit lane)
+    _, main = nid_routes(two_lane)
+    _, drives = nid_routes(two_lane, NIDRules(routes=(("E2", "W"),)))
+    assert drives and [d[1].track_id for d in drives] == [d[1].track_id for d in main if d[2] == ("E2", "W")]
+
+
+def test_the_summary_names_the_routes_and_the_counts_per_road(tmp_path, capsys):
+    from irl.cli import main
+    out = tmp_path / "summary.json"
+    assert main(["data", "summary", "--scenario", SYNTHETIC_SCENARIO, "--json", str(out), "--quiet"]) == 0
+    nid = json.loads(out.read_text())["scenarios"][SYNTHETIC_SCENARIO]["NID"]
+    choice = nid["route_choice"]
+    assert choice["rule"] == "main road" and set(choice["routes"]) == {"W->E", "E->W"}
+    assert [set(c["directions"]) for c in choice["candidates"]] == [{"E->W", "W->E"}, {"N->S", "S->N"}]
+    assert choice["candidates"][0]["free_drives"] == nid["count"] > choice["candidates"][1]["free_drives"]
+    text = capsys.readouterr().out
+    assert "routes (main road" in text and f"E->W / W->E {nid['count']} free of" in text
 
 
 @pytest.mark.parametrize("routes,named", [((("W", "X"),), "('W', 'X')"), ("WE", "'WE'"), (("WE", "EW"), "('WE', 'EW')"),
