@@ -137,13 +137,17 @@ def _print_summary(name: str, e: dict) -> None:
         else:
             print(line)
         if kind == "NID":
-            c = i["route_choice"]
-            why = "the road across with the most free drives" if c["rule"] == "main road" else "NIDRules.routes"
-            print(f"     routes ({c['rule']}: {why}): "
-                  + ", ".join(c["routes"]) + "; roads across: " + "; ".join(
-                      f"{' / '.join(r['directions'])} {r['free_drives']} free of {r['tracks']} tracks ("
-                      + ", ".join(f"{k} {v}" for k, v in r["routes"].items() if v) + ")" for r in c["candidates"]))
+            print("     " + _route_choice_line(i["route_choice"]))
     print(f"  time: {e['seconds']:.1f} s (loading and map matching {e['load_seconds']:.1f} s)")
+
+
+def _route_choice_line(c: dict) -> str:
+    """Which routes the NID rule took and why: the free drives and tracks of every road across."""
+    why = "the road across with the most free drives" if c["rule"] == "main road" else "NIDRules.routes"
+    roads = [f"{' / '.join(r['directions'])} {r['free_drives']} free of {r['tracks']} tracks ("
+             + ", ".join(f"{k} {v}" for k, v in r["routes"].items() if v) + ")" for r in c["candidates"]]
+    return (f"routes ({c['rule']}: {why}): {', '.join(c['routes']) or 'none'}; "
+            f"roads across: {'; '.join(roads) or 'none'}")
 
 
 def plot(args) -> dict:
