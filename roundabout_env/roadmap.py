@@ -212,8 +212,8 @@ class RoadMap(LaneletMap):
         """Roads across the roundabout: the routes from an entry approach to an exit approach about 180 degrees
         away (the lanes of one approach together, see :meth:`arm_lanes`; an approach's bearing is the circular
         mean of its arms' outer ends), both directions of one road together. Two directions are one road
-        when each one's entry lies within the tolerance of the other's exit. Sorted by their first entry's
-        bearing."""
+        when each one's entry lies within the tolerance of the other's exit. Sorted by their smallest entry
+        bearing (degrees anticlockwise from east)."""
         bearings = {}
         for entry, arms in ((True, self.entries), (False, self.exits)):
             for name, group in self.arm_lanes(arms).items():

@@ -27,9 +27,10 @@ class NIDRules:
     the roads across the roundabout (routes between approaches about 180 degrees apart, within
     ``opposite_tolerance_deg``, lanes of one approach together, both directions together; see
     ``RoadMap.opposite_roads``) the one with the most free drives, ties broken by the most tracks on its
-    routes, then by the straighter road (``Road.opposition_deg``), then by the map order of the roads. On SR
-    this is the paper's west <-> east ("travelling across the roundabout horizontally"). Explicit routes must
-    name an entry arm and an exit arm of the map.
+    routes, then by the straighter road (``Road.opposition_deg``), then by the order of ``opposite_roads``
+    (the smallest entry bearing, anticlockwise from east). On SR this is the paper's west <-> east
+    ("travelling across the roundabout horizontally"). Explicit routes must name an entry arm and an exit
+    arm of the map.
     """
 
     routes: tuple[tuple[str, str], ...] | None = None
@@ -100,7 +101,7 @@ def nid_routes(scenario, rules: NIDRules = NIDRules()) -> tuple[RouteChoice, lis
                         "free_drives": sum(free[r] for r in road.routes),
                         "tracks": sum(tracks[r] for r in road.routes),
                         "opposition_deg": road.opposition_deg} for road in roads)
-    # max() keeps the first of equal keys: the map order of the roads
+    # max() keeps the first of equal keys: the order of opposite_roads
     best = max(range(len(roads)), key=lambda k: (candidates[k]["free_drives"], candidates[k]["tracks"],
                                                  roads[k].opposition_deg), default=None)
     chosen = roads[best].routes if best is not None else ()
