@@ -106,3 +106,10 @@ def test_bad_routes_are_refused_with_a_clear_error(default, routes, named):
     with pytest.raises(ValueError, match="NIDRules.routes") as err:
         nid_routes(default, NIDRules(routes=routes))
     assert named in str(err.value)
+
+
+def test_on_sr_the_main_road_is_west_east_although_north_south_is_more_opposite(sr_scenario):
+    choice, drives = nid_routes(sr_scenario)
+    assert set(choice.routes) == {("W", "E"), ("E", "W")} and len(drives) == 113
+    we, ns = _road(choice, "W->E"), _road(choice, "N->S")
+    assert ns["opposition_deg"] > we["opposition_deg"] and ns["free_drives"] < we["free_drives"] == 113
