@@ -1,6 +1,7 @@
 """Demonstrations: non-interactive drives (NID) and interactive merging pairs (ID).
 
-Types first; the selection rules (routing-graph based) follow below them.
+Types first; the selection rules (routing-graph based) follow below them; the NID rule's routes and free
+drives are in :mod:`irl.data.nid`.
 """
 from __future__ import annotations
 
@@ -12,6 +13,8 @@ import numpy as np
 from roundabout_env.episode import Agents  # the agent arrays of every episode, below irl and the env
 from roundabout_env.kinematics import DT, Kinematics, kinematics
 from roundabout_env.reference import ReferencePath
+
+from irl.data.nid import NIDRules, RouteChoice, nid_routes  # noqa: F401 (re-exported: the NID rule)
 
 
 @dataclass(frozen=True, eq=False)
@@ -78,28 +81,6 @@ class Demonstration:
 
 # --------------------------------------------------------------------------- rules
 @dataclass(frozen=True)
-class NIDRules:
-    """Non-interactive drives: free flow across the roundabout between opposite arms.
-
-    ``routes``: the (entry, exit) pairs to keep; the default is the paper's SR set
-    (west <-> east, "travelling across the roundabout horizontally"). On a map
-    without them, the routes between arms about 180 degrees apart are used.
-    A drive is the part of a track from where it is on the route's first lanelet to where
-    it is on its last (the recorded area may reach beyond the arms' chains, as in EP).
-    """
-
-    routes: tuple[tuple[str, str], ...] = (("W", "E"), ("E", "W"))
-    min_speed: float = 4.5          # m/s at the reference speed limit: never drops below (never yields or queues)
-    # scaled by the map's speed limit / reference_speed, so that it means the same share of the limit on a
-    # slower roundabout; SR's, FT's and the synthetic one's limit is the reference (25 mph)
-    reference_speed: float = 11.176  # m/s
-    opposite_tolerance_deg: float = 30.0
-    # a track covers an arm when it starts (ends) within this distance of where the recorded area
-    # begins (ends) on the arm's outermost lanelet: the median first (last) position of all tracks there
-    edge_margin: float = 10.0       # m
-
-
-@dataclass(frozen=True)
 class IDRules:
     """Interactive pairs: an ego merging into the ring and a vehicle already in it."""
 
@@ -159,33 +140,13 @@ class DemonstrationSet:
         return len(self.demos)
 
 
-def nid_routes(roadmap, rules: NIDRules) -> list[tuple[str, str]]:
-    routes = [r for r in rules.routes if r in roadmap.routes]
-    return routes or roadmap.opposite_routes(rules.opposite_tolerance_deg)
-
-
 def extract_nid(scenario, rules: NIDRules = NIDRules()) -> list[Demonstration]:
     """NID demonstrations of a loaded :class:`~roundabout_env.scenario.Scenario`."""
     m = scenario.map
-    routes = set(nid_routes(m, rules))
-    refs = {r: m.reference_path(m.routes[r]) for r in routes}
-    edges = recorded_edges(scenario)
-    min_speed = rules.min_speed * m.speed_limit / rules.reference_speed
-    out = []
-    for rec in scenario.files:
-        for track, match in zip(rec.tracks, rec.matches):
-            if match.route not in routes:
-                continue
-            lanes = m.routes[match.route]
-            on_first, on_last = np.flatnonzero(match.lanelet == lanes[0]), np.flatnonzero(match.lanelet == lanes[-1])
-            if not len(on_first) or not len(on_last) or on_first[0] >= on_last[-1]:
-                continue
-            span = slice(int(on_first[0]), int(on_last[-1]) + 1)
-            if (_covers(m, track.kin.xy[span], lanes, edges, rules.edge_margin)
-                    and track.kin.speed[span].min() >= min_speed):
-                out.append(_demo("NID", scenario, rec, track, track.frames[span], match.route, lanes,
-                                 refs[match.route]))
-    return out
+    _, drives = nid_routes(scenario, rules)
+    refs = {lanes: m.reference_path(lanes) for lanes in {d[4] for d in drives}}
+    return [_demo("NID", scenario, rec, track, track.frames[span], route, lanes, refs[lanes])
+            for rec, track, route, span, lanes in drives]
 
 
 def extract_id(scenario, rules: IDRules = IDRules()) -> list[Demonstration]:
@@ -280,40 +241,6 @@ def assign_splits(demos: list[Demonstration], sizes: SplitSizes) -> list[Demonst
 
 
 # --------------------------------------------------------------------------- helpers
-def recorded_edges(scenario) -> dict[int, float]:
-    """Where the recorded area begins on each entry's outer lanelet and ends on each exit's outer lanelet.
-
-    Arc length along the lanelet's centreline: the median first (last) position of the tracks that
-    start (end) there. Learnt from the data, so that it holds on any map and recording.
-    """
-    from roundabout_env.geometry import project_to_polyline
-    m = scenario.map
-    firsts = {m.entries[a][0]: [] for a in m.entries}
-    lasts = {m.exits[a][-1]: [] for a in m.exits}
-    for rec in scenario.files:
-        for t, mt in zip(rec.tracks, rec.matches):
-            if mt.sequence[0] in firsts:
-                firsts[mt.sequence[0]].append(t.kin.xy[0])
-            if mt.sequence[-1] in lasts:
-                lasts[mt.sequence[-1]].append(t.kin.xy[-1])
-    edges = {}
-    for table in (firsts, lasts):
-        for lid, pts in table.items():
-            if pts:
-                edges[lid] = float(np.median(project_to_polyline(np.array(pts), m.lanelets[lid].centerline)[1]))
-    return edges
-
-
-def _covers(m, xy: np.ndarray, lanes: tuple[int, ...], edges: dict[int, float], margin: float) -> bool:
-    """The drive ``xy`` along ``lanes`` starts (ends) within ``margin`` of where the recorded area begins
-    (ends) on its first (last) lanelet."""
-    from roundabout_env.geometry import project_to_polyline
-    first, last = lanes[0], lanes[-1]
-    s0 = project_to_polyline(xy[:1], m.lanelets[first].centerline)[1][0]
-    s1 = project_to_polyline(xy[-1:], m.lanelets[last].centerline)[1][0]
-    return s0 <= edges.get(first, np.inf) + margin and s1 >= edges.get(last, -np.inf) - margin
-
-
 def _enters(sequence: tuple[int, ...], lanelet: int, ring) -> bool:
     """The sequence steps into ``lanelet`` from a ring lanelet (circulating, not entering)."""
     return any(y == lanelet and x in ring for x, y in zip(sequence, sequence[1:]))
