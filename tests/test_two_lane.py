@@ -178,6 +178,21 @@ def test_idm_agents_change_lanes_by_mobil_and_stay_on_the_road():
     assert new in lanes and after and old not in after            # past the change its path has left the old lane
 
 
+def test_mobil_predicts_the_ego_and_the_agents_with_the_agents_own_idm():
+    import gymnasium
+    from roundabout_env.registration import ENV_ID
+    env = gymnasium.make(ENV_ID, config={"data_root": str(default_root()), "scenario": TWO_LANE_SCENARIO,
+                                         "episodes": "ID", "split": "all", "agents": {"mode": "idm"}})
+    env.reset(seed=0, options={"episode": 0})
+    u = env.unwrapped
+    ego, agent = u.road.vehicles[0], u.agents[0]
+    p = agent.params
+    assert (agent.COMFORT_ACC_MAX, agent.COMFORT_ACC_MIN, agent.TIME_WANTED) == (p.a, -p.b, p.T)
+    # the ego (no IDM of its own) is predicted to keep its speed: no free-road term, nothing infinite
+    assert agent.acceleration(ego_vehicle=ego) == pytest.approx(0.0, abs=1e-9)
+    env.close()
+
+
 @pytest.mark.parametrize("bad,named", [(dict(ring_lanes=3, arm_lanes=1), "ring_lanes=3"),
                                        (dict(ring_lanes=1, arm_lanes=2), "arm_lanes=2"),
                                        (dict(ring_lanes=2, arm_lanes=2, entry_radius=6.0), "entry_radius=6.0")])

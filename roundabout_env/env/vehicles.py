@@ -71,6 +71,12 @@ class EgoVehicle(_LazyLane, Vehicle):
         self.steering_range = (-np.pi / 4, np.pi / 4)
 
     @property
+    def target_speed(self) -> float:
+        """The speed highway-env's IDM assumes the ego wants when an IDM agent's MOBIL weighs a lane change
+        in front of it: the speed it has (an unknown policy keeps its speed). Without it IDM divides by 0."""
+        return max(float(self.speed), 0.1)
+
+    @property
     def color(self):
         """Drawn green (red once crashed), whatever highway-env's class-based colouring would pick."""
         return (200, 0, 0) if self.crashed else (50, 200, 0)
@@ -215,6 +221,10 @@ class RecordedAgent(_LazyLane, IDMVehicle):
         self._path_lane = None
         self.target_lane_index = None
         self.target_speed = params.v0
+        # MOBIL (highway-env's ``mobil``) predicts the other vehicles with highway-env's IDM, which reads these
+        # constants: give it this agent's IDM (its gaps are centre to centre, hence + LENGTH)
+        self.COMFORT_ACC_MAX, self.COMFORT_ACC_MIN, self.DELTA = params.a, -params.b, params.delta
+        self.TIME_WANTED, self.DISTANCE_WANTED = params.T, params.s0 + self.LENGTH
         self.color = None
         if self.driving:
             self.s = float(path.project(self.position)[0]) if path is not None else 0.0
@@ -288,10 +298,12 @@ class RecordedAgent(_LazyLane, IDMVehicle):
                 or self.speed < 1.0 or self._path_lane is None:
             return
         self.timer = 0.0
+        length = max(p.lane_change_time * self.speed, 10.0)
+        if self.path.length - self.s < length:   # no room left on the route to blend into the side lane
+            return
         net = self.road.network
         for side in net.side_lanes(self.lane_index):
             if self.mobil(side):
-                length = max(p.lane_change_time * self.speed, 10.0)
                 self.path, self.path_lanes = changed_path(net.road_map, net, self.path, self.s, side, length)
                 self.s, self.change_until = 0.0, length
                 self.lane_changes.append((self.frame, self.lane_index, side))
