@@ -111,19 +111,9 @@ def narrowed(a: np.ndarray) -> np.ndarray:
     arrays), else ``a``: half the bytes to write and read back."""
     if a.dtype != np.float64 or a.size == 0:
         return a
-    a32 = a.astype(np.float32)
+    with np.errstate(over="ignore"):   # values beyond float32's range: not narrowed (inf != value)
+        a32 = a.astype(np.float32)
     return a32 if np.array_equal(a32.astype(np.float64).view(np.int64), a.view(np.int64)) else a
-
-
-def unpack(planes: np.ndarray, dtype: str, shape: tuple[int, ...]) -> np.ndarray:
-    """A float array of an entry written before the stored layout (delta-coded byte planes, deflated): those
-    entries (map matches) are still read."""
-    dt = np.dtype(dtype)
-    if planes.shape != (dt.itemsize, *shape) or planes.dtype != np.uint8:
-        raise ValueError(f"packed array of shape {planes.shape}, expected {(dt.itemsize, *shape)}")
-    delta = np.ascontiguousarray(np.moveaxis(planes, 0, -1)).view(f"<i{dt.itemsize}").reshape(shape)
-    bits = np.cumsum(delta, axis=-1, dtype=delta.dtype) if len(shape) and shape[-1] else delta
-    return bits.view(dt).reshape(shape)
 
 
 def save_entry(path: str | os.PathLike, key: str, version: int, arrays: dict[str, np.ndarray],
@@ -173,12 +163,10 @@ def load_entry(path: str | os.PathLike, key: str | None, version: int,
                 if "crc" in info and z.zip.getinfo(f"{name}.npy").CRC != info["crc"]:
                     raise ValueError(f"array {name!r} does not match its checksum")
                 a = z[name]
-                if info.get("packed"):
-                    a = unpack(a, info["dtype"], tuple(info["shape"]))
                 if a.dtype.str != info["dtype"]:
                     a = a.astype(info["dtype"])   # narrowed: exact by construction
-                if list(a.shape) != info["shape"] or ("digest" in info and array_digest(a) != info["digest"]):
-                    raise ValueError(f"array {name!r} does not match its checksum")
+                if list(a.shape) != info["shape"]:
+                    raise ValueError(f"array {name!r} has shape {list(a.shape)}, its header says {info['shape']}")
                 arrays[name] = a
         if validate is not None:
             validate(arrays, header["meta"])

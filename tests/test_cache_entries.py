@@ -45,21 +45,16 @@ def test_a_flipped_byte_in_an_array_is_detected(tmp_path):
         assert load_entry(p, "k", 1) is None
 
 
-def test_entries_of_the_deflated_packed_layout_still_load(tmp_path):
-    """Map-matching entries written before this layout: byte planes of the bit patterns' differences."""
-    x = rng.normal(size=(6, 9))
-    bits = x.view("<i8")
-    delta = np.diff(bits, axis=-1, prepend=np.zeros_like(bits[..., :1]))
-    planes = np.ascontiguousarray(np.moveaxis(delta.view(np.uint8).reshape(x.shape + (8,)), -1, 0))
+def test_an_entry_of_the_earlier_deflated_layout_is_a_miss_with_a_warning(tmp_path):
+    """Entries written before the stored layout (byte planes, deflated, version 4) are recomputed, not read."""
     header = {"version": 4, "key": "k", "meta": {"m": 1}, "arrays": {
-        "x": {"dtype": x.dtype.str, "shape": list(x.shape), "digest": array_digest(x), "packed": True},
         "n": {"dtype": "<i8", "shape": [3], "digest": array_digest(np.arange(3))}}}
     p = tmp_path / "old.npz"
     with open(p, "wb") as f:
-        np.savez_compressed(f, __header__=np.array(json.dumps(header)), x=planes, n=np.arange(3))
-    back, meta = load_entry(p, "k", 4)
-    assert meta == {"m": 1} and np.array_equal(back["x"], x) and np.array_equal(back["n"], np.arange(3))
-
+        np.savez_compressed(f, __header__=np.array(json.dumps(header)), n=np.arange(3))
+    with pytest.warns(CacheWarning, match="format version 4, expected 5"):
+        assert load_entry(p, "k", 5) is None
+    assert not p.exists()
 
 def test_features_are_stored_with_the_set_and_used_only_by_the_same_feature_code(tmp_path, monkeypatch):
     import irl.sampler.sampleset as sampleset
