@@ -101,7 +101,7 @@ def test_the_summary_names_the_routes_and_the_counts_per_road(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("routes,named", [((("W", "X"),), "('W', 'X')"), ("WE", "'WE'"), (("WE", "EW"), "('WE', 'EW')"),
-                                          ((("W", "E", "N"),), "('W', 'E', 'N')")])
+                                          ((("W", "E", "N"),), "('W', 'E', 'N')"), ((), "got ()")])
 def test_bad_routes_are_refused_with_a_clear_error(default, routes, named):
     with pytest.raises(ValueError, match="NIDRules.routes") as err:
         nid_routes(default, NIDRules(routes=routes))

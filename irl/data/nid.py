@@ -49,6 +49,8 @@ class NIDRules:
                 if isinstance(self.routes, str) or any(isinstance(r, str) for r in self.routes):
                     raise TypeError("a route is a pair, not a string")
                 routes = tuple((str(a), str(b)) for a, b in self.routes)
+                if not routes:
+                    raise ValueError("no routes")
             except (TypeError, ValueError):
                 raise ValueError(f"NIDRules.routes must be (entry arm, exit arm) pairs or None, "
                                  f"got {self.routes!r}") from None
@@ -67,9 +69,8 @@ class RouteChoice:
 
 def nid_routes(scenario, rules: NIDRules = NIDRules()) -> tuple[RouteChoice, list[tuple]]:
     """The routes the NID rule keeps (see :class:`NIDRules`) and the free drives on them, as
-    (recording, track, route, frame slice, lanelets) in recording order. A drive's lanelets are its route's
-    in the map (:attr:`RoadMap.routes`), or, when it changes lanes, its own from the outer entry lanelet to
-    the outer exit lanelet."""
+    (recording, track, route, frame slice, lanelets) in recording order. A drive's lanelets are its own
+    from the outer entry lanelet to the outer exit lanelet (on a drive that keeps its lane: its route's)."""
     m = scenario.map
     if rules.routes is None:
         roads, rule = m.opposite_roads(rules.opposite_tolerance_deg), "main road"
@@ -89,9 +90,8 @@ def nid_routes(scenario, rules: NIDRules = NIDRules()) -> tuple[RouteChoice, lis
             if match.route not in wanted:
                 continue
             tracks[match.route] += 1
-            # a drive that changes lanes follows its own lanelets (the map's routes between arms stay in lane)
-            lanes = (_outer_to_outer(match.sequence, *outer) if match.lane_changes
-                     else m.routes.get(match.route) or _outer_to_outer(match.sequence, *outer))
+            # its own lanelets, outer end to outer end (the map's routes hold no lane-changing paths)
+            lanes = _outer_to_outer(match.sequence, *outer)
             span = _free_span(m, track, match, lanes, edges, rules.edge_margin, min_speed) if lanes else None
             if span is not None:
                 drives.append((rec, track, match.route, span, lanes))
