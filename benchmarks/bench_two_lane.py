@@ -67,8 +67,9 @@ def main() -> None:
     where = Counter(g[c.from_lanelet].part for c in lane_changes(sim))
     print(f"lane changes: {s['true']} made by the generator ({', '.join(f'{k} {v}' for k, v in sorted(where.items()))}), "
           f"{s['found']} matched; precision {s['precision']:.3f}, recall {s['recall']:.3f} "
-          f"(within {FRAME_TOLERANCE} frames; |frame error| median {np.median(s['frame_errors']):.0f}, "
-          f"max {max(s['frame_errors'])})")
+          f"(within {FRAME_TOLERANCE} frames; |frame error| median "
+          f"{np.median(s['frame_errors']) if s['frame_errors'] else float('nan'):.0f}, "
+          f"max {max(s['frame_errors'], default=float('nan'))})")
     from irl.data.demonstrations import load_demonstrations
     for kind in ("NID", "ID"):
         d = load_demonstrations(sc, TWO_LANE_SCENARIO, kind, progress=False)

@@ -176,9 +176,6 @@ class RoadMap(LaneletMap):
                 out.append(Merge(arm, last, r, pred, tuple(float(v) for v in xy), tuple(conflicts)))
         return tuple(out)
 
-    def merge_into(self, ring_lanelet: int) -> list[Merge]:
-        return [m for m in self.merges if m.ring_lanelet == ring_lanelet]
-
     # ---------------------------------------------------------------- routes
     def route(self, entry: str, exit: str) -> tuple[int, ...]:
         """The lanelets from the outer end of an entry arm to the outer end of an exit arm."""

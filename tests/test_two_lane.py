@@ -75,6 +75,13 @@ def test_lane_change_scores_count_only_the_same_vehicle_lanes_and_time():
     assert score["precision"] == 0.25 and score["recall"] == 0.5 and score["frame_errors"] == [4]
 
 
+def test_a_detection_that_flickers_counts_once():
+    true = [(1, 101, 5, 6)]
+    found = [(1, 100, 5, 6), (1, 103, 5, 6)]       # the same change detected twice
+    score = lane_change_scores(found, true, tolerance=10)
+    assert score["precision"] == 0.5 and score["recall"] == 1.0 and score["frame_errors"] == [1]
+
+
 def test_nid_and_id_demonstrations_with_the_other_vehicle_on_either_ring_lane(scenario):
     from irl.data.demonstrations import load_demonstrations
     nid = load_demonstrations(scenario, TWO_LANE_SCENARIO, "NID", progress=False)

@@ -192,10 +192,6 @@ class RoundaboutGeometry:
     def exit_chain(self, arm: str, lane: int = 0) -> list[str]:
         return [lanelet_name(arm, f"exit_{k}", lane) for k in (1, 2, 3)]
 
-    def ring_cycle(self, lane: int = 0) -> list[str]:
-        """Ring lanelets of one lane in driving (anticlockwise) order, starting after the E diverge."""
-        return [lanelet_name(arm, f"ring_{p}", lane) for arm in ARMS for p in ("before", "merge_in", "merge")]
-
     def ring_lane_of(self, arm_lane: int) -> int:
         """The ring lane an arm's lane joins (and leaves): the arms' lanes join the outermost ring lanes."""
         return arm_lane + self.config.ring_lanes - self.config.arm_lanes
@@ -251,10 +247,6 @@ class RoundaboutGeometry:
         names += [lanelet_name(arm, part, lane) for (arm, part), on in zip(ring, lanes) for lane in on]
         names += self.exit_chain(exit, x)
         return names + ([lanelet_name(exit, "exit_3", p.leave)] if p.leave != x else [])
-
-    def merge_point(self, arm: str, lane: int = 0) -> np.ndarray:
-        """Where ``arm``'s entry lane ``lane`` joins the ring (start of its merge lanelet), world frame."""
-        return self.lanelets[lanelet_name(arm, "ring_merge", self.ring_lane_of(lane))].centre[0]
 
 
 @dataclass(frozen=True)

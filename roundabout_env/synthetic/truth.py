@@ -99,14 +99,14 @@ def lane_changes(sim: Simulation) -> list[LaneChange]:
 def lane_change_scores(found: list[tuple[int, int, int, int]], true: list[tuple[int, int, int, int]],
                        tolerance: int) -> dict:
     """Precision and recall of detected lane changes against the truth, both as (track id, frame id, from
-    lanelet id, to lanelet id): a detection is right when the truth has the same track and lanelet pair
-    within ``tolerance`` frames; ``frame_errors``: |frame difference| of each right detection."""
-    def nearest(x, pool) -> int | None:
-        d = [abs(x[1] - y[1]) for y in pool if x[0] == y[0] and x[2:] == y[2:]]
-        return min(d) if d and min(d) <= tolerance else None
-
-    errors = [nearest(x, true) for x in found]
-    right = [e for e in errors if e is not None]
+    lanelet id, to lanelet id): detections and true changes are paired one to one, nearest frames first,
+    among those with the same track and lanelet pair within ``tolerance`` frames (so a detection that flickers
+    back and forth cannot count twice); ``frame_errors``: |frame difference| of each pair."""
+    pairs = sorted((abs(x[1] - y[1]), i, j) for i, x in enumerate(found) for j, y in enumerate(true)
+                   if x[0] == y[0] and x[2:] == y[2:] and abs(x[1] - y[1]) <= tolerance)
+    used_found, used_true, right = set(), set(), []
+    for err, i, j in pairs:
+        if i not in used_found and j not in used_true:
+            used_found.add(i), used_true.add(j), right.append(err)
     return {"found": len(found), "true": len(true), "precision": len(right) / len(found) if found else 1.0,
-            "recall": sum(nearest(y, found) is not None for y in true) / len(true) if true else 1.0,
-            "frame_errors": right}
+            "recall": len(right) / len(true) if true else 1.0, "frame_errors": right}
