@@ -64,7 +64,7 @@ def viterbi_paths(E, lengths, pred, step, cost_jump):
     P = pred.shape[1]
     cost = E[0].copy()
     new = np.empty_like(cost)
-    back = np.empty((T, B, L), np.int64)
+    back = np.empty((T, B, L), np.int32)   # a lanelet index per state and frame: 4 bytes are plenty
     for b in range(B):
         for l in range(L):
             back[0, b, l] = l

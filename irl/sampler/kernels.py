@@ -80,18 +80,6 @@ def contraction(nodes, scale):
 
 
 @njit(**_JIT)
-def _remainder(a, b):
-    """numpy's float ``a % b`` (npy_divmod: fmod, moved to the divisor's sign)."""
-    mod = np.fmod(a, b)
-    if mod:
-        if (b < 0) != (mod < 0):
-            mod += b
-    else:
-        mod = np.copysign(0.0, b)
-    return mod
-
-
-@njit(**_JIT)
 def pursuit_targets(ref_s, ref_x, ref_y, ref_h, look, d, s_k0, dk, x, y, s_est, dx, dy):
     """The first half of one step of :func:`irl.sampler.smoothing.smooth_paths` for P paths: the Newton step
     of the projection (``s_est`` (P,) updated in place) and the offsets (dx, dy) (P,) from (x, y) to each
@@ -120,7 +108,7 @@ def pursuit_advance(to_target, dx, dy, x, y, yaw, s_est, kmax, step, m, xy, head
     distance of the target, row ``m`` of the outputs (P, M[, 2]) written, and the pose (x, y, yaw) (P,)
     moved ``step`` metres along the arc (in place)."""
     for p in range(x.shape[0]):
-        ang = _remainder(to_target[p] - yaw[p] + np.pi, 2 * np.pi) - np.pi
+        ang = (to_target[p] - yaw[p] + np.pi) % (2 * np.pi) - np.pi   # numba's float % is numpy's
         ld = max(np.hypot(dx[p], dy[p]), 1e-3)
         k = min(max(2 * np.sin(ang) / ld, -kmax), kmax)
         xy[p, m, 0], xy[p, m, 1], heading[p, m], curvature[p, m], s_ref[p, m] = x[p], y[p], yaw[p], k, s_est[p]
