@@ -23,29 +23,48 @@ def _cut(xy: np.ndarray, start: float, stop: float = np.inf) -> np.ndarray:
     return np.concatenate([ends[0], xy[inner], ends[1]])
 
 
+AGENT_ROOM = 2.0   # m each side of an agent's path: it only steers along it, the room is never sampled
+
+
+def follow_successors(road_map, lid: int, total: float, need: float, choose) -> list[np.ndarray]:
+    """The centrelines (each without its first point) of the lanelets after ``lid``, one successor at a time
+    (``choose(successors)`` picks it), until ``total`` plus their lengths reaches ``need`` or the map ends."""
+    parts = []
+    while total < need:
+        succ = [x for x in road_map.lanelets[lid].successors if x in road_map.lanelets]
+        if not succ:
+            break
+        lid = choose(succ)
+        c = np.asarray(road_map.lanelets[lid].centerline, float)
+        parts.append(c[1:])
+        total += float(arc_length(c)[-1])
+    return parts
+
+
+def agent_path(network, xy: np.ndarray) -> tuple[ReferencePath, np.ndarray]:
+    """(path, lane index per station) of an agent along the polyline ``xy``, resampled every metre."""
+    xy = xy[np.r_[True, np.hypot(*np.diff(xy, axis=0).T) > 1e-3]]
+    ref_xy = resample_polyline(xy, 1.0)
+    ref = ReferencePath(ref_xy, np.full(len(ref_xy), AGENT_ROOM), np.full(len(ref_xy), AGENT_ROOM))
+    return ref, network.closest_lanes(ref.xy, ref.heading)
+
+
 def changed_path(road_map, network, path: ReferencePath, s: float, target, change_length: float
                  ) -> tuple[ReferencePath, np.ndarray]:
     """(path, lane index per station) from arc length ``s`` of ``path`` onto lane ``target`` of the network."""
     lane = network.get_lane(target)
     here, _ = path.point(s)
     remaining = max(path.length - s, change_length + 1.0)
-    parts = [_cut(lane.xy, max(lane.local_coordinates(here)[0], 0.0))]
-    total, lid = float(arc_length(parts[0])[-1]), lane.lanelet_id
-    while total < remaining:
-        succ = [x for x in road_map.lanelets[lid].successors if x in road_map.lanelets]
-        if not succ:
-            break
+    first = _cut(lane.xy, max(lane.local_coordinates(here)[0], 0.0))
+
+    def nearest_the_old_path(succ):
         ends = np.array([road_map.lanelets[x].centerline[-1] for x in succ])
-        lid = succ[int(np.abs(path.project(ends)[1]).argmin())]
-        c = np.asarray(road_map.lanelets[lid].centerline, float)
-        parts.append(c[1:])
-        total += float(arc_length(c)[-1])
-    target_xy = np.concatenate(parts)
+        return succ[int(np.abs(path.project(ends)[1]).argmin())]
+
+    target_xy = np.concatenate([first] + follow_successors(road_map, lane.lanelet_id, float(arc_length(first)[-1]),
+                                                           remaining, nearest_the_old_path))
     length = min(change_length, float(arc_length(target_xy)[-1]), path.length - s)
     if length > 1.0:
         blend = blend_centrelines(_cut(path.xy, s, s + length), _cut(target_xy, 0.0, length))
         target_xy = np.concatenate([blend, _cut(target_xy, length)[1:]])
-    xy = target_xy[np.r_[True, np.hypot(*np.diff(target_xy, axis=0).T) > 1e-3]]
-    ref_xy = resample_polyline(xy, 1.0)
-    ref = ReferencePath(ref_xy, np.full(len(ref_xy), 2.0), np.full(len(ref_xy), 2.0))
-    return ref, network.closest_lanes(ref.xy, ref.heading)
+    return agent_path(network, target_xy)

@@ -15,9 +15,9 @@ from highway_env.road.road import Road
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
-from roundabout_env.env.lane_change import changed_path
+from roundabout_env.env.lane_change import agent_path, changed_path, follow_successors
 from roundabout_env.kinematics import DT
-from roundabout_env.reference import ReferencePath, arc_length, resample_polyline
+from roundabout_env.reference import ReferencePath, arc_length
 
 
 def wrap(a):
@@ -376,18 +376,6 @@ def route_path(road_map, network, xy: np.ndarray, valid: np.ndarray, extend: flo
     last = network.lane_indices[int(network.closest_lanes(pts[-1:])[0])]
     lane = network.get_lane(last)
     tail = [lane.xy[np.searchsorted(lane.s, lane.local_coordinates(pts[-1])[0], side="right"):]]
-    lid, total = lane.lanelet_id, float(lane.length - lane.local_coordinates(pts[-1])[0])
-    while total < extend:
-        succ = road_map.lanelets[lid].successors
-        succ = [s for s in succ if s in road_map.lanelets]
-        if not succ:
-            break
-        lid = succ[0]
-        c = np.asarray(road_map.lanelets[lid].centerline, float)
-        tail.append(c[1:])
-        total += float(arc_length(c)[-1])
-    full = np.concatenate([pts] + [t for t in tail if len(t)])
-    full = full[np.r_[True, np.hypot(*np.diff(full, axis=0).T) > 1e-3]]
-    ref_xy = resample_polyline(full, 1.0)
-    ref = ReferencePath(ref_xy, np.full(len(ref_xy), 2.0), np.full(len(ref_xy), 2.0))
-    return ref, network.closest_lanes(ref.xy, ref.heading)
+    tail += follow_successors(road_map, lane.lanelet_id, float(lane.length - lane.local_coordinates(pts[-1])[0]),
+                              extend, lambda succ: succ[0])
+    return agent_path(network, np.concatenate([pts] + [t for t in tail if len(t)]))
