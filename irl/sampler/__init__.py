@@ -9,7 +9,8 @@ speed profiles around time-optimal suggestions with yield/pass decisions.
 """
 from irl.sampler.config import (CollisionConfig, InteractionConfig, PathConfig, SamplerConfig, SmoothingConfig,
                      SpeedConfig)
-from irl.sampler.sampleset import SampleSet, sample
+from irl.sampler.sampleset import SampleSet
+from irl.sampler.steps import sample
 from irl.sampler.split import cache_dir, demo_digest, sample_split
 
 __all__ = ["SamplerConfig", "PathConfig", "SmoothingConfig", "SpeedConfig", "InteractionConfig",

@@ -20,7 +20,8 @@ from tqdm.auto import tqdm
 from irl.executor import ExecutorConfig, Failure, make_executor, raise_failures
 from irl.sampler.config import SamplerConfig
 from irl.sampler.kernels import warm
-from irl.sampler.sampleset import FORMAT_VERSION, SampleSet, sample
+from irl.sampler.sampleset import FORMAT_VERSION, SampleSet
+from irl.sampler.steps import sample
 from roundabout_env.cache import array_digest, key_of
 from roundabout_env.cache import cache_dir as project_cache
 

@@ -1,0 +1,273 @@
+"""``sample(demo, config, rng)``: one demonstration's SampleSet, in the paper's three steps.
+
+Paths by the discrete elastic band (:mod:`.paths`), pure-pursuit smoothing (:mod:`.smoothing`), suggested
+and local speed profiles with yield/pass decisions (:mod:`.speed`); then every sample is checked against the
+limits and, in space and time, against all recorded agents (:mod:`.collision`): what remains is feasible by
+construction.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from roundabout_env.cache import reduced_precision
+from roundabout_env.episode import Agents, obstacles
+from roundabout_env.kinematics import DT
+
+from irl.sampler.collision import collides, disk_cover
+from irl.sampler.config import SamplerConfig
+from irl.sampler.paths import extend_reference, sample_paths
+from irl.sampler.sampleset import SampleSet
+from irl.sampler.smoothing import smooth_paths
+from irl.sampler.speed import (Leaders, braking_envelope, conflict_window, decisions, local_samples,
+                    smoothed_suggestions, suggested_profiles, within_limits)
+
+
+def sample(demo, config: SamplerConfig | None = None, rng: np.random.Generator | int | None = 0) -> SampleSet:
+    """Feasible trajectory samples for one demonstration (deterministic for a given seed / generator state).
+
+    Under the goal-conditioned protocol a demonstration whose goal no feasible sample reaches (a few FT
+    pairs) gets the free-end set instead, marked ``stats["goal"] = "free (goal unreachable)"``, so that
+    every demonstration keeps a prediction."""
+    cfg = config or SamplerConfig()
+    seed = int(rng) if isinstance(rng, (int, np.integer)) else None
+    rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+    ss = _sample(demo, cfg, rng, seed)
+    if len(ss) == 0 and cfg.goal == "station":
+        ss = _sample(demo, replace(cfg, goal="free"), rng, seed)
+        ss = replace(ss, config_hash=cfg.hash, stats={**ss.stats, "goal": "free (goal unreachable)"})
+    return ss
+
+
+def _sample(demo, cfg: SamplerConfig, rng: np.random.Generator, seed: int | None) -> SampleSet:
+    n = demo.n
+    if n < 2:
+        raise ValueError(f"demonstration {demo.key}: needs at least 2 frames, has {n}")
+    init = demo.initial_state
+    xy0, h0, v0, a0 = np.asarray(init["xy"], float), init["heading"], init["speed"], init["a_lon"]
+    sc = cfg.speed
+    v_hard = max(sc.speed_limit_factor * demo.v_des, v0 + sc.initial_speed_margin)
+    horizon = (n - 1) * DT
+    reach = min(v_hard * horizon, v0 * horizon + 0.5 * max(sc.a_acc_max, a0) * horizon ** 2) + 5.0
+    s0, d0 = (float(x) for x in demo.reference.project(xy0))
+    s_goal = None
+    if cfg.goal == "station":   # the demonstration's final station along the route (see SamplerConfig)
+        s_goal = goal_station(demo, s0)
+        reach = max(reach, s_goal - s0 + cfg.goal_tolerance + 5.0)
+    look_max = cfg.smoothing.lookahead_min + cfg.smoothing.lookahead_gain * demo.v_des
+    ref = extend_reference(demo.reference, s0 + reach + look_max + 2 * cfg.paths.knot_spacing + 5.0)
+    e_off, e_r = disk_cover(demo.length, demo.width, cfg.collision.n_disks)
+
+    obstacles, s_a, d_a = _obstacles(demo, ref, s0, reach, cfg)
+    path_xy, path_r = _path_obstacles(obstacles, d_a, cfg)
+    pset = sample_paths(ref, s0, d0, s0 + reach, demo.width, e_r, path_xy, path_r, cfg.paths, rng)
+    smooth = smooth_paths(ref, pset, xy0, h0, demo.v_des, reach + 1.0, cfg.smoothing)
+    touch = _touches(smooth, path_xy, path_r, e_off, e_r)
+    if touch.any():   # the long look-ahead cuts corners: near static obstacles track more tightly
+        sm = cfg.smoothing
+        tight = replace(sm, lookahead_min=sm.tight_lookahead_min, lookahead_gain=sm.tight_lookahead_gain)
+        redo = smooth_paths(ref, pset.subset(touch), xy0, h0, demo.v_des, reach + 1.0, tight)
+        for a in ("xy", "heading", "curvature", "s_ref"):
+            getattr(smooth, a)[touch] = getattr(redo, a)
+    # paths that leave the road or still touch a static obstacle would only give rejected samples
+    keep = _on_road(smooth, ref, demo.width) & ~_touches(smooth, path_xy, path_r, e_off, e_r)
+    keep = keep if keep.any() else np.ones_like(keep)
+    pset, smooth = pset.subset(keep), smooth.subset(keep)
+    keep = np.ones(len(pset.d), bool)
+    P = smooth.xy.shape[0]
+
+    # --- suggested profiles: one per (path, cap, lateral limit, acceleration [, stop deceleration]) ---
+    caps = np.asarray(sc.cap_fractions) * demo.v_des
+    if v0 > 0.5:   # caps around the initial speed (within the hard limit); v0 itself always (holding it)
+        for off in sc.initial_speed_caps:
+            c = min(v0 + off, v_hard)
+            if c > 0.5 and (off == 0 or np.abs(caps - c).min() > 0.2):
+                caps = np.r_[caps, c]
+    lats = np.asarray(sc.a_lat_styles)
+    pp, cc, ll = (x.ravel() for x in np.meshgrid(np.nonzero(keep)[0], caps, lats, indexing="ij"))
+    env = braking_envelope(smooth.curvature[pp], smooth.ds, cc, ll, sc.a_brake)
+    rows = np.arange(len(pp))
+    stop_all = np.full(P, np.inf)
+    if np.isfinite(pset.blocked_s):   # a static obstacle blocks the road: stop before it
+        stop_all = smooth.own_s(pset.blocked_s - cfg.paths.knot_spacing) - demo.length / 2
+    accs = np.asarray(sc.a_acc_styles)
+    r_f, a_f = (x.ravel() for x in np.meshgrid(rows, accs, indexing="ij"))
+    sugg = dict(row=r_f, acc=a_f, stop=stop_all[pp[r_f]], release=np.full(len(r_f), n), a_stop=np.full(len(r_f), sc.a_brake))
+
+    conflict, s_conf = None, np.full(P, np.inf)
+    inter = demo.interaction
+    if inter is not None:
+        conflict = conflict_window(inter.other_s, demo.length, inter.other_length, cfg.interaction)
+        s_c_ref = float(demo.reference.project(np.asarray(inter.conflict_xy, float))[0])
+        s_conf = smooth.own_s(s_c_ref)
+        if conflict is not None:
+            steps = int(np.ceil(cfg.interaction.yield_gap / DT - 1e-9))
+            stops = np.asarray(cfg.interaction.stop_decels)
+            r_y, a_y = (x.ravel() for x in np.meshgrid(rows, stops, indexing="ij"))
+            line = np.minimum(s_conf[pp[r_y]] - conflict.r_ego - 0.05, stop_all[pp[r_y]])
+            for k, vals in (("row", r_y), ("acc", np.full(len(r_y), accs.max())), ("stop", line),
+                            ("release", np.full(len(r_y), conflict.t_out + steps + 1)), ("a_stop", a_y)):
+                sugg[k] = np.r_[sugg[k], vals]
+    leaders = _leaders(obstacles, s_a, d_a, smooth, pset, ref, demo)
+    sug_s, sug_v = suggested_profiles(env, smooth.ds, sugg["row"], pp[sugg["row"]], sugg["acc"], v0, n,
+                                      sc.a_dec_max, sugg["stop"], sugg["release"], sugg["a_stop"],
+                                      leaders, demo.length / 2, sc)
+    sug_s, sug_v, orig = smoothed_suggestions(sug_s, sug_v, sc.suggestion_smoothing)
+    sug_path = pp[sugg["row"]][orig]
+    sug_dec = decisions(sug_s, s_conf[sug_path], conflict, cfg.interaction)
+    if conflict is not None:   # suggestions realising no decision are dropped
+        ok = sug_dec != ""
+        sug_s, sug_v, sug_path, sug_dec = sug_s[ok], sug_v[ok], sug_path[ok], sug_dec[ok]
+
+    # --- local samples around each suggestion ---
+    goal = None
+    if s_goal is not None:   # each sample ends at its own draw from the goal band, on its own path
+        goal = smooth.own_s(s_goal)[sug_path][:, None] + goal_offsets(rng, cfg.goal_tolerance, cfg.goal_band,
+                                                                      (len(sug_v), sc.n_local))
+    goal_speed = None
+    if s_goal is not None and cfg.goal_speed_tolerance is not None:   # ... and at the final speed's band
+        goal_speed = np.maximum(float(demo.kin.speed[-1]) + goal_offsets(rng, cfg.goal_speed_tolerance, cfg.goal_band,
+                                                                          (len(sug_v), sc.n_local)), 0.0)
+    s, v, a, sidx = local_samples(sug_v, v0, a0, sc, rng, goal, goal_speed)
+    p = sug_path[sidx]
+    stats = {"paths": int(keep.sum()), "suggestions": int(len(sug_v)), "raw": int(len(s))}
+    ok = s[:, -1] <= smooth.length
+    s, v, a, sidx, p = s[ok], v[ok], a[ok], sidx[ok], p[ok]
+    dips = ~(v >= -sc.negative_speed_tol).all(1, keepdims=True)
+    v = np.where(dips, v, np.maximum(v, 0.0))   # clip tiny dips below zero; bigger ones are rejected below
+    kap = smooth.curvature_at(p[:, None], s)   # positions and headings: below, of the samples kept
+    lim = within_limits(v, a, v ** 2 * kap, v_hard, sc.a_acc_max, sc.a_dec_max, sc.a_lat_max, 0.0)
+    stats["rejected_limits"] = int((~lim).sum()) + int((~ok).sum())
+    s, v, a, sidx, p = s[lim], v[lim], a[lim], sidx[lim], p[lim]
+    dec = decisions(s, s_conf[p], conflict, cfg.interaction)
+    good = dec != ""
+    stats["rejected_decision"] = int((~good).sum())
+    s, v, a, sidx, p, dec = s[good], v[good], a[good], sidx[good], p[good], dec[good]
+    # duplicates (e.g. caps above the curve limit give equal suggestions) carry no information
+    _, first = np.unique(np.c_[p, np.round(s[:, ::5], 3)], axis=0, return_index=True)
+    first = np.sort(first)
+    stats["duplicates"] = int(len(s) - len(first))
+    s, v, a, sidx, p, dec = s[first], v[first], a[first], sidx[first], p[first], dec[first]
+    xy, hd, _ = smooth.at(p[:, None], s)
+    hit = collides(xy, hd, demo.length, demo.width, obstacles, cfg.collision.n_disks, cfg.collision.margin)
+    stats["rejected_collision"] = int(hit.sum())
+    free = ~hit
+    sug_xy = smooth.at(sug_path[:, None], sug_s)[0]
+    # speeds and accelerations enter no feature: kept at the precision the cache stores
+    return SampleSet(demo.key, xy[free], reduced_precision(v[free]), reduced_precision(a[free]), hd[free],
+                     dec[free], p[free], sidx[free], reduced_precision(sug_v), sug_xy, sug_path, sug_dec,
+                     smooth.xy, seed, cfg.hash, stats, s[free], sug_s, smooth.heading, smooth.ds)
+
+
+def goal_offsets(rng: np.random.Generator, tolerance: float, band: str, shape: tuple[int, int]) -> np.ndarray:
+    """(S, n_local) offsets of the samples' goals from the demonstration's: uniform over +- ``tolerance``, or with
+    ``band`` "edges" at +- ``tolerance`` (the largest spread within the band, see ``SamplerConfig.goal_band``);
+    the first, unperturbed sample of each suggestion ends on the goal itself."""
+    offsets = rng.uniform(-tolerance, tolerance, size=shape)
+    if band == "edges":
+        offsets = np.copysign(tolerance, offsets)
+    offsets[:, 0] = 0.0
+    return offsets
+
+
+def goal_station(demo, s0: float) -> float:
+    """The demonstration's final station (reference arc length), from start station ``s0``: the final
+    position projected on the stretch of reference it can have reached (a route that passes near itself,
+    a loop, would otherwise give the wrong lap)."""
+    from roundabout_env.geometry import project_to_polyline
+    xy, ref = demo.kin.xy, demo.reference
+    travelled = float(np.hypot(*np.diff(xy, axis=0).T).sum())
+    near = (ref.s >= s0 + 0.5 * travelled - 5.0) & (ref.s <= s0 + 1.5 * travelled + 5.0)
+    if near.sum() < 2:
+        return float(ref.project(xy[-1:])[0][0])
+    first = int(np.argmax(near))
+    return float(ref.s[first] + project_to_polyline(xy[-1:], ref.xy[near])[1][0])
+
+
+def _obstacles(demo, ref, s0: float, reach: float, cfg: SamplerConfig):
+    """All recorded agents (and the ID's other vehicle if it is not among them), restricted to the frames
+    where they are near the sampled corridor (the cheap prefilter of the collision check), with their
+    Frenet coordinates (A, N) on the reference."""
+    obs = obstacles(demo)
+    if len(obs) == 0:
+        return obs, np.zeros((0, demo.n)), np.zeros((0, demo.n))
+    s_a = np.full(obs.valid.shape, np.nan)
+    d_a = np.full(obs.valid.shape, np.nan)
+    s_a[obs.valid], d_a[obs.valid] = ref.project(obs.xy[obs.valid])
+    left, right = ref.width_at(s_a)
+    near = (obs.valid & (s_a > s0 - 15.0) & (s_a < s0 + reach + 15.0)
+            & (d_a < left + cfg.collision.corridor) & (d_a > -right - cfg.collision.corridor))
+    # an agent the recorded ego already overlaps at the first frame (recording noise) cannot be avoided
+    from irl.sampler.collision import rectangles_overlap
+    init = demo.initial_state
+    at0 = obs.valid[:, 0] & rectangles_overlap(np.broadcast_to(init["xy"], (len(obs), 2)), np.full(len(obs), init["heading"]),
+                                               demo.length, demo.width, obs.xy[:, 0], obs.heading[:, 0],
+                                               obs.length, obs.width)
+    keep = near.any(1) & ~at0
+    o = obs.subset(keep)
+    return replace(o, valid=near[keep]), s_a[keep], d_a[keep]
+
+
+def _path_obstacles(obs: Agents, d_a: np.ndarray, cfg: SamplerConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Disk centres and radii of the path-level obstacles: static agents off the centre line, and moving
+    agents' swept volume over the prediction horizon ``sweep_horizon``."""
+    cx, cr = [], []
+    n_sweep = int(round(cfg.paths.sweep_horizon / DT))
+    for a in range(len(obs)):
+        frames = np.nonzero(obs.valid[a])[0]
+        if len(frames) == 0:
+            continue
+        pts = obs.xy[a, frames]
+        static = (np.hypot(*(pts - pts[0]).T).max() < cfg.paths.static_displacement
+                  and np.abs(d_a[a, frames]).min() >= cfg.paths.static_min_offset)
+        use = frames[:1] if static else frames[frames <= n_sweep] if n_sweep > 0 else frames[:0]
+        off, r = disk_cover(obs.length[a], obs.width[a], cfg.collision.n_disks)
+        for t in use:
+            h = obs.heading[a, t]
+            cx.append(obs.xy[a, t] + off[:, None] * np.array([np.cos(h), np.sin(h)]))
+            cr.append(np.full(len(off), r + cfg.collision.margin))
+    if not cx:
+        return np.zeros((0, 2)), np.zeros(0)
+    return np.concatenate(cx), np.concatenate(cr)
+
+
+def _touches(smooth, centres: np.ndarray, radii: np.ndarray, e_off: np.ndarray, e_r: float) -> np.ndarray:
+    """(P,) smoothed paths on which the ego's disk cover overlaps a static obstacle disk."""
+    P = len(smooth.xy)
+    if len(centres) == 0:
+        return np.zeros(P, bool)
+    u = np.stack([np.cos(smooth.heading), np.sin(smooth.heading)], -1)          # (P, M, 2)
+    disks = smooth.xy[:, :, None] + e_off[:, None] * u[:, :, None]              # (P, M, n, 2)
+    d2 = ((disks[..., None, :] - centres) ** 2).sum(-1)                           # (P, M, n, O)
+    return (d2 < (e_r + radii) ** 2).any((1, 2, 3))
+
+
+def _on_road(smooth, ref, ego_width: float, tol: float = 0.25) -> np.ndarray:
+    """(P,) smoothed paths whose centre stays inside the road room (all kept if none does)."""
+    p_ref, h_ref = ref.point(smooth.s_ref)
+    d = (smooth.xy[..., 1] - p_ref[..., 1]) * np.cos(h_ref) - (smooth.xy[..., 0] - p_ref[..., 0]) * np.sin(h_ref)
+    left, right = ref.width_at(smooth.s_ref)
+    inside = ((d <= left - ego_width / 2 + tol) & (-d <= right - ego_width / 2 + tol))
+    inside[:, :4] = True   # the start is the recorded state, wherever it is
+    ok = inside.all(1)
+    return ok
+
+
+def _leaders(obs: Agents, s_a, d_a, smooth, pset, ref, demo) -> Leaders | None:
+    """Agents driving ahead in each path's corridor, as own arc lengths (P, A, N) (NaN elsewhere)."""
+    if len(obs) == 0:
+        return None
+    s_a, d_a = np.nan_to_num(s_a, nan=-1e9), np.nan_to_num(d_a, nan=1e9)
+    h_ref = np.interp(s_a, ref.s, ref.heading)
+    aligned = np.cos(obs.heading - h_ref) > 0.5                        # same direction (within 60 deg)
+    d_path = pset.offset_at(s_a)                                       # (P, A, N)
+    half = (demo.width + obs.width[None, :, None]) / 2 + 0.3
+    inside = obs.valid[None] & aligned[None] & (np.abs(d_a[None] - d_path) < half)
+    grid = smooth.ds * np.arange(smooth.xy.shape[1])
+    own = np.stack([np.interp(s_a, np.maximum.accumulate(r), grid, right=np.inf) for r in smooth.s_ref])
+    own = np.where(inside & np.isfinite(own), own, np.nan)
+    # speeds from the agents' positions (the recorded-speed array does not include the ID's other vehicle)
+    vel = np.gradient(obs.xy, DT, axis=1) if obs.xy.shape[1] > 1 else np.zeros_like(obs.xy)
+    speed = np.where(obs.valid, np.hypot(vel[..., 0], vel[..., 1]), 0.0)
+    return Leaders(own, speed, obs.length / 2)
