@@ -10,7 +10,8 @@ demonstrations) of the argmax, its paired difference to the first row, the close
 the argmax, log-likelihood per demonstration, where the humans sit in their samples' a_lon / j_lon (median
 percentile, after re-distribution), feasible samples per demonstration, distinct samples kept and, with
 ``--known-reward SEEDS``, the row's known-reward recovery on the synthetic sets (cosine min / mean, as
-bench_known_reward.py); then the worst held-out demonstrations of the first row.
+bench_known_reward.py, and the rms angle error its Fisher information predicts); then the worst held-out
+demonstrations of the first row.
 
     PYTHONPATH=$PWD python benchmarks/bench_ablations.py --data-root ../shared/interaction [--kinds NID,ID]
         [--rows "default,free end"] [--cv 5] [--known-reward 10] [--workers 2] [--json out.json]
@@ -60,6 +61,9 @@ ROWS = {
                                                  "goal_band": "edges"}, "bins"),
     "no racing lines": ({"paths": {"racing_fractions": []}}, "bins"),
     "full racing lines": ({"paths": {"racing_fractions": [0.25, 1.0]}}, "bins"),
+    "racing lines 0.25/0.5/1": ({"paths": {"racing_fractions": [0.25, 0.5, 1.0]}}, "bins"),
+    "racing lines 0.5/1": ({"paths": {"racing_fractions": [0.5, 1.0]}}, "bins"),
+    "racing lines 0.25/0.5": ({"paths": {"racing_fractions": [0.25, 0.5]}}, "bins"),
     "knot acceleration 0.4": ({"speed": {"da_knot": 0.4}}, "bins"),
     "n_local 6": ({"speed": {"n_local": 6}}, "bins"),
     "perturbation scales 0.25/0.5/1": ({"speed": {"perturbation_scales": [0.25, 0.5, 1.0]}}, "bins"),
@@ -68,6 +72,9 @@ ROWS = {
     "re-distribution density": ({}, "density"),
     "re-distribution random": ({}, "random"),
     "re-distribution none": ({}, "none"),
+    "full racing lines + re-distribution density": ({"paths": {"racing_fractions": [0.25, 1.0]}}, "density"),
+    "full racing lines + re-distribution random": ({"paths": {"racing_fractions": [0.25, 1.0]}}, "random"),
+    "full racing lines + re-distribution none": ({"paths": {"racing_fractions": [0.25, 1.0]}}, "none"),
     "l1 0": ({}, "bins", {"l1": 0.0}),
     "l1 0.01": ({}, "bins", {"l1": 1e-2}),
     "demo out of Z": ({}, "bins", {"include_demo_in_partition": False}),
@@ -140,13 +147,13 @@ def known_reward_column(kind: str, sampler: SamplerConfig, mode: str, seeds: int
     r = known_reward(kind, seeds, sampler=sampler, redistribution=RedistributionConfig(mode=mode, seed=seed),
                      smirl=cfg, workers=workers)
     return {"cos_min": float(r["cosine"].min()), "cos_mean": float(r["cosine"].mean()),
-            "cosines": r["cosine"].tolist()}
+            "cosines": r["cosine"].tolist(), "fisher_angle": r["fisher"]["angle_rms"]}
 
 
 def table(kind: str, rows: dict[str, dict], protocol: str) -> str:
     first = next(iter(rows.values()))
     pm = lambda x, d=3: f"{x[0]:.{d}f} ± {x[1]:.{d}f}"
-    kr = lambda r: f"{r['cos_min']:.3f} / {r['cos_mean']:.3f}" if "cos_min" in r else ""
+    kr = lambda r: f"{r['cos_min']:.3f} / {r['cos_mean']:.3f} ({r['fisher_angle']:.3f})" if "cos_min" in r else ""
     base = np.asarray(first["per_demo"]["med"])
 
     def paired(r: dict) -> str:   # the same demonstrations in every row: the paired difference is far less noisy
@@ -156,7 +163,8 @@ def table(kind: str, rows: dict[str, dict], protocol: str) -> str:
     head = (f"{kind}: {protocol}, {first['n_scored']} demonstrations scored (mean ± standard error over them; "
             f"ΔMED: paired difference to the first row)\n\n"
             "| variant | MED (m) | ΔMED (m) | closest (m) | ADE / FDE (m) | log-lik / demo | a_lon pct | j_lon pct | samples "
-            "| distinct | known-reward cosine min / mean |\n|---|---|---|---|---|---|---|---|---|---|---|")
+            "| distinct | known-reward cosine min / mean (Fisher-predicted angle error, rad) |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|")
     lines = [f"| {name} | {pm(r['med'])} | {paired(r)} | {pm(r['med_closest'])} | {r['ade']:.2f} / {r['fde']:.2f} | "
              f"{pm(r['loglik'], 2)} | {r['pct_a_lon']:.0f} | {r['pct_j_lon']:.0f} | {r['samples']:.0f} | "
              f"{r['distinct']:.0f} | {kr(r)} |" for name, r in rows.items()]
@@ -214,7 +222,8 @@ def main() -> None:
             out[kind][name] = r
             tqdm.write(f"[{kind}] {name}: MED {r['med'][0]:.3f} ± {r['med'][1]:.3f} m, log-lik {r['loglik'][0]:.2f}, "
                        f"distinct {r['distinct']:.0f} ({r['sampling_s']:.0f} s sampling)"
-                       + (f", known-reward cosine {r['cos_min']:.3f} / {r['cos_mean']:.3f}" if "cos_min" in r else ""))
+                       + (f", known-reward cosine {r['cos_min']:.3f} / {r['cos_mean']:.3f}, Fisher-predicted angle "
+                          f"error {r['fisher_angle']:.3f} rad" if "cos_min" in r else ""))
         print(table(kind, out[kind], protocol), flush=True)
         print(worst(kind, names[0], out[kind][names[0]]), flush=True)
     if args.json:

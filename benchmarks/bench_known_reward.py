@@ -1,8 +1,11 @@
 """Known-reward recovery on sample sets of the embedded synthetic roundabout (prints the figures).
 
-    python benchmarks/bench_known_reward.py [--seeds 5] [--demos 100]
+    python benchmarks/bench_known_reward.py [--seeds 5] [--demos 100] [--fisher]
 
-:func:`known_reward` is also the known-reward column of ``bench_ablations.py`` (any sampler config).
+:func:`known_reward` is also the known-reward column of ``bench_ablations.py`` (any sampler config). ``--fisher``
+also prints the recovery's angle error predicted by the Fisher information of theta* on the same sets
+(:func:`irl.learning.recovery.fisher_information`): a property of the sets, free of the draws' noise that makes
+the minimum cosine over a few seeds jump.
 """
 from __future__ import annotations
 
@@ -12,7 +15,7 @@ import time
 import numpy as np
 
 from irl.data.demonstrations import load_demonstrations
-from irl.learning.recovery import recover
+from irl.learning.recovery import fisher_information, recover
 from irl.learning.sample_features import RedistributionConfig, sample_features
 from irl.learning.smirl import SMIRLConfig
 from irl.sampler import SamplerConfig, sample_split
@@ -32,6 +35,7 @@ def known_reward(kind: str, seeds: int, n_demos: int = 100, sampler: SamplerConf
     t_prep = time.perf_counter() - t0
     rows = [recover(sf, THETA[kind], n_demos, seed, smirl) for seed in range(seeds)]
     return {"cosine": np.array([r["cosine"] for r in rows]), "scale_ratio": np.array([r["scale_ratio"] for r in rows]),
+            "fisher": fisher_information(sf, THETA[kind], n_demos),
             "theta0": rows[0]["theta"], "fit_s": float(np.mean([r["seconds"] for r in rows])), "prep_s": t_prep,
             "n_sets": len(demos), "n_samples": sf.f_samples.shape[1], "names": sf.names}
 
@@ -40,6 +44,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--demos", type=int, default=100)
+    ap.add_argument("--fisher", action="store_true", help="also the angle error the Fisher information predicts")
     args = ap.parse_args()
     for kind in ("NID", "ID"):
         r = known_reward(kind, args.seeds, args.demos)
@@ -50,6 +55,11 @@ def main() -> None:
               f"{ratio.min():.3f}/{ratio.mean():.3f}/{ratio.max():.3f}; fit {r['fit_s'] * 1e3:.0f} ms; "
               f"sampling + features {r['prep_s']:.1f} s")
         print(f"  seed 0: theta = {np.round(r['theta0'], 2).tolist()}")
+        if args.fisher:
+            fi, angles = r["fisher"], np.arccos(np.clip(cos, -1.0, 1.0))
+            print(f"  Fisher information: predicted rms angle error {fi['angle_rms']:.4f} rad (1 - cosine about "
+                  f"{fi['angle_rms'] ** 2 / 2:.4f}; measured rms over the seeds {np.sqrt(np.mean(angles ** 2)):.4f}); "
+                  f"least-informed direction {np.round(fi['worst'], 2).tolist()}, sd {fi['angle_worst']:.4f} rad")
 
 
 if __name__ == "__main__":
