@@ -32,12 +32,17 @@ class PathConfig:
     boundary_margin: float = 0.1       # m kept between the vehicle's side and the road bound
     target_spread: float = 2.0         # m: those offsets span +-this around the centre (clipped to the room)
     n_offset_paths: int = 5            # paths steering to constant offsets spread across the lane
-    # paths towards the least-curvature line, scaled: drivers cut the ring a little, but full racing lines
-    # are faster and smoother than any driver in every feature. On the SR NID validation split (fit 64 -> val
-    # 16, paper protocol, benchmarks/bench_ablations.py) the choice barely moves MED: 0.274 m with 0.25, 0.270
-    # without racing lines, 0.269 with (0.25, 1.0); log-likelihood per demonstration -1.89, -1.32, -3.23
-    # (FT ID validation not measured yet: benchmarks/bench_ablations.py --kinds ID --rows "default,no racing lines")
-    racing_fractions: tuple[float, ...] = (0.25,)
+    # Paths towards the least-curvature line, scaled by these fractions: drivers cut the ring a little (0.25),
+    # and the full racing line (1.0) adds the fastest, smoothest path. Chosen by 5-fold cross-validation over
+    # the training split (SR NID 80, FT ID 150 held-out demonstrations, paper protocol; the test split was not
+    # read): benchmarks/bench_ablations.py --kinds NID,ID --cv 5 --known-reward 10 --rows "default,full racing
+    # lines,racing lines 0.25/0.5/1,racing lines 0.5/1". Held-out MED NID / ID (m; paired ΔMED to (0.25,)):
+    #   (0.25,)            0.243 ± 0.012 / 0.083 ± 0.006
+    #   (0.25, 1.0)        0.228 ± 0.012 / 0.078 ± 0.005   (-0.014 ± 0.011 / -0.005 ± 0.002; chosen)
+    #   (0.25, 0.5, 1.0)   0.235 / 0.080;  (0.5, 1.0) 0.234 / 0.081
+    # Known-reward recovery on synthetic NID stays at cosine >= 0.986 on each of 10 seeds (its single-lane
+    # sets are the same with or without the full line); (0.25, 0.5, 1.0) falls to 0.890 and (0.5, 1.0) to 0.922.
+    racing_fractions: tuple[float, ...] = (0.25, 1.0)
     n_random_paths: int = 3            # paths of the randomised search: random target offsets ...
     random_target_every: int = 4       # ... drawn every this many stations (linear in between)
     approach_length: float = 20.0      # m over which targets leave the start offset (exponentially)
