@@ -44,6 +44,9 @@ def test_predicted_angle_error_matches_repeated_recoveries():
     assert fisher_information(sf, theta, n_demos=800)["angle_rms"] == pytest.approx(predicted / 2, rel=0.02)
 
 
-def test_theta_star_of_the_wrong_length_is_refused():
+def test_bad_theta_star_or_demonstration_count_is_refused():
+    sf = features(np.random.default_rng(0).uniform(0, 1, (2, 3, 2)))
     with pytest.raises(ValueError, match="theta"):
-        fisher_information(features(np.ones((2, 3, 2))), [1.0, 1.0, 1.0])
+        fisher_information(sf, [1.0, 1.0, 1.0])
+    with pytest.raises(ValueError, match="n_demos"):
+        fisher_information(sf, [1.0, 1.0], n_demos=0)

@@ -39,6 +39,8 @@ def fisher_information(sf: SampleFeatures, theta_star: np.ndarray, n_demos: int 
     if theta_star.shape != (len(sf.names),) or not np.linalg.norm(theta_star) > 0:
         raise ValueError(f"theta* must be {len(sf.names)} numbers, not all 0 ({', '.join(sf.names)}), "
                          f"got {theta_star.tolist()}")
+    if n_demos < 1:
+        raise ValueError(f"n_demos must be at least 1, got {n_demos}")
     scales, weights = boltzmann(sf, theta_star)
     p = weights / weights.sum(axis=1, keepdims=True)                           # (M, K), 0 where masked
     g = np.where(sf.mask[..., None], sf.f_samples, 0.0) / scales               # (M, K, F)
