@@ -64,7 +64,7 @@ ROWS = {
     "one 0.25 racing line + re-distribution density": ({"paths": {"racing_fractions": [0.25]}}, "density"),
     "one 0.25 racing line + re-distribution random": ({"paths": {"racing_fractions": [0.25]}}, "random"),
     "one 0.25 racing line + re-distribution none": ({"paths": {"racing_fractions": [0.25]}}, "none"),
-    "full racing lines": ({"paths": {"racing_fractions": [0.25, 1.0]}}, "bins"),
+    "full racing lines": ({"paths": {"racing_fractions": [0.25, 1.0]}}, "bins"),   # the default since CV chose it
     "racing lines 0.25/0.5/1": ({"paths": {"racing_fractions": [0.25, 0.5, 1.0]}}, "bins"),
     "racing lines 0.5/1": ({"paths": {"racing_fractions": [0.5, 1.0]}}, "bins"),
     "racing lines 0.25/0.5": ({"paths": {"racing_fractions": [0.25, 0.5]}}, "bins"),
