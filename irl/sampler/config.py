@@ -35,13 +35,15 @@ class PathConfig:
     # Paths towards the least-curvature line, scaled by these fractions: drivers cut the ring a little (0.25),
     # and the full racing line (1.0) adds the fastest, smoothest path. Chosen by 5-fold cross-validation over
     # the training split (SR NID 80, FT ID 150 held-out demonstrations, paper protocol; the test split was not
-    # read): benchmarks/bench_ablations.py --kinds NID,ID --cv 5 --known-reward 10 --rows "default,full racing
-    # lines,racing lines 0.25/0.5/1,racing lines 0.5/1". Held-out MED NID / ID (m; paired ΔMED to (0.25,)):
-    #   (0.25,)            0.243 ± 0.012 / 0.083 ± 0.006
-    #   (0.25, 1.0)        0.228 ± 0.012 / 0.078 ± 0.005   (-0.014 ± 0.011 / -0.005 ± 0.002; chosen)
-    #   (0.25, 0.5, 1.0)   0.235 / 0.080;  (0.5, 1.0) 0.234 / 0.081
-    # Known-reward recovery on synthetic NID stays at cosine >= 0.986 on each of 10 seeds (its single-lane
-    # sets are the same with or without the full line); (0.25, 0.5, 1.0) falls to 0.890 and (0.5, 1.0) to 0.922.
+    # read): benchmarks/bench_ablations.py --kinds NID,ID --cv 5 --known-reward 10 --rows "one 0.25 racing line
+    # (previous default),full racing lines,racing lines 0.25/0.5/1,racing lines 0.5/1,racing lines 0.25/0.5".
+    # Held-out MED NID / ID (m; paired ΔMED to (0.25,)) and known-reward NID cosine min over 10 seeds:
+    #   (0.25,)            0.243 ± 0.012 / 0.083 ± 0.006                                      0.986
+    #   (0.25, 1.0)        0.228 ± 0.012 / 0.078 ± 0.005 (-0.014 ± 0.011 / -0.005 ± 0.002)    0.986 (chosen)
+    #   (0.25, 0.5, 1.0)   0.235 / 0.080;  (0.5, 1.0) 0.234 / 0.081;  (0.25, 0.5) 0.224 / 0.082   0.890, 0.922, 0.890
+    # The synthetic single-lane sets are the same with or without the full line (its recovery cannot tell them
+    # apart), and the humans' NID log-likelihood per held-out demonstration falls from -1.55 to -3.10 (ID -5.43,
+    # -5.47): the full line is faster and smoother than the drivers, yet its sets' argmax is closer to them.
     racing_fractions: tuple[float, ...] = (0.25, 1.0)
     n_random_paths: int = 3            # paths of the randomised search: random target offsets ...
     random_target_every: int = 4       # ... drawn every this many stations (linear in between)
