@@ -10,10 +10,13 @@ of issue 15; ``tests/test_identity.py`` recomputes the digests and compares. Two
 """
 from __future__ import annotations
 
+import os
+
+# one BLAS / torch thread: a multi-threaded reduction may change the fit's last bits, and the exact digests with it
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 import argparse
 import hashlib
 import json
-import os
 import sys
 import tempfile
 from pathlib import Path
