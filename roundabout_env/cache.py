@@ -12,11 +12,16 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import io
 import json
 import os
+import struct
 import tempfile
 import warnings
 import zipfile
+import zlib
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterator
 
@@ -139,44 +144,159 @@ def save_entry(path: str | os.PathLike, key: str, version: int, arrays: dict[str
     return Path(path)
 
 
-def load_entry(path: str | os.PathLike, key: str | None, version: int,
-               validate: Callable[[dict[str, np.ndarray], dict], None] | None = None
-               ) -> tuple[dict[str, np.ndarray], dict] | None:
-    """(arrays, meta) of a cache entry, or None when it is absent; an entry that does not load, has
-    another version or key (None: any), fails a checksum or ``validate`` (which raises ValueError/KeyError) is
-    discarded with a :class:`CacheWarning`.
+class DamagedEntry(ValueError):
+    """A member of an opened entry, read after the opening (see :func:`open_entry`'s ``deferred``), failed its
+    checksum or could not be read: the entry is removed (a later run recomputes it) and what needed it stops."""
 
-    The checksums: the zip checks every member's bytes against its CRC-32 as it reads them, and the header
-    says which CRC each array's member must have (so an archive rewritten with other arrays fails too)."""
+
+@dataclass(frozen=True)
+class _Member:
+    offset: int        # of the member's bytes (its .npy header) in the file
+    data: int          # of the array's bytes
+    size: int          # of the member (.npy header + array)
+    crc: int           # the CRC-32 the header records
+    dtype: np.dtype    # as stored
+    shape: tuple
+
+
+class Entry(Mapping):
+    """An opened cache entry: its meta and its arrays, ``entry[name]`` in the dtype they were saved with.
+
+    Every member was read and checked against its CRC-32 when the entry was opened, except the ``deferred``
+    ones: those are read (and checked) on their first use, :meth:`stored`, and raise :class:`DamagedEntry`."""
+
+    def __init__(self, path: Path, header: dict, read: dict[str, np.ndarray], deferred: dict[str, _Member]):
+        self.path, self.meta = path, header["meta"]
+        self._dtypes = {n: np.dtype(i["dtype"]) for n, i in header["arrays"].items()}
+        self._read, self._deferred = read, deferred
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        a = self.stored(name)
+        return a if a.dtype == self._dtypes[name] else a.astype(self._dtypes[name])   # narrowed: exact
+
+    def __iter__(self):
+        return iter(self._dtypes)
+
+    def __len__(self) -> int:
+        return len(self._dtypes)
+
+    def shape(self, name: str) -> tuple:
+        return self._read[name].shape if name in self._read else self._deferred[name].shape
+
+    def dtype(self, name: str) -> np.dtype:
+        """The dtype ``name`` was saved with (:meth:`stored` may return it narrowed to float32)."""
+        return self._dtypes[name]
+
+    def stored(self, name: str) -> np.ndarray:
+        """The array as stored (float32 where it was narrowed); a deferred one is read and checked now."""
+        if name not in self._read:
+            member = self._deferred[name]
+            try:
+                with open(self.path, "rb") as f:
+                    self._read[name] = _read_member(f, name, member)
+            except (OSError, ValueError) as e:
+                warnings.warn(f"discarding cache entry {self.path} ({e}); it is recomputed by the next run",
+                              CacheWarning, stacklevel=2)
+                with contextlib.suppress(OSError):
+                    self.path.unlink()
+                raise DamagedEntry(f"cache entry {self.path}: array {name!r} read after opening: {e}") from e
+            del self._deferred[name]
+        return self._read[name]
+
+
+def _members(f, z: zipfile.ZipFile) -> dict[str, _Member]:
+    """Where each member's array is: the zip's local headers and the .npy headers (members must be stored)."""
+    out = {}
+    for info in z.infolist():
+        name = info.filename.removesuffix(".npy")
+        if info.compress_type != zipfile.ZIP_STORED:
+            raise ValueError(f"member {info.filename} is compressed: not this format")
+        f.seek(info.header_offset)
+        local = f.read(30)
+        if local[:4] != b"PK\x03\x04":
+            raise ValueError(f"member {info.filename}: no local header")
+        n, m = struct.unpack("<HH", local[26:30])
+        start = info.header_offset + 30 + n + m
+        f.seek(start)
+        version = np.lib.format.read_magic(f)
+        if version not in ((1, 0), (2, 0)):
+            raise ValueError(f"member {info.filename}: .npy version {version}")
+        read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+        shape, fortran, dtype = read_header(f)
+        if fortran or dtype.hasobject:
+            raise ValueError(f"member {info.filename}: {'Fortran order' if fortran else 'objects'}")
+        data = f.tell()
+        if data - start + int(np.prod(shape)) * dtype.itemsize != info.file_size:
+            raise ValueError(f"member {info.filename}: its size does not match its shape")
+        out[name] = _Member(start, data, info.file_size, info.CRC, dtype, tuple(shape))
+    return out
+
+
+def _read_member(f, name: str, m: _Member) -> np.ndarray:
+    """A member's array, read into memory once and checked against its CRC-32 (the zip's, as np.load checks)."""
+    f.seek(m.offset)
+    head = f.read(m.data - m.offset)
+    a = np.empty(m.shape, m.dtype)
+    raw = a.reshape(-1).view(np.uint8)
+    if f.readinto(memoryview(raw)) != raw.size:
+        raise ValueError(f"array {name!r} is cut short")
+    if zlib.crc32(raw, zlib.crc32(head)) != m.crc:
+        raise ValueError(f"array {name!r} does not match its checksum")
+    return a
+
+
+def open_entry(path: str | os.PathLike, key: str | None, version: int,
+               validate: Callable[[Entry, dict], None] | None = None, deferred: tuple[str, ...] = ()
+               ) -> Entry | None:
+    """The cache entry at ``path``, or None when it is absent; an entry that does not open, has another version
+    or key (None: any), fails a checksum or ``validate`` (which raises ValueError/KeyError) is discarded with a
+    :class:`CacheWarning`, so that the caller recomputes it.
+
+    Each member is read once, straight into its array (no copy through the zip reader), and its bytes are checked
+    against the CRC-32 the header recorded (which the zip's directory must also have: an archive rewritten with
+    other arrays fails too). ``deferred`` members are checked when they are first read (:meth:`Entry.stored`),
+    not here: for large arrays that most readers never use."""
     path = Path(path)
     if not path.exists():
         return None
     try:
-        with np.load(path, allow_pickle=False) as z:
-            header = json.loads(str(z["__header__"]))
+        with open(path, "rb") as f, zipfile.ZipFile(f) as z:
+            # the header first (small; the zip reader checks its CRC), so that an entry of another format says so
+            header = json.loads(str(np.lib.format.read_array(io.BytesIO(z.read("__header__.npy")), allow_pickle=False)))
             if header.get("version") != version:
                 raise ValueError(f"format version {header.get('version')}, expected {version}")
             if key is not None and header.get("key") != key:
                 raise ValueError("written for another key")
-            arrays = {}
+            found, members = _members(f, z), {}
             for name, info in header["arrays"].items():
-                if "crc" in info and z.zip.getinfo(f"{name}.npy").CRC != info["crc"]:
+                if name not in found:
+                    raise KeyError(f"array {name!r} is missing")
+                m = found[name]
+                if "crc" in info and m.crc != info["crc"]:
                     raise ValueError(f"array {name!r} does not match its checksum")
-                a = z[name]
-                if a.dtype.str != info["dtype"]:
-                    a = a.astype(info["dtype"])   # narrowed: exact by construction
-                if list(a.shape) != info["shape"]:
-                    raise ValueError(f"array {name!r} has shape {list(a.shape)}, its header says {info['shape']}")
-                arrays[name] = a
+                if list(m.shape) != info["shape"]:
+                    raise ValueError(f"array {name!r} has shape {list(m.shape)}, its header says {info['shape']}")
+                members[name] = m
+            read = {n: _read_member(f, n, m) for n, m in members.items() if n not in deferred}
+        entry = Entry(path, header, read, {n: m for n, m in members.items() if n in deferred})
         if validate is not None:
-            validate(arrays, header["meta"])
+            validate(entry, header["meta"])
     except Exception as e:   # noqa: BLE001 -- whatever is wrong with an entry, it is recomputed, never trusted
         reason = f"{type(e).__name__}: {e}".splitlines()[0][:200]
         warnings.warn(f"discarding cache entry {path} ({reason}); recomputing it", CacheWarning, stacklevel=2)
         with contextlib.suppress(OSError):
             path.unlink()
         return None
-    return arrays, header["meta"]
+    return entry
+
+
+def load_entry(path: str | os.PathLike, key: str | None, version: int,
+               validate: Callable[[Entry, dict], None] | None = None
+               ) -> tuple[dict[str, np.ndarray], dict] | None:
+    """(arrays, meta) of a cache entry, every array read, checked and in the dtype it was saved with; None as
+    :func:`open_entry` says."""
+    entry = open_entry(path, key, version, validate)
+    return None if entry is None else ({n: entry[n] for n in entry}, entry.meta)
 
 
 def cache_info() -> dict:

@@ -93,11 +93,9 @@ def set_features(demos, sample_sets: dict, names=None, feature_config: FeatureCo
             ss = sample_sets[d.key]
             # remembered on the sample set (it belongs to this demonstration), so that several fits and
             # evaluations on the same samples compute their features once
-            memo = ss.__dict__.setdefault("_features", {})
-            key = (tuple(names or default_names([d])), feature_config)
-            if key not in memo:
-                memo[key] = feature_array(ss.xy, FeatureContext.of(d), key[0], feature_config)
-            out[d.key] = memo[key]
+            chosen = tuple(names or default_names([d]))
+            out[d.key] = ss.features(chosen, feature_config, lambda: feature_array(
+                ss.positions(), FeatureContext.of(d), chosen, feature_config))
     finally:
         torch.set_num_threads(threads)
     return out
@@ -143,5 +141,5 @@ def sample_features(demos, sample_sets: dict, names=None, redistribution: Redist
     f_demo = demo_features(demos, names, feature_config)
     return SampleFeatures([d.key for d in demos], names, f_demo, f_samples, mask,
                           [np.asarray(d.xy) for d in demos],
-                          [sample_sets[d.key].xy[picks[d.key]] for d in demos],
+                          [sample_sets[d.key].positions(picks[d.key]) for d in demos],   # those rows alone
                           [np.asarray(sample_sets[d.key].decision)[picks[d.key]] for d in demos])
