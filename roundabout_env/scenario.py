@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -59,7 +60,12 @@ class Scenario:
 def load_scenario(dataset: InteractionDataset | str | os.PathLike | None, name: str,
                   files: list[int] | None = None, config: MatchConfig = MatchConfig(),
                   progress: bool = True, workers: int | None = None, cache: bool = True) -> Scenario:
-    """Load a scenario's map and track files (all, or the given indices), map-matched."""
+    """Load a scenario's map and track files (all, or the given indices), map-matched.
+
+    Files whose matches are cached are read in this process; the others are matched by a pool of ``workers``
+    processes (default: the CPU count) when there are more than two. Through a pool, sending the tracks and
+    matches back costs more than reading a cached file (SR + EP cached: 2.0 CPU-s here, 3.1 through the pool,
+    ``benchmarks/bench_pipeline.py``)."""
     ds = dataset if isinstance(dataset, InteractionDataset) else InteractionDataset(dataset)
     roadmap = ds.load_map(name)
     tfs = ds.track_files(name)
@@ -67,32 +73,51 @@ def load_scenario(dataset: InteractionDataset | str | os.PathLike | None, name: 
         tfs = [ds.track_file(name, i) for i in files]
     if not tfs:
         raise DataError(ds.root / "recorded_trackfiles" / name, "no vehicle_tracks_NNN.csv files in the scenario folder")
-    jobs = [(tf, str(ds.map_path(name)), config, cache) for tf in tfs]
-    workers = min(workers or os.cpu_count() or 1, len(jobs))
-    bar = dict(desc=f"loading {name}", unit="file", disable=not progress, total=len(jobs), leave=False)
-    if workers > 1 and len(jobs) > 2:
-        with ProcessPoolExecutor(workers) as pool:
-            loaded = list(tqdm(pool.map(_load_file, jobs), **bar))
-    else:
-        loaded = [_load_file(j) for j in tqdm(jobs, **bar)]
+    map_path = str(ds.map_path(name))
+    jobs = [(tf, map_path, config, _entry_path(tf, map_path, config) if cache else None) for tf in tfs]
+    todo = [i for i, j in enumerate(jobs) if j[3] is None or not j[3][0].exists()]
+    workers = min(workers or os.cpu_count() or 1, len(todo))
+    if (map_path, config) not in _MATCHERS and (workers <= 1 or len(todo) <= 2 or len(todo) < len(jobs)):
+        _MATCHERS[map_path, config] = MapMatcher(roadmap, config)   # here, of the map loaded above
+    loaded: list[RecordedFile | None] = [None] * len(jobs)
+    with tqdm(desc=f"loading {name}", unit="file", disable=not progress, total=len(jobs), leave=False) as bar:
+        pool = ProcessPoolExecutor(workers) if workers > 1 and len(todo) > 2 else None
+        try:
+            matched = {i: pool.submit(_load_file, jobs[i]) for i in todo} if pool else {}
+            for i, job in enumerate(jobs):   # the cached ones (and all of them without a pool) meanwhile, here
+                if i not in matched:
+                    loaded[i] = _load_file(job)
+                    bar.update()
+            for i, future in matched.items():
+                loaded[i] = future.result()
+                bar.update()
+        finally:
+            if pool is not None:
+                pool.shutdown(cancel_futures=True)
     return Scenario(name, roadmap, loaded)
 
 
 _MATCHERS: dict = {}
 
 
+def _entry_path(tf: TrackFile, map_path: str, config: MatchConfig) -> tuple[Path, str]:
+    """The cache entry of a file's matches and its key (the content of the file and the map, the matcher's
+    version and config)."""
+    key = key_of({"csv": file_digest(tf.path), "map": file_digest(map_path), "version": VERSION,
+                  "config": asdict(config)})
+    return cache_dir("matches") / f"{tf.scenario}_{tf.index:03d}_{key}.npz", key
+
+
 def _load_file(job) -> RecordedFile:
-    tf, map_path, config, use_cache = job
+    tf, map_path, config, entry_path = job   # entry_path: (path, key) of the cached matches, None: no cache
     tracks = read_tracks(tf.path)
     mk = (map_path, config)
     if mk not in _MATCHERS:
         _MATCHERS[mk] = MapMatcher(RoadMap.load(map_path), config)
     matcher = _MATCHERS[mk]
-    if not use_cache:
+    if entry_path is None:
         return RecordedFile(tf, tracks, matcher.match(tracks))
-    key = key_of({"csv": file_digest(tf.path), "map": file_digest(map_path), "version": VERSION,
-                  "config": asdict(config)})
-    path = cache_dir("matches") / f"{tf.scenario}_{tf.index:03d}_{key}.npz"
+    path, key = entry_path
     ids = np.array([t.track_id for t in tracks], np.int64)
     lengths = np.array([len(t) for t in tracks], np.int64)
 

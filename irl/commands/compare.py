@@ -23,16 +23,29 @@ def register(sub) -> None:
     _options(p)
     add_executor(p)
     p.set_defaults(func=compare)
-    d = sub.add_parser("demo", help="the whole pipeline on the embedded synthetic roundabout, in about a minute")
+    d = sub.add_parser("demo", help="the whole pipeline on the embedded synthetic roundabouts (seconds)")
     d.add_argument("--json", type=Path, default=None, metavar="PATH")
     d.add_argument("--quiet", action="store_true")
     d.add_argument("--out", type=Path, default=Path("results/demo"), help="folder for tables, JSON and figures")
     d.add_argument("--seed", type=int, default=0)
+    # the unseen roundabouts' test split: 23 of their 72 demonstrations, a third of the demo's sampling (its
+    # generalization table says so); "all" scores on every one of them, as compare does
+    _unseen_split(d, "test")
     # SMIRL alone by default: the baselines' fits (GCL trains a PPO policy) take minutes, not seconds
     d.add_argument("--methods", default="SMIRL", help=argparse_methods_help().replace("default: all", "default: SMIRL"))
     add_config_options(d, plugins=True)
     d.set_defaults(func=demo, data_root=None, kinds="NID,ID", seen_nid=None, seen_id=None, unseen=None,
                    protocols="station,free")
+
+
+def _unseen_split(p, default: str) -> None:
+    p.add_argument("--unseen-split", choices=("all", "test"), default=default,
+                   help=f"score on all the demonstrations of each unseen roundabout, or its test split only "
+                        f"(default {default})")
+
+
+def _split_of(args) -> str:
+    return getattr(args, "unseen_split", "all")
 
 
 def argparse_methods_help() -> str:
@@ -55,6 +68,7 @@ def _options(p) -> None:
                    help="with --all-files: demonstrations a roundabout needs to train a kind (default "
                         f"{MIN_TRAINING_DEMONSTRATIONS}; fewer: it is only an unseen set)")
     p.add_argument("--methods", default=None, help=argparse_methods_help())
+    _unseen_split(p, "all")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--seeds", default=None, metavar="S,S,...",
                    help="run the study for each seed; the tables add mean ± std over them (default: --seed)")
@@ -139,22 +153,24 @@ def compare(args) -> dict:
     if plan:
         md = whole_dataset.dataset_tables(plan, runs, plan_text)
     else:
-        md = tables.all_tables(studies)
+        md = tables.all_tables(studies, unseen_split=_split_of(args))
         if len(seeds) > 1:
             md += "\n\n" + tables.seeds_table(runs)
     if skipped:
         md += "\n\nNot evaluated: " + "; ".join(f"{k} ({v})" for k, v in skipped.items())
     write_text(out / "tables.md", md + "\n")
-    figs = []
+    drawings = []
     for group in (whole_dataset.groups(studies).values() if plan else [studies]):
         tag = f"_{name(group[0])}" if plan else ""
-        figs += [figures.learning_curves(group, out / f"learning_curves{tag}.png"),
-                 figures.med_per_demo(group, out / f"med_per_demo{tag}.png")]
+        drawings += [(figures.learning_curves, (group, out / f"learning_curves{tag}.png")),
+                     (figures.med_per_demo, (group, out / f"med_per_demo{tag}.png"))]
     for s in studies:
-        figs.append(figures.predictions_on_map(s, loaded[s.scenario].map,
-                                               out / f"predictions_{name(s)}_{s.protocol}.png"))
+        drawings.append((figures.predictions_on_map, (s, loaded[s.scenario].map,
+                                                      out / f"predictions_{name(s)}_{s.protocol}.png")))
+    figs = figures.draw_all(drawings)
     result = {"data_root": str(ds.root),
               "config": {"methods": list(methods), "seed": seeds[0], "seeds": seeds, "set": list(args.set),
+                         "unseen_split": _split_of(args),
                          "method_configs": over["methods"]},
               "studies": [s.to_dict() for s in studies], "skipped": skipped,
               "other_seeds": {seed: [s.to_dict() for s in runs[seed]] for seed in seeds[1:]},
@@ -179,7 +195,8 @@ def _paper_inputs(args, ds, scenarios, kinds, seen_for, scenario):
         for u in unseen_names:
             ds.map_path(u)
             try:
-                demos = load_demonstrations(scenario(u), u, kind, progress=False).demos
+                found = load_demonstrations(scenario(u), u, kind, progress=False)
+                demos = found.split("test") if _split_of(args) == "test" else found.demos
             except (DataError, ValueError) as e:  # a map that is not a roundabout has no demonstrations
                 skipped[f"{kind}:{u}"] = str(e)
                 continue
@@ -197,6 +214,8 @@ def _plan(args, scenarios, kinds, scenario, seeds, methods, protocols):
     from irl.evaluation.whole_dataset import plan_dataset
     chosen = [o for o, v in (("--seen-nid", args.seen_nid), ("--seen-id", args.seen_id), ("--unseen", args.unseen))
               if v]
+    if _split_of(args) != "all":
+        chosen.append("--unseen-split")
     if chosen:
         raise ValueError(f"--all-files trains on every roundabout with every other unseen: drop {', '.join(chosen)}")
     plan = plan_dataset(scenarios, kinds, lambda name, kind: load_demonstrations(scenario(name), name, kind,

@@ -6,8 +6,12 @@ more than the rest of it)."""
 from __future__ import annotations
 
 import hashlib
+import multiprocessing as mp
+import os
+from concurrent.futures import ProcessPoolExecutor
 from functools import lru_cache
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -58,6 +62,30 @@ def _drawn(path: Path, digest: str) -> bool:
             return im.text.get("Inputs") == digest
     except (OSError, ValueError):   # absent, or not a PNG we can read: draw it
         return False
+
+
+_JOBS: list = []   # the figures draw_all is drawing: forked workers inherit them (nothing to pickle)
+
+
+def _draw(i: int) -> Path:
+    fn, args = _JOBS[i]
+    return fn(*args)
+
+
+def draw_all(jobs: list[tuple[Callable, tuple]], workers: int | None = None) -> list[Path]:
+    """Draw every figure ``(function, args)`` of this module, side by side in ``workers`` forked processes
+    (default: the CPU count), or in this process where fork is not available. Each figure is about a second of
+    matplotlib on one core (layout, rendering, PNG), and they are independent."""
+    global _JOBS
+    workers = min(workers or os.cpu_count() or 1, len(jobs))
+    if workers < 2 or "fork" not in mp.get_all_start_methods():
+        return [fn(*args) for fn, args in jobs]
+    _JOBS = list(jobs)
+    try:   # (a fork context's pool starts its processes at the first task: after _JOBS is set)
+        with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as pool:
+            return list(pool.map(_draw, range(len(jobs))))
+    finally:
+        _JOBS = []
 
 
 def _save(fig, axes, path: Path, dpi: int, digest: str) -> Path:

@@ -88,8 +88,9 @@ def weights_table(studies) -> str:
             "likelihood alone would make it negative).\n\n" + _table(header, rows))
 
 
-def generalization_table(studies) -> str:
-    """Tables IV (MED) and V (log-likelihood) seen vs unseen."""
+def generalization_table(studies, unseen_split: str = "all") -> str:
+    """Tables IV (MED) and V (log-likelihood) seen vs unseen (``unseen_split``: "all" the unseen roundabouts'
+    demonstrations, or their "test" split)."""
     header = ["method", "kind", "seen", "MED seen", "unseen", "MED unseen", "log-lik. seen", "log-lik. unseen",
               "log-lik. per demo seen / unseen"]
     rows = []
@@ -101,15 +102,18 @@ def generalization_table(studies) -> str:
             for u, evs in s.unseen.items():
                 us = evs[m].summary()
                 rows.append([m, s.label, f"{s.scenario} ({s.counts['test']})", _pm(ss["med"]),
-                             f"{u} ({evs[m].n_demonstrations})", _pm(us["med"]), f"{ss['log_likelihood']:.2f}",
+                             f"{u}{' test' if unseen_split == 'test' else ''} ({evs[m].n_demonstrations})",
+                             _pm(us["med"]), f"{ss['log_likelihood']:.2f}",
                              f"{us['log_likelihood']:.2f}",
                              f"{ss['log_likelihood'] / s.counts['test']:.2f} / "
                              f"{us['log_likelihood'] / evs[m].n_demonstrations:.2f}"])
         for m, p in paper.GENERALIZATION.items() if s.protocol == "station" else ():
             v = p[s.kind]
             rows.append([f"{m} (paper)", s.kind, "", v[0], "", v[1], v[2], v[3], "-"])
+    which = ("their test split only, as `smirl demo` samples by default: `--unseen-split all` scores on all of "
+             "them" if unseen_split == "test" else "all their demonstrations")
     return ("**Tables IV and V: generalization.** Trained on the seen scenario, tested on its test split and on "
-            "unseen roundabouts (all their demonstrations).\n\n" + _table(header, rows))
+            f"unseen roundabouts ({which}).\n\n" + _table(header, rows))
 
 
 def redistribution_table(res) -> str:
@@ -149,13 +153,14 @@ def time_table(studies) -> str:
             "fitted once per kind and its fit reused under the other protocol).\n\n" + _table(header, rows))
 
 
-def all_tables(studies) -> str:
-    """Every table; studies ordered by protocol (the paper's first), then as given."""
+def all_tables(studies, unseen_split: str = "all") -> str:
+    """Every table; studies ordered by protocol (the paper's first), then as given (``unseen_split``: what the
+    unseen roundabouts were scored on, see :func:`generalization_table`)."""
     studies = sorted(studies, key=lambda s: list(PROTOCOL_LABELS).index(s.protocol))
     parts = []
     for s in studies:
         parts += [main_table(s), own_prediction_table(s), redistribution_table(s)]
-    parts += [weights_table(studies), generalization_table(studies), time_table(studies)]
+    parts += [weights_table(studies), generalization_table(studies, unseen_split), time_table(studies)]
     return "\n\n".join(p for p in parts if p)
 
 
