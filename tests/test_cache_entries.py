@@ -78,3 +78,81 @@ def test_features_are_stored_with_the_set_and_used_only_by_the_same_feature_code
     monkeypatch.setattr(sampleset, "feature_code", lambda: "other feature code")
     again = sample_split(demos, cfg, seed=3, workers=1, cache=tmp_path, progress=False)
     assert all(not s.remembered_features() for s in again.values())
+
+
+# --- lazy reading ------------------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def stored_set(tmp_path_factory):
+    """A fresh set, written to a folder of its own, with features remembered on it."""
+    from irl.learning.sample_features import remember_features
+    from irl.sampler import SamplerConfig, sample_split
+    folder = tmp_path_factory.mktemp("lazy")
+    demo = make_demo(n=50, v=6.0, key="syn/000/lazy")
+    fresh = sample_split([demo], SamplerConfig().replace(speed={"n_local": 2}), seed=4, workers=1, cache=folder,
+                         progress=False, prepare=partial(remember_features, names=("v_des", "a_lon")))[demo.key]
+    (path,) = folder.glob("*.npz")
+    return fresh, path
+
+
+def _flip(path: Path, inside: bytes) -> None:
+    raw = bytearray(path.read_bytes())
+    at = raw.find(inside)
+    assert at > 0
+    raw[at + 5] ^= 0x20
+    path.write_bytes(bytes(raw))
+
+
+def test_a_lazily_read_set_equals_the_set_it_stores(stored_set, tmp_path):
+    import pickle
+    from irl.sampler.sampleset import SampleSet
+    fresh, path = stored_set
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", CacheWarning)
+        lazy = SampleSet.load(path)
+    assert "xy" not in lazy.__dict__ and "speed" not in lazy.__dict__   # nothing computed or read beyond the need
+    idx = np.array([len(fresh) - 1, 0, len(fresh) // 2])
+    assert np.array_equal(lazy.positions(idx), fresh.xy[idx]) and "xy" not in lazy.__dict__
+    assert len(lazy) == len(fresh) and lazy.n == fresh.n
+    (f_lazy,), (f_fresh,) = lazy.remembered_features().values(), fresh.remembered_features().values()
+    assert np.array_equal(f_lazy, f_fresh)
+    sub = lazy.subset(idx)
+    for name in ("xy", "heading", "speed", "accel", "s", "decision", "path_index"):
+        assert np.array_equal(getattr(sub, name), getattr(fresh, name)[idx]), name
+    again = pickle.loads(pickle.dumps(SampleSet.load(path)))   # a lazy set travels whole
+    for other in (lazy, again):
+        for name in ("xy", "heading", "speed", "accel", "s", "decision", "path_index", "suggestion_index",
+                     "suggested_s", "suggested_speed", "suggested_xy", "suggested_path", "suggested_decision",
+                     "paths_xy", "paths_heading"):
+            a, b = getattr(other, name), getattr(fresh, name)
+            assert a.dtype == b.dtype and np.array_equal(a, b), name
+        assert other.stats == fresh.stats and other.seed == fresh.seed and other.path_step == fresh.path_step
+    lazy.save(tmp_path / "again.npz", "k")   # and a lazy set writes the same entry back
+    assert np.array_equal(SampleSet.load(tmp_path / "again.npz", "k").positions(), fresh.xy)
+
+
+def test_a_damaged_member_read_at_opening_makes_the_entry_a_miss(stored_set, tmp_path):
+    from irl.sampler.sampleset import SampleSet
+    fresh, path = stored_set
+    copy = tmp_path / path.name
+    copy.write_bytes(path.read_bytes())
+    _flip(copy, fresh.s[len(fresh) // 2].tobytes()[:16])   # the arc lengths: every position comes from them
+    with pytest.warns(CacheWarning, match="'s' does not match its checksum"):
+        assert SampleSet.load(copy) is None
+    assert not copy.exists()
+
+
+def test_a_damaged_deferred_member_is_detected_before_it_is_used(stored_set, tmp_path):
+    from roundabout_env.cache import DamagedEntry
+    from irl.sampler.sampleset import SampleSet
+    fresh, path = stored_set
+    copy = tmp_path / path.name
+    copy.write_bytes(path.read_bytes())
+    _flip(copy, fresh.speed[len(fresh) // 2].astype(np.float32).tobytes()[:16])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", CacheWarning)
+        lazy = SampleSet.load(copy)                 # speeds are read when first used: opening does not see it
+        assert np.array_equal(lazy.positions(), fresh.xy) and np.array_equal(lazy.accel, fresh.accel)
+    with pytest.warns(CacheWarning, match="discarding cache entry"), pytest.raises(DamagedEntry, match="'speed'"):
+        lazy.speed
+    assert not copy.exists()                          # the next run samples it again
