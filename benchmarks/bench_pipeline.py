@@ -116,7 +116,8 @@ def patches(st: Stages) -> list:
            mock.patch.object(SMIRL, "fit", st.timed("fit")(SMIRL.fit)),
            mock.patch.object(experiments, "score", st.timed("evaluate")(experiments.score)),
            mock.patch.object(tables, "all_tables", st.timed("tables + figures")(tables.all_tables))]
-    out += [mock.patch.object(figures, "draw_all", st.timed("tables + figures")(figures.draw_all))]
+    out += [mock.patch.object(figures, f, st.timed("tables + figures")(getattr(figures, f)))
+            for f in ("learning_curves", "med_per_demo", "predictions_on_map")]
     return out
 
 

@@ -29,14 +29,3 @@ def test_inputs_must_be_plain_data():
         figures._digest([object()])
     assert figures._digest([np.zeros(2)]) != figures._digest([np.zeros(2, np.float32)])
     assert figures._digest({"a": 1, "b": 2}) != figures._digest({"b": 2, "a": 1})   # order is drawn order
-
-
-def test_figures_drawn_side_by_side_are_those_drawn_here_and_drawn_ones_are_skipped(tmp_path, monkeypatch):
-    meds = ([0.3, 0.1, 0.2], [0.5, 0.4], [0.2, 0.2, 0.1, 0.3])
-    jobs = [(figures.med_per_demo, (_studies(m), tmp_path / f"w{i}.png")) for i, m in enumerate(meds)]
-    assert figures.draw_all(jobs, workers=2) == [args[-1] for _, args in jobs]
-    for i, m in enumerate(meds):
-        here = figures.med_per_demo(_studies(m), tmp_path / f"h{i}.png")
-        assert here.read_bytes() == (tmp_path / f"w{i}.png").read_bytes()
-    monkeypatch.setattr(figures, "figure", lambda *a, **k: pytest.fail("drawn again"))
-    figures.draw_all(jobs, workers=2)

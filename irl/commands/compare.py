@@ -159,15 +159,14 @@ def compare(args) -> dict:
     if skipped:
         md += "\n\nNot evaluated: " + "; ".join(f"{k} ({v})" for k, v in skipped.items())
     write_text(out / "tables.md", md + "\n")
-    drawings = []
+    figs = []
     for group in (whole_dataset.groups(studies).values() if plan else [studies]):
         tag = f"_{name(group[0])}" if plan else ""
-        drawings += [(figures.learning_curves, (group, out / f"learning_curves{tag}.png")),
-                     (figures.med_per_demo, (group, out / f"med_per_demo{tag}.png"))]
+        figs += [figures.learning_curves(group, out / f"learning_curves{tag}.png"),
+                 figures.med_per_demo(group, out / f"med_per_demo{tag}.png")]
     for s in studies:
-        drawings.append((figures.predictions_on_map, (s, loaded[s.scenario].map,
-                                                      out / f"predictions_{name(s)}_{s.protocol}.png")))
-    figs = figures.draw_all(drawings)
+        figs.append(figures.predictions_on_map(s, loaded[s.scenario].map,
+                                               out / f"predictions_{name(s)}_{s.protocol}.png"))
     result = {"data_root": str(ds.root),
               "config": {"methods": list(methods), "seed": seeds[0], "seeds": seeds, "set": list(args.set),
                          "unseen_split": _split_of(args),

@@ -6,12 +6,8 @@ more than the rest of it)."""
 from __future__ import annotations
 
 import hashlib
-import multiprocessing as mp
-import os
-from concurrent.futures import ProcessPoolExecutor
 from functools import lru_cache
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -64,36 +60,6 @@ def _drawn(path: Path, digest: str) -> bool:
         return False
 
 
-_JOBS: list = []   # the figures draw_all is drawing: forked workers inherit them (nothing to pickle)
-
-
-def _draw(i: int) -> Path:
-    fn, args = _JOBS[i]
-    return fn(*args)
-
-
-def draw_all(jobs: list[tuple[Callable, tuple]], workers: int | None = None) -> list[Path]:
-    """Draw every figure ``(function, args)`` of this module (``args`` ending with its path) that is not drawn
-    already, side by side in ``workers`` forked processes
-    (default: the CPU count), or in this process where fork is not available. Each figure is about a second of
-    matplotlib on one core (layout, rendering, PNG), and they are independent."""
-    global _JOBS
-    # a figure whose PNG already shows these inputs is not drawn again (its path is its argument's last)
-    stale = [(fn, args) for fn, args in jobs if not _drawn(Path(args[-1]), _INPUTS[fn.__name__](*args[:-1]))]
-    workers = min(workers or os.cpu_count() or 1, len(stale))
-    if workers < 2 or "fork" not in mp.get_all_start_methods():
-        for fn, args in stale:
-            fn(*args)
-    else:
-        _JOBS = stale
-        try:   # (a fork context's pool starts its processes at the first task: after _JOBS is set)
-            with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as pool:
-                list(pool.map(_draw, range(len(stale))))
-        finally:
-            _JOBS = []
-    return [Path(args[-1]) for _, args in jobs]
-
-
 def _save(fig, axes, path: Path, dpi: int, digest: str) -> Path:
     labels = []
     for ax in np.ravel(axes):
@@ -118,7 +84,8 @@ def learning_curves(studies, path: Path) -> Path:
     panel over all studies and methods; a 2-D curve (one column per feature, e.g. theta) one panel per study
     and method, so that each legend stays short. Panels are laid out four to a row."""
     names = _curve_names(studies) or ["(no curves)"]
-    digest = _learning_curves_inputs(studies)
+    digest = _digest([names, [(s.label, list(s.names), {m: {k: np.asarray(c, dtype=float) for k, c in h.curves.items()}
+                                                        for m, h in s.histories.items()}) for s in studies]])
     if _drawn(path, digest):
         return path
     panels = []   # (title, [(study, method, curve array)])
@@ -154,7 +121,9 @@ def learning_curves(studies, path: Path) -> Path:
 
 
 def med_per_demo(studies, path: Path) -> Path:
-    digest = _med_per_demo_inputs(studies)
+    digest = _digest([(s.label, s.scenario, {m: ev.med for m, ev in s.seen.items()},
+                       (s.redistribution["without"].method, s.redistribution["without"].med)
+                       if "without" in s.redistribution else None) for s in studies])
     if _drawn(path, digest):
         return path
     fig, axes = figure(1, len(studies), figsize=(5.5 * len(studies), 4), squeeze=False)
@@ -177,7 +146,12 @@ def predictions_on_map(study, roadmap, path: Path, n: int = 4) -> Path:
     from roundabout_env.kinematics import DT, kinematics
     methods = list(study.seen)
     sf = study.test
-    digest = _predictions_on_map_inputs(study, roadmap, n)
+    digest = _digest([n, {m: (study.seen[m].med, study.seen[m].pred_index) for m in methods}, sf.xy_demo,
+                      sf.xy_samples, [(d.key, None if d.interaction is None else
+                                       (d.interaction.other_xy, np.asarray(d.interaction.conflict_xy, float)))
+                                      for d in study.test_demos],
+                      [(lane.id, lane.polygon, lane.left, lane.right) for lane in roadmap.lanelets.values()],
+                      list(roadmap.ring)])
     if _drawn(path, digest):
         return path
     order = np.argsort(study.seen[methods[0]].med)
@@ -214,30 +188,3 @@ def predictions_on_map(study, roadmap, path: Path, n: int = 4) -> Path:
         sp.grid(alpha=0.3)
     axes[0][0].legend(fontsize=7, loc="lower left")
     return _save(fig, axes, path, 100, digest)
-
-
-# what each figure draws, digested: draw_all draws only the figures whose PNG shows other inputs
-def _learning_curves_inputs(studies) -> str:
-    names = _curve_names(studies) or ["(no curves)"]
-    return _digest([names, [(s.label, list(s.names), {m: {k: np.asarray(c, dtype=float) for k, c in h.curves.items()}
-                                                        for m, h in s.histories.items()}) for s in studies]])
-
-
-def _med_per_demo_inputs(studies) -> str:
-    return _digest([(s.label, s.scenario, {m: ev.med for m, ev in s.seen.items()},
-                       (s.redistribution["without"].method, s.redistribution["without"].med)
-                       if "without" in s.redistribution else None) for s in studies])
-
-
-def _predictions_on_map_inputs(study, roadmap, n: int = 4) -> str:
-    methods, sf = list(study.seen), study.test
-    return _digest([n, {m: (study.seen[m].med, study.seen[m].pred_index) for m in methods}, sf.xy_demo,
-                      sf.xy_samples, [(d.key, None if d.interaction is None else
-                                       (d.interaction.other_xy, np.asarray(d.interaction.conflict_xy, float)))
-                                      for d in study.test_demos],
-                      [(lane.id, lane.polygon, lane.left, lane.right) for lane in roadmap.lanelets.values()],
-                      list(roadmap.ring)])
-
-
-_INPUTS = {"learning_curves": _learning_curves_inputs, "med_per_demo": _med_per_demo_inputs,
-           "predictions_on_map": _predictions_on_map_inputs}
