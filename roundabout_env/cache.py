@@ -165,8 +165,9 @@ class Entry(Mapping):
     Every member was read and checked against its CRC-32 when the entry was opened, except the ``deferred``
     ones: those are read (and checked) on their first use, :meth:`stored`, and raise :class:`DamagedEntry`."""
 
-    def __init__(self, path: Path, header: dict, read: dict[str, np.ndarray], deferred: dict[str, _Member]):
-        self.path, self.meta = path, header["meta"]
+    def __init__(self, path: Path, header: dict, read: dict[str, np.ndarray], deferred: dict[str, _Member],
+                 identity: tuple):
+        self.path, self.meta, self._identity = path, header["meta"], identity
         self._dtypes = {n: np.dtype(i["dtype"]) for n, i in header["arrays"].items()}
         self._read, self._deferred = read, deferred
 
@@ -193,7 +194,11 @@ class Entry(Mapping):
             member = self._deferred[name]
             try:
                 with open(self.path, "rb") as f:
+                    if _identity(f) != self._identity:   # replaced since: this entry's bytes are gone
+                        raise DamagedEntry(f"cache entry {self.path} was replaced after it was opened; rerun")
                     self._read[name] = _read_member(f, name, member)
+            except DamagedEntry:
+                raise
             except (OSError, ValueError) as e:
                 warnings.warn(f"discarding cache entry {self.path} ({e}); it is recomputed by the next run",
                               CacheWarning, stacklevel=2)
@@ -202,6 +207,11 @@ class Entry(Mapping):
                 raise DamagedEntry(f"cache entry {self.path}: array {name!r} read after opening: {e}") from e
             del self._deferred[name]
         return self._read[name]
+
+
+def _identity(f) -> tuple:
+    st = os.fstat(f.fileno())
+    return st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns
 
 
 def _members(f, z: zipfile.ZipFile) -> dict[str, _Member]:
@@ -278,7 +288,8 @@ def open_entry(path: str | os.PathLike, key: str | None, version: int,
                     raise ValueError(f"array {name!r} has shape {list(m.shape)}, its header says {info['shape']}")
                 members[name] = m
             read = {n: _read_member(f, n, m) for n, m in members.items() if n not in deferred}
-        entry = Entry(path, header, read, {n: m for n, m in members.items() if n in deferred})
+            identity = _identity(f)
+        entry = Entry(path, header, read, {n: m for n, m in members.items() if n in deferred}, identity)
         if validate is not None:
             validate(entry, header["meta"])
     except Exception as e:   # noqa: BLE001 -- whatever is wrong with an entry, it is recomputed, never trusted

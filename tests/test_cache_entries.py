@@ -156,3 +156,18 @@ def test_a_damaged_deferred_member_is_detected_before_it_is_used(stored_set, tmp
     with pytest.warns(CacheWarning, match="discarding cache entry"), pytest.raises(DamagedEntry, match="'speed'"):
         lazy.speed
     assert not copy.exists()                          # the next run samples it again
+
+
+def test_a_deferred_member_of_an_entry_replaced_since_its_opening_is_not_read_from_the_new_file(stored_set, tmp_path):
+    import os
+    from roundabout_env.cache import DamagedEntry
+    from irl.sampler.sampleset import SampleSet
+    fresh, path = stored_set
+    copy = tmp_path / path.name
+    copy.write_bytes(path.read_bytes())
+    lazy = SampleSet.load(copy)
+    fresh.subset(np.arange(3)).save(copy)       # another entry under the same name, written atomically
+    os.utime(copy, ns=(1, 1))                    # (whatever the clock's resolution)
+    with pytest.raises(DamagedEntry, match="replaced after it was opened"):
+        lazy.speed
+    assert copy.exists() and len(SampleSet.load(copy)) == 3   # the new entry is left alone
