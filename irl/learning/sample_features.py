@@ -8,6 +8,7 @@ samples.
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -54,11 +55,30 @@ class SampleFeatures:
     f_samples: np.ndarray              # (M, K, F) raw features, NaN where masked
     mask: np.ndarray                   # (M, K) True for a real sample
     xy_demo: list[np.ndarray]          # M arrays (N_i, 2)
-    xy_samples: list[np.ndarray]       # M arrays (K, N_i, 2), row m matching f_samples[i, m]
+    xy_samples: Sequence[np.ndarray]   # M arrays (K, N_i, 2), row m matching f_samples[i, m]
     decision: list[np.ndarray] = field(default_factory=list)  # M arrays (K,) of "free"/"yield"/"pass"
 
     def __len__(self) -> int:
         return len(self.keys)
+
+
+class PickedPositions(Sequence):
+    """The positions of each demonstration's picked samples, computed when first read (a SMIRL fit reads none;
+    scores and figures read those of the test sets), once."""
+
+    def __init__(self, sets: list, picks: list[np.ndarray]):
+        self._sets, self._picks, self._done = sets, picks, {}
+
+    def __len__(self) -> int:
+        return len(self._sets)
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return [self[j] for j in range(*i.indices(len(self)))]
+        i = range(len(self))[i]   # negative and out-of-range indices as a list has them
+        if i not in self._done:
+            self._done[i] = self._sets[i].positions(self._picks[i])
+        return self._done[i]
 
 
 def memory_estimate(demos, n_samples: int, n_features: int) -> int:
@@ -141,5 +161,5 @@ def sample_features(demos, sample_sets: dict, names=None, redistribution: Redist
     f_demo = demo_features(demos, names, feature_config)
     return SampleFeatures([d.key for d in demos], names, f_demo, f_samples, mask,
                           [np.asarray(d.xy) for d in demos],
-                          [sample_sets[d.key].positions(picks[d.key]) for d in demos],   # those rows alone
+                          PickedPositions([sample_sets[d.key] for d in demos], [picks[d.key] for d in demos]),
                           [np.asarray(sample_sets[d.key].decision)[picks[d.key]] for d in demos])
