@@ -28,8 +28,9 @@ def register(sub) -> None:
     d.add_argument("--quiet", action="store_true")
     d.add_argument("--out", type=Path, default=Path("results/demo"), help="folder for tables, JSON and figures")
     d.add_argument("--seed", type=int, default=0)
-    # the unseen roundabouts' test split: 23 of their 72 demonstrations, a third of the demo's sampling (its
-    # generalization table says so); "all" scores on every one of them, as compare does
+    # the unseen roundabouts' test split: 23 of their 72 demonstrations; all 72 were half the demo's sampling
+    # (26.9 of 54 CPU-s, 9.8 now; bench_pipeline --study demo). Its generalization table says so; "all" scores
+    # on every one of them, as compare does
     _unseen_split(d, "test")
     # SMIRL alone by default: the baselines' fits (GCL trains a PPO policy) take minutes, not seconds
     d.add_argument("--methods", default="SMIRL", help=argparse_methods_help().replace("default: all", "default: SMIRL"))
