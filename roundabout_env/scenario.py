@@ -64,8 +64,8 @@ def load_scenario(dataset: InteractionDataset | str | os.PathLike | None, name: 
 
     Files whose matches are cached are read in this process; the others are matched by a pool of ``workers``
     processes (default: the CPU count) when there are more than two. Through a pool, sending the tracks and
-    matches back costs more than reading a cached file (SR + EP cached: 2.0 CPU-s here, 3.1 through the pool,
-    ``benchmarks/bench_pipeline.py``)."""
+    matches back costs more than reading a cached file (SR + EP cached: 1.8 CPU-s here, 3.1 through a pool of
+    2; uncached, the pool costs 7.1 CPU-s against 4.3 here, but spreads them over the cores)."""
     ds = dataset if isinstance(dataset, InteractionDataset) else InteractionDataset(dataset)
     roadmap = ds.load_map(name)
     tfs = ds.track_files(name)
