@@ -147,7 +147,7 @@ def predictions_on_map(study, roadmap, path: Path, n: int = 4) -> Path:
     methods = list(study.seen)
     sf = study.test
     digest = _digest([n, {m: (study.seen[m].med, study.seen[m].pred_index) for m in methods}, sf.xy_demo,
-                      sf.xy_samples, [(d.key, None if d.interaction is None else
+                      list(sf.xy_samples), [(d.key, None if d.interaction is None else
                                        (d.interaction.other_xy, np.asarray(d.interaction.conflict_xy, float)))
                                       for d in study.test_demos],
                       [(lane.id, lane.polygon, lane.left, lane.right) for lane in roadmap.lanelets.values()],
