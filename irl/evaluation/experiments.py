@@ -155,10 +155,12 @@ def score(reward: Reward, sf: SampleFeatures, demos: Sequence, method: str) -> E
 def run_study(kind: str, scenario: str, train: list, test: list, unseen: dict[str, list],
               config: ExperimentConfig = ExperimentConfig(), progress: bool = True,
               log: Callable[[str], None] = print, road_maps: Mapping | None = None,
-              reuse: "StudyResult | None" = None) -> StudyResult:
+              reuse: "StudyResult | None" = None, companions: Sequence[str] = ()) -> StudyResult:
     """Train every method on ``train``, score on ``test`` and on each unseen set (``road_maps``: the maps by
     scenario name, handed to the methods in TrainingData). ``reuse``: an earlier study of the same demonstrations
-    whose fits of sample-free methods (``uses_samples = False``) are taken instead of fitting again."""
+    whose fits of sample-free methods (``uses_samples = False``) are taken instead of fitting again.
+    ``companions``: other protocols (sampler goals) whose sets are sampled alongside this study's, sharing the
+    paths and suggestions, and cached for their own studies (see ``sample_split``)."""
     if not train or not test:
         raise ValueError(f"{kind} on {scenario}: need training and test demonstrations, got {len(train)} and {len(test)}")
     names = default_names(train)
@@ -172,7 +174,8 @@ def run_study(kind: str, scenario: str, train: list, test: list, unseen: dict[st
         t0 = time.perf_counter()
         log(f"[{tag}] sampling {split} ({len(demos)} demonstrations)")
         sets[split] = sample_split(demos, cfg.sampler, seed=cfg.seed, progress=progress, executor=cfg.executor,
-                                   prepare=partial(remember_features, names=names))   # features in the workers
+                                   prepare=partial(remember_features, names=names),   # features in the workers
+                                   companions=tuple(cfg.sampler.replace(goal=p) for p in companions))
         res.times[f"sampling_{split}"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     set_features(train, sets["train"], names)   # remembered on the sample sets: the fits below reuse them
@@ -230,10 +233,12 @@ def run_study(kind: str, scenario: str, train: list, test: list, unseen: dict[st
 def run_protocols(kind: str, scenario: str, train: list, test: list, unseen: dict[str, list],
                   config: ExperimentConfig = ExperimentConfig(), **kwargs) -> list[StudyResult]:
     """:func:`run_study` once per protocol of ``config.protocols`` (the sampler's goal), in that order; a
-    sample-free method is fitted in the first only and its reward scored on every protocol's samples."""
+    sample-free method is fitted in the first only and its reward scored on every protocol's samples. The first
+    study samples every protocol's sets at once (the later studies read them from the cache)."""
     studies: list[StudyResult] = []
     for p in config.protocols:
         protocol_config = replace(config, sampler=config.sampler.replace(goal=p))
         studies.append(run_study(kind, scenario, train, test, unseen, protocol_config,
-                                 reuse=studies[0] if studies else None, **kwargs))
+                                 reuse=studies[0] if studies else None,
+                                 companions=[q for q in config.protocols if q != p], **kwargs))
     return studies

@@ -21,7 +21,7 @@ from irl.executor import ExecutorConfig, Failure, make_executor, raise_failures
 from irl.sampler.config import SamplerConfig
 from irl.sampler.kernels import warm
 from irl.sampler.sampleset import FORMAT_VERSION, SampleSet
-from irl.sampler.steps import sample
+from irl.sampler.steps import sample_protocols
 from roundabout_env.cache import array_digest, key_of
 from roundabout_env.cache import cache_dir as project_cache
 
@@ -61,22 +61,28 @@ def cache_path(demo, config: SamplerConfig, seed: int, directory=None) -> Path:
     return cache_dir(directory) / f"{safe}-{tag}.npz"
 
 
-def _one(demo, config: SamplerConfig, seed: int, directory=None, prepare=None) -> SampleSet:
+def _one(demo, config: SamplerConfig, seed: int, directory=None, prepare=None, companions=()) -> SampleSet:
     """The set of one demonstration; ``prepare(demo, set)`` runs on it in the worker (e.g. computing the
     features the caller will need, remembered on the set); with ``directory``, the set (and what prepare
-    remembered) is then also written to the cache there, by the worker, in parallel."""
-    ss = sample(demo, config, demo_seed(seed, demo.key))
-    ss = SampleSet(**{**ss.__dict__, "seed": int(seed)})
-    if prepare is not None:   # first: the features it remembers are stored in the entry too
-        prepare(demo, ss)
-    if directory is not None:
-        ss.save(cache_path(demo, config, seed, directory), entry_key(demo, config, seed))
-    return ss
+    remembered) is then also written to the cache there, by the worker, in parallel. With ``directory``, the
+    sets of the ``companions`` configs not cached yet are sampled alongside (sharing what they have in common
+    with it: :func:`~irl.sampler.steps.sample_protocols`), prepared and written there too, not returned."""
+    configs = (config, *(c for c in companions if directory is not None and c.hash != config.hash
+                         and not cache_path(demo, c, seed, directory).exists()))
+    sets = [SampleSet(**{**ss.__dict__, "seed": int(seed)})
+            for ss in sample_protocols(demo, configs, demo_seed(seed, demo.key))]
+    for cfg, ss in zip(configs, sets):
+        if prepare is not None:   # first: the features it remembers are stored in the entry too
+            prepare(demo, ss)
+        if directory is not None:
+            ss.save(cache_path(demo, cfg, seed, directory), entry_key(demo, cfg, seed))
+    return sets[0]
 
 
 def sample_split(demos, config: SamplerConfig | None = None, seed: int = 0, workers: int | None = None,
                  cache: bool | str | os.PathLike = True, progress: bool = True,
-                 executor: ExecutorConfig | None = None, prepare=None) -> dict[str, SampleSet]:
+                 executor: ExecutorConfig | None = None, prepare=None,
+                 companions: tuple[SamplerConfig, ...] = ()) -> dict[str, SampleSet]:
     """SampleSets of ``demos`` keyed by demonstration key (in the demos' order).
 
     workers: processes (default: the CPU count; 1 runs in this process). cache: True for the
@@ -86,6 +92,9 @@ def sample_split(demos, config: SamplerConfig | None = None, seed: int = 0, work
     prepare: a picklable ``f(demo, sample_set)`` run on each newly sampled set where it was sampled (in the
     workers), e.g. :func:`irl.learning.sample_features.remember_features`; cached sets are returned as loaded
     (with the features stored in their entries).
+    companions: other configs of the same demonstrations (e.g. the other protocols, which share the paths and
+    suggestions) whose missing sets the workers sample alongside each new set and write to the cache, for a
+    later call to read; only where the workers write the cache (a local pool, ``cache`` not False), else ignored.
     """
     config = config or SamplerConfig()
     demos = list(demos)
@@ -117,7 +126,8 @@ def sample_split(demos, config: SamplerConfig | None = None, seed: int = 0, work
         worker_saves = cache is not False and ex.name == "local"
         results = ex.map_batched(partial(_one, config=config, seed=seed,
                                          directory=cache_dir(directory) if worker_saves else None,
-                                         prepare=prepare), todo)
+                                         prepare=prepare, companions=tuple(companions) if worker_saves else ()),
+                                 todo)
         with closing(results):  # Ctrl-C or an error here stops the workers at once
             for i, ss in results:
                 d = todo[i]

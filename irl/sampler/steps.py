@@ -7,7 +7,8 @@ construction.
 """
 from __future__ import annotations
 
-from dataclasses import replace
+import copy
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -19,8 +20,8 @@ from irl.sampler.collision import collides, disk_cover
 from irl.sampler.config import SamplerConfig
 from irl.sampler.paths import extend_reference, sample_paths
 from irl.sampler.sampleset import SampleSet
-from irl.sampler.smoothing import smooth_paths
-from irl.sampler.speed import (Leaders, braking_envelope, conflict_window, decisions, local_samples,
+from irl.sampler.smoothing import SmoothPaths, smooth_paths
+from irl.sampler.speed import (Conflict, Leaders, braking_envelope, conflict_window, decisions, local_samples,
                     smoothed_suggestions, suggested_profiles, within_limits)
 
 
@@ -30,17 +31,52 @@ def sample(demo, config: SamplerConfig | None = None, rng: np.random.Generator |
     Under the goal-conditioned protocol a demonstration whose goal no feasible sample reaches (a few FT
     pairs) gets the free-end set instead, marked ``stats["goal"] = "free (goal unreachable)"``, so that
     every demonstration keeps a prediction."""
-    cfg = config or SamplerConfig()
+    return sample_protocols(demo, (config or SamplerConfig(),), rng)[0]
+
+
+def sample_protocols(demo, configs, rng: np.random.Generator | int | None = 0) -> list[SampleSet]:
+    """``[sample(demo, c, rng) for c in configs]`` with every config starting from the same generator state,
+    as if sampled alone (each set is bit-identical to its own ``sample``), and what they share computed once.
+
+    Configs that differ only in their goal fields (the protocols) share the paths, their smoothing and the
+    suggested profiles, and the generator's state after them, unless the station goal extends the reach. A
+    passed generator ends as ``sample`` with the last config leaves it."""
     seed = int(rng) if isinstance(rng, (int, np.integer)) else None
     rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
-    ss = _sample(demo, cfg, rng, seed)
-    if len(ss) == 0 and cfg.goal == "station":
-        ss = _sample(demo, replace(cfg, goal="free"), rng, seed)
-        ss = replace(ss, config_hash=cfg.hash, stats={**ss.stats, "goal": "free (goal unreachable)"})
-    return ss
+    start = copy.deepcopy(rng.bit_generator.state)
+    prefixes: dict = {}
+    out = []
+    for cfg in configs:
+        rng.bit_generator.state = copy.deepcopy(start)
+        ss = _sample(demo, cfg, rng, seed, prefixes)
+        if len(ss) == 0 and cfg.goal == "station":   # continues this set's generator: never shared
+            ss = _sample(demo, replace(cfg, goal="free"), rng, seed)
+            ss = replace(ss, config_hash=cfg.hash, stats={**ss.stats, "goal": "free (goal unreachable)"})
+        out.append(ss)
+    return out
 
 
-def _sample(demo, cfg: SamplerConfig, rng: np.random.Generator, seed: int | None) -> SampleSet:
+@dataclass(frozen=True, eq=False)
+class _Prefix:
+    """What a demonstration's sets share across protocols: paths, smoothing, suggested profiles."""
+
+    obstacles: Agents
+    smooth: SmoothPaths
+    keep: np.ndarray
+    conflict: Conflict | None
+    s_conf: np.ndarray
+    sug_s: np.ndarray
+    sug_v: np.ndarray
+    sug_path: np.ndarray
+    sug_dec: np.ndarray
+    sug_xy: np.ndarray
+    rng_state: dict          # the generator's state after them
+
+
+def _sample(demo, cfg: SamplerConfig, rng: np.random.Generator, seed: int | None, prefixes: dict | None = None
+            ) -> SampleSet:
+    """One set; ``prefixes``: the prefixes computed so far for this demonstration from the same generator state
+    (filled in), keyed by what they depend on: the config but its goal fields, and the reach."""
     n = demo.n
     if n < 2:
         raise ValueError(f"demonstration {demo.key}: needs at least 2 frames, has {n}")
@@ -55,6 +91,60 @@ def _sample(demo, cfg: SamplerConfig, rng: np.random.Generator, seed: int | None
     if cfg.goal == "station":   # the demonstration's final station along the route (see SamplerConfig)
         s_goal = goal_station(demo, s0)
         reach = max(reach, s_goal - s0 + cfg.goal_tolerance + 5.0)
+    key = (replace(cfg, goal="free", goal_tolerance=1.0, goal_band="edges", goal_speed_tolerance=None).hash, reach)
+    pre = None if prefixes is None else prefixes.get(key)
+    if pre is None:
+        pre = _prefix(demo, cfg, rng, xy0, h0, v0, v_hard, s0, d0, reach)
+        if prefixes is not None:
+            prefixes[key] = pre
+    else:
+        rng.bit_generator.state = copy.deepcopy(pre.rng_state)
+    smooth, keep, conflict, s_conf = pre.smooth, pre.keep, pre.conflict, pre.s_conf
+    sug_s, sug_v, sug_path, sug_dec, sug_xy = pre.sug_s, pre.sug_v, pre.sug_path, pre.sug_dec, pre.sug_xy
+
+    # --- local samples around each suggestion ---
+    goal = None
+    if s_goal is not None:   # each sample ends at its own draw from the goal band, on its own path
+        goal = smooth.own_s(s_goal)[sug_path][:, None] + goal_offsets(rng, cfg.goal_tolerance, cfg.goal_band,
+                                                                      (len(sug_v), sc.n_local))
+    goal_speed = None
+    if s_goal is not None and cfg.goal_speed_tolerance is not None:   # ... and at the final speed's band
+        goal_speed = np.maximum(float(demo.kin.speed[-1]) + goal_offsets(rng, cfg.goal_speed_tolerance, cfg.goal_band,
+                                                                          (len(sug_v), sc.n_local)), 0.0)
+    s, v, a, sidx = local_samples(sug_v, v0, a0, sc, rng, goal, goal_speed)
+    p = sug_path[sidx]
+    stats = {"paths": int(keep.sum()), "suggestions": int(len(sug_v)), "raw": int(len(s))}
+    ok = s[:, -1] <= smooth.length
+    s, v, a, sidx, p = s[ok], v[ok], a[ok], sidx[ok], p[ok]
+    dips = ~(v >= -sc.negative_speed_tol).all(1, keepdims=True)
+    v = np.where(dips, v, np.maximum(v, 0.0))   # clip tiny dips below zero; bigger ones are rejected below
+    kap = smooth.curvature_at(p[:, None], s)   # positions and headings: below, of the samples kept
+    lim = within_limits(v, a, v ** 2 * kap, v_hard, sc.a_acc_max, sc.a_dec_max, sc.a_lat_max, 0.0)
+    stats["rejected_limits"] = int((~lim).sum()) + int((~ok).sum())
+    s, v, a, sidx, p = s[lim], v[lim], a[lim], sidx[lim], p[lim]
+    dec = decisions(s, s_conf[p], conflict, cfg.interaction)
+    good = dec != ""
+    stats["rejected_decision"] = int((~good).sum())
+    s, v, a, sidx, p, dec = s[good], v[good], a[good], sidx[good], p[good], dec[good]
+    # duplicates (e.g. caps above the curve limit give equal suggestions) carry no information
+    _, first = np.unique(np.c_[p, np.round(s[:, ::5], 3)], axis=0, return_index=True)
+    first = np.sort(first)
+    stats["duplicates"] = int(len(s) - len(first))
+    s, v, a, sidx, p, dec = s[first], v[first], a[first], sidx[first], p[first], dec[first]
+    xy, hd, _ = smooth.at(p[:, None], s)
+    hit = collides(xy, hd, demo.length, demo.width, pre.obstacles, cfg.collision.n_disks, cfg.collision.margin)
+    stats["rejected_collision"] = int(hit.sum())
+    free = ~hit
+    # speeds and accelerations enter no feature: kept at the precision the cache stores
+    return SampleSet(demo.key, xy[free], reduced_precision(v[free]), reduced_precision(a[free]), hd[free],
+                     dec[free], p[free], sidx[free], reduced_precision(sug_v), sug_xy, sug_path, sug_dec,
+                     smooth.xy, seed, cfg.hash, stats, s[free], sug_s, smooth.heading, smooth.ds)
+
+
+def _prefix(demo, cfg: SamplerConfig, rng: np.random.Generator, xy0: np.ndarray, h0: float, v0: float,
+            v_hard: float, s0: float, d0: float, reach: float) -> _Prefix:
+    """Paths (step I), their smoothing (II), and the suggested profiles with their decisions (III)."""
+    n, sc = demo.n, cfg.speed
     look_max = cfg.smoothing.lookahead_min + cfg.smoothing.lookahead_gain * demo.v_des
     ref = extend_reference(demo.reference, s0 + reach + look_max + 2 * cfg.paths.knot_spacing + 5.0)
     e_off, e_r = disk_cover(demo.length, demo.width, cfg.collision.n_disks)
@@ -119,45 +209,9 @@ def _sample(demo, cfg: SamplerConfig, rng: np.random.Generator, seed: int | None
     if conflict is not None:   # suggestions realising no decision are dropped
         ok = sug_dec != ""
         sug_s, sug_v, sug_path, sug_dec = sug_s[ok], sug_v[ok], sug_path[ok], sug_dec[ok]
-
-    # --- local samples around each suggestion ---
-    goal = None
-    if s_goal is not None:   # each sample ends at its own draw from the goal band, on its own path
-        goal = smooth.own_s(s_goal)[sug_path][:, None] + goal_offsets(rng, cfg.goal_tolerance, cfg.goal_band,
-                                                                      (len(sug_v), sc.n_local))
-    goal_speed = None
-    if s_goal is not None and cfg.goal_speed_tolerance is not None:   # ... and at the final speed's band
-        goal_speed = np.maximum(float(demo.kin.speed[-1]) + goal_offsets(rng, cfg.goal_speed_tolerance, cfg.goal_band,
-                                                                          (len(sug_v), sc.n_local)), 0.0)
-    s, v, a, sidx = local_samples(sug_v, v0, a0, sc, rng, goal, goal_speed)
-    p = sug_path[sidx]
-    stats = {"paths": int(keep.sum()), "suggestions": int(len(sug_v)), "raw": int(len(s))}
-    ok = s[:, -1] <= smooth.length
-    s, v, a, sidx, p = s[ok], v[ok], a[ok], sidx[ok], p[ok]
-    dips = ~(v >= -sc.negative_speed_tol).all(1, keepdims=True)
-    v = np.where(dips, v, np.maximum(v, 0.0))   # clip tiny dips below zero; bigger ones are rejected below
-    kap = smooth.curvature_at(p[:, None], s)   # positions and headings: below, of the samples kept
-    lim = within_limits(v, a, v ** 2 * kap, v_hard, sc.a_acc_max, sc.a_dec_max, sc.a_lat_max, 0.0)
-    stats["rejected_limits"] = int((~lim).sum()) + int((~ok).sum())
-    s, v, a, sidx, p = s[lim], v[lim], a[lim], sidx[lim], p[lim]
-    dec = decisions(s, s_conf[p], conflict, cfg.interaction)
-    good = dec != ""
-    stats["rejected_decision"] = int((~good).sum())
-    s, v, a, sidx, p, dec = s[good], v[good], a[good], sidx[good], p[good], dec[good]
-    # duplicates (e.g. caps above the curve limit give equal suggestions) carry no information
-    _, first = np.unique(np.c_[p, np.round(s[:, ::5], 3)], axis=0, return_index=True)
-    first = np.sort(first)
-    stats["duplicates"] = int(len(s) - len(first))
-    s, v, a, sidx, p, dec = s[first], v[first], a[first], sidx[first], p[first], dec[first]
-    xy, hd, _ = smooth.at(p[:, None], s)
-    hit = collides(xy, hd, demo.length, demo.width, obstacles, cfg.collision.n_disks, cfg.collision.margin)
-    stats["rejected_collision"] = int(hit.sum())
-    free = ~hit
     sug_xy = smooth.at(sug_path[:, None], sug_s)[0]
-    # speeds and accelerations enter no feature: kept at the precision the cache stores
-    return SampleSet(demo.key, xy[free], reduced_precision(v[free]), reduced_precision(a[free]), hd[free],
-                     dec[free], p[free], sidx[free], reduced_precision(sug_v), sug_xy, sug_path, sug_dec,
-                     smooth.xy, seed, cfg.hash, stats, s[free], sug_s, smooth.heading, smooth.ds)
+    return _Prefix(obstacles, smooth, keep, conflict, s_conf, sug_s, sug_v, sug_path, sug_dec, sug_xy,
+                   copy.deepcopy(rng.bit_generator.state))
 
 
 def goal_offsets(rng: np.random.Generator, tolerance: float, band: str, shape: tuple[int, int]) -> np.ndarray:
