@@ -39,15 +39,22 @@ def project_polyline(pts, a, ab, L2, s_knots):
 
 
 @njit(**_JIT)
+def lerp_index(pos, step, M):
+    """The segment i and weight u of position ``pos`` on a grid of M points ``step`` apart (held at the ends):
+    the fractional index f = clip(pos / step, 0, M - 1), i = min(floor f, M - 2), u = f - i."""
+    f = min(max(pos / step, 0.0), M - 1.0)
+    i = min(np.int64(f), M - 2)
+    return i, f - i
+
+
+@njit(**_JIT)
 def lerp_rows(tables, rows, pos, step):
     """``tables[c, rows[k], f]`` linearly interpolated at the fractional index f = clip(pos[k] / step, 0, M - 1),
     for C tables (C, P, M) and flat (K,) rows and positions: (C, K)."""
     C, M = tables.shape[0], tables.shape[2]
     out = np.empty((C, pos.shape[0]))
     for k in range(pos.shape[0]):
-        f = min(max(pos[k] / step, 0.0), M - 1.0)
-        i = min(np.int64(f), M - 2)
-        u = f - i
+        i, u = lerp_index(pos[k], step, M)
         for c in range(C):
             out[c, k] = tables[c, rows[k], i] * (1 - u) + tables[c, rows[k], i + 1] * u
     return out

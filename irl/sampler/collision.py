@@ -12,6 +12,8 @@ import numpy as np
 from roundabout_env.episode import Agents  # obstacles: roundabout_env.episode.obstacles(episode)
 from roundabout_env.geometry import rectangles_overlap
 
+from irl.sampler.kernels import near_pairs
+
 
 def disk_cover(length: float, width: float, n: int) -> tuple[np.ndarray, float]:
     """Offsets (n,) of the disk centres along the heading from the rectangle centre, and their radius."""
@@ -23,7 +25,7 @@ def disk_cover(length: float, width: float, n: int) -> tuple[np.ndarray, float]:
 
 
 def collides(ego_xy: np.ndarray, ego_heading: np.ndarray, ego_length: float, ego_width: float,
-             obstacles: Agents, n_disks: int = 3, margin: float = 0.0, chunk: int = 4096) -> np.ndarray:
+             obstacles: Agents, n_disks: int = 3, margin: float = 0.0) -> np.ndarray:
     """(K,) True where trajectory k overlaps an obstacle at some frame.
 
     ego_xy (K, N, 2), ego_heading (K, N). Only (agent, frame) pairs that are valid are tested; a
@@ -52,22 +54,22 @@ def collides(ego_xy: np.ndarray, ego_heading: np.ndarray, ego_length: float, ego
     a_off = (np.arange(n_disks)[None] + 0.5) * a_seg[:, None] - a_len[:, None] / 2   # (E, n)
     a_disks = a_xy[:, None] + a_off[..., None] * np.stack([np.cos(a_h), np.sin(a_h)], -1)[:, None]  # (E, n, 2)
     reach = np.hypot(ego_length / 2, ego_width / 2) + np.hypot(a_len / 2, a_wid / 2) + margin  # (E,)
-    for lo in range(0, K, chunk):
-        exy = ego_xy[lo:lo + chunk][:, t_idx]                       # (k, E, 2)
-        d2 = ((exy - a_xy) ** 2).sum(-1)
-        kk, ee = np.nonzero(d2 < reach ** 2)
-        if len(kk) == 0:
-            continue
-        h = ego_heading[lo + kk, t_idx[ee]]
-        e_disks = exy[kk, ee][:, None] + e_off[None, :, None] * np.stack([np.cos(h), np.sin(h)], -1)[:, None]
-        dd = ((e_disks[:, :, None] - a_disks[ee][:, None]) ** 2).sum(-1)   # (pairs, n, n)
-        lim = (e_r + a_r[ee] + margin) ** 2
-        bad = (dd < lim[:, None, None]).any((1, 2))
-        kk, ee, h = kk[bad], ee[bad], h[bad]
-        if len(kk) == 0:
-            continue
-        # exact test of the disk-positive pairs: separating axes of the two oriented rectangles
-        over = rectangles_overlap(exy[kk, ee], h, ego_length + 2 * margin, ego_width + 2 * margin,
-                                  a_xy[ee], a_h[ee], a_len[ee], a_wid[ee])
-        hit[lo + np.unique(kk[over])] = True
+    # candidate pairs by centre distance, compiled: no (K, E) distance array (and no (K, E, 2) gather)
+    kk, ee = near_pairs(np.ascontiguousarray(ego_xy, float), np.ascontiguousarray(t_idx, np.int64),
+                        np.ascontiguousarray(a_xy, float), np.ascontiguousarray(reach, float))
+    if len(kk) == 0:
+        return hit
+    exy = ego_xy[kk, t_idx[ee]]                                     # (pairs, 2)
+    h = ego_heading[kk, t_idx[ee]]
+    e_disks = exy[:, None] + e_off[None, :, None] * np.stack([np.cos(h), np.sin(h)], -1)[:, None]
+    dd = ((e_disks[:, :, None] - a_disks[ee][:, None]) ** 2).sum(-1)   # (pairs, n, n)
+    lim = (e_r + a_r[ee] + margin) ** 2
+    bad = (dd < lim[:, None, None]).any((1, 2))
+    kk, ee, h = kk[bad], ee[bad], h[bad]
+    if len(kk) == 0:
+        return hit
+    # exact test of the disk-positive pairs: separating axes of the two oriented rectangles
+    over = rectangles_overlap(exy[bad], h, ego_length + 2 * margin, ego_width + 2 * margin,
+                              a_xy[ee], a_h[ee], a_len[ee], a_wid[ee])
+    hit[np.unique(kk[over])] = True
     return hit

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from roundabout_env.kernels import interp_one
+from roundabout_env.kernels import interp_one, lerp_index
 from roundabout_env.kinematics import DT
 
 _JIT = dict(cache=True, nogil=True, error_model="numpy")
@@ -118,6 +118,159 @@ def pursuit_advance(to_target, dx, dy, x, y, yaw, s_est, kmax, step, m, xy, head
         yaw[p] = yaw[p] + k * step
 
 
+@njit(**_JIT)
+def trapezoid_distance(v, dt, s):
+    """``s[:, 0] = 0``, ``s[:, 1:] = np.cumsum(0.5 * (v[:, 1:] + v[:, :-1]) * dt, axis=1)`` into ``s`` (K, n) (any
+    layout; cumsum adds in sequence, as this does)."""
+    K, n = v.shape
+    for k in range(K):
+        s[k, 0] = 0.0
+        if n > 1:
+            acc = 0.5 * (v[k, 1] + v[k, 0]) * dt
+            s[k, 1] = acc
+            for t in range(2, n):
+                acc = acc + 0.5 * (v[k, t] + v[k, t - 1]) * dt
+                s[k, t] = acc
+
+
+@njit(**_JIT)
+def limits_mask(s, v, a, ok, curvature, path, ds, neg_tol, v_max, a_acc, a_dec, a_lat_max):
+    """:func:`irl.sampler.speed.within_limits` for the rows ``ok`` (K,) of (K, n) profiles: their speeds with dips
+    above ``-neg_tol`` clipped to 0, and lateral accelerations v^2 kappa with kappa interpolated on path
+    ``path[k]`` of ``curvature`` (P, M) at own arc lengths ``s`` (as :meth:`SmoothPaths.curvature_at`), without
+    building any (K, n) array. Limits already widened to the initial states. Returns (within, dips) (K,)."""
+    K, n = v.shape
+    M = curvature.shape[1]
+    within = np.zeros(K, np.bool_)
+    dips = np.zeros(K, np.bool_)
+    v_hi, a_hi, a_lo = v_max + 1e-9, a_acc + 1e-9, -a_dec - 1e-9
+    for k in range(K):
+        if not ok[k]:
+            continue
+        dip = False
+        for t in range(n):
+            if not v[k, t] >= -neg_tol:
+                dip = True
+                break
+        dips[k] = dip
+        row = curvature[path[k]]
+        lat_hi = 0.0
+        good = True
+        for t in range(n):
+            vt = v[k, t]
+            if not dip and not vt > 0.0:   # np.maximum(v, 0.0) (a zero's sign changes no test below)
+                vt = 0.0
+            i, u = lerp_index(s[k, t], ds, M)
+            lat = vt * vt * (row[i] * (1 - u) + row[i + 1] * u)
+            if t == 0:   # np.maximum(a_lat_max, |a_lat[:, 0]|) + 1e-9 (NaN: the row fails)
+                lat_hi = (a_lat_max if a_lat_max >= abs(lat) else abs(lat)) + 1e-9
+                if lat != lat:
+                    good = False
+            if not (vt >= -0.0 and vt <= v_hi and a[k, t] <= a_hi and a[k, t] >= a_lo and abs(lat) <= lat_hi):
+                good = False
+            if not good:
+                break
+        within[k] = good
+    return within, dips
+
+
+@njit(**_JIT)
+def first_of_equal_rows(path, rows, bits):
+    """(K,) True at the first (lowest index) of each group of equal rows (path[k], rows[k]) (float ==): the
+    indices ``np.unique(np.c_[path, rows], axis=0, return_index=True)`` gives. ``bits``: ``(rows + 0.0)`` viewed
+    as uint64, the hash keys (-0.0 and 0.0 hash alike)."""
+    K, C = rows.shape
+    h = np.empty(K, np.uint64)
+    for k in range(K):
+        x = np.uint64(14695981039346656037) ^ np.uint64(path[k])
+        for c in range(C):
+            x = (x ^ bits[k, c]) * np.uint64(1099511628211)
+        h[k] = x
+    order = np.argsort(h, kind="mergesort")   # stable: a group lists its rows by index
+    first = np.ones(K, np.bool_)
+    i = 0
+    while i < K:
+        j = i + 1
+        while j < K and h[order[j]] == h[order[i]]:
+            j += 1
+        for g in range(i + 1, j):
+            b = order[g]
+            for f in range(i, g):
+                q = order[f]
+                if first[q] and path[q] == path[b]:
+                    same = True
+                    for c in range(C):
+                        if not rows[q, c] == rows[b, c]:
+                            same = False
+                            break
+                    if same:
+                        first[b] = False
+                        break
+        i = j
+    return first
+
+
+@njit(**_JIT)
+def near_pairs(ego_xy, t_idx, a_xy, reach):
+    """(k, e) index pairs, in row-major order, of ego positions ``ego_xy[k, t_idx[e]]`` (K, N, 2) within
+    ``reach[e]`` of ``a_xy[e]``: ``np.nonzero(((ego_xy[:, t_idx] - a_xy) ** 2).sum(-1) < reach ** 2)``."""
+    K, E = ego_xy.shape[0], t_idx.shape[0]
+    cap = 1024
+    kk = np.empty(cap, np.int64)
+    ee = np.empty(cap, np.int64)
+    m = 0
+    for k in range(K):
+        for e in range(E):
+            dx = ego_xy[k, t_idx[e], 0] - a_xy[e, 0]
+            dy = ego_xy[k, t_idx[e], 1] - a_xy[e, 1]
+            if dx * dx + dy * dy < reach[e] * reach[e]:
+                if m == cap:
+                    cap *= 2
+                    kk2, ee2 = np.empty(cap, np.int64), np.empty(cap, np.int64)
+                    kk2[:m], ee2[:m] = kk[:m], ee[:m]
+                    kk, ee = kk2, ee2
+                kk[m], ee[m] = k, e
+                m += 1
+    return kk[:m], ee[:m]
+
+
+@njit(**_JIT)
+def clear_of_disks(pts, centres, radii):
+    """(Q,) points (Q, 2) farther than ``radii`` (O,) from every disk centre (O, 2): the ``> 0`` test of
+    :func:`irl.sampler.paths._clearance` (np.sqrt of the summed squares minus the radius)."""
+    Q, O = pts.shape[0], centres.shape[0]
+    out = np.ones(Q, np.bool_)
+    for q in range(Q):
+        for o in range(O):
+            dx, dy = pts[q, 0] - centres[o, 0], pts[q, 1] - centres[o, 1]
+            if not np.sqrt(dx * dx + dy * dy) - radii[o] > 0:
+                out[q] = False
+                break
+    return out
+
+
+@njit(**_JIT)
+def relax_line(px, py, nx, ny, lo, hi, d0, iterations, d):
+    """The loop of :func:`irl.sampler.paths.racing_line` on offsets ``d`` (Kn,) in place: points p + n d, their
+    discrete Laplacian (0 at the ends) projected on the normals n, the offsets moved by it and clipped to
+    [lo, hi] as np.clip does, the first held at ``d0``."""
+    n = d.shape[0]
+    qx, qy = np.empty(n), np.empty(n)
+    for _ in range(iterations):
+        for i in range(n):
+            qx[i] = px[i] + nx[i] * d[i]
+            qy[i] = py[i] + ny[i] * d[i]
+        for i in range(n):
+            lx, ly = 0.0, 0.0
+            if 0 < i < n - 1:
+                lx = 0.5 * (qx[i - 1] + qx[i + 1]) - qx[i]
+                ly = 0.5 * (qy[i - 1] + qy[i + 1]) - qy[i]
+            x = d[i] + (lx * nx[i] + ly * ny[i])
+            m = x if (x != x or x > lo[i]) else lo[i]          # np.clip: max then min, NaN kept
+            d[i] = m if (m != m or m < hi[i]) else hi[i]
+        d[0] = d0
+
+
 _warm = False
 
 
@@ -139,4 +292,13 @@ def warm() -> None:
     z, o = np.zeros(1), np.zeros((1, 1))
     pursuit_targets(f, f, f, f, f, np.zeros((1, 2)), 0.0, 1.0, z.copy(), z.copy(), z.copy(), z.copy(), z.copy())
     pursuit_advance(z, z, z, z.copy(), z.copy(), z.copy(), z, 1.0, 0.1, 0, np.zeros((1, 1, 2)), o.copy(), o.copy(), o.copy())
+    v = np.ones((2, 3))
+    for layout in (v, np.asfortranarray(v)):   # local samples come transposed (see hermite_eval), suggestions not
+        trapezoid_distance(layout, DT, np.empty_like(layout))
+    b, ii = np.ones(2, np.bool_), np.zeros(2, np.int64)
+    limits_mask(v, v, v, b, v, ii, 1.0, 0.1, 1.0, 1.0, 1.0, 1.0)
+    first_of_equal_rows(ii, v, v.view(np.uint64))
+    near_pairs(np.ones((2, 3, 2)), ii, np.ones((2, 2)), f)
+    clear_of_disks(np.ones((2, 2)), np.ones((2, 2)), f)
+    relax_line(f, f, f, f, f, f, 0.0, 1, f.copy())
     _warm = True

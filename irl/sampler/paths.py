@@ -24,7 +24,7 @@ import numpy as np
 from roundabout_env.reference import ReferencePath
 
 from irl.sampler.config import PathConfig
-from irl.sampler.kernels import contraction
+from irl.sampler.kernels import clear_of_disks, contraction, relax_line
 
 
 @dataclass(frozen=True, eq=False)
@@ -95,7 +95,8 @@ def sample_paths(ref: ReferencePath, s0: float, d0: float, s_end: float, ego_wid
             du = (1 - u) * g[:, None] + u * g[None, :]
             pts = ref.frenet_point(np.broadcast_to(su[:, None, None], (n_knots - 1, G, G)),
                                    np.broadcast_to(du[None], (n_knots - 1, G, G)))
-            edge_free &= _clearance(pts, obstacle_xy, obstacle_r + ego_radius) > 0
+            edge_free &= clear_of_disks(np.ascontiguousarray(pts, float).reshape(-1, 2), obstacle_xy,
+                                        obstacle_r + ego_radius).reshape(edge_free.shape)
     step_ok = np.abs(g[:, None] - g[None, :]) <= cfg.max_lateral_change + 1e-9   # (G, G)
     fc = cfg.w_contract * _contract(nodes, cfg)                      # (Kn-2, G, G, G)
 
@@ -162,12 +163,8 @@ def racing_line(ref: ReferencePath, s: np.ndarray, room_l: np.ndarray, room_r: n
     lo, hi = -np.maximum(room_r, 0.0), np.maximum(room_l, 0.0)
     d = np.clip(np.full(len(s), float(d0)), lo, hi)
     d[0] = d0
-    for _ in range(iterations):
-        q = p + nrm * d[:, None]
-        lap = np.zeros_like(q)
-        lap[1:-1] = 0.5 * (q[:-2] + q[2:]) - q[1:-1]
-        d = np.clip(d + (lap * nrm).sum(1), lo, hi)
-        d[0] = d0
+    c = lambda x: np.ascontiguousarray(x, float)   # noqa: E731
+    relax_line(c(p[:, 0]), c(p[:, 1]), c(nrm[:, 0]), c(nrm[:, 1]), c(lo), c(hi), float(d0), int(iterations), d)
     return d
 
 

@@ -34,19 +34,24 @@ class SmoothPaths:
 
     def at(self, p: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Positions (..., 2), headings and curvatures of paths ``p`` (...) at own arc lengths ``s`` (...)."""
-        s = np.asarray(s, float)
-        shape = np.broadcast_shapes(np.shape(p), s.shape)
-        rows = np.broadcast_to(np.asarray(p, np.int64), shape).ravel()
-        tables = np.stack([self.xy[..., 0], self.xy[..., 1], self.heading, self.curvature])
-        x, y, h, k = lerp_rows(tables, rows, np.broadcast_to(s, shape).ravel(), float(self.ds)).reshape(4, *shape)
+        x, y, h, k = self._lerp((self.xy[..., 0], self.xy[..., 1], self.heading, self.curvature), p, s)
         return np.stack([x, y], -1), h, k
+
+    def pose_at(self, p: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The positions and headings of :meth:`at` alone."""
+        x, y, h = self._lerp((self.xy[..., 0], self.xy[..., 1], self.heading), p, s)
+        return np.stack([x, y], -1), h
 
     def curvature_at(self, p: np.ndarray, s: np.ndarray) -> np.ndarray:
         """The curvatures of :meth:`at` alone (the same interpolation, without positions and headings)."""
+        return self._lerp((self.curvature,), p, s)[0]
+
+    def _lerp(self, tables, p: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """Tables (P, M) interpolated on rows ``p`` at own arc lengths ``s``: (C, ...)."""
         s = np.asarray(s, float)
         shape = np.broadcast_shapes(np.shape(p), s.shape)
         rows = np.broadcast_to(np.asarray(p, np.int64), shape).ravel()
-        return lerp_rows(self.curvature[None], rows, np.broadcast_to(s, shape).ravel(), float(self.ds)).reshape(shape)
+        return lerp_rows(np.stack(tables), rows, np.broadcast_to(s, shape).ravel(), float(self.ds)).reshape(len(tables), *shape)
 
     def subset(self, idx: np.ndarray) -> "SmoothPaths":
         return SmoothPaths(self.ds, self.xy[idx], self.heading[idx], self.curvature[idx], self.s_ref[idx])

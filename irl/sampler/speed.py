@@ -20,7 +20,7 @@ import numpy as np
 from roundabout_env.kinematics import DT
 
 from irl.sampler.config import InteractionConfig, SpeedConfig
-from irl.sampler.kernels import forward_profiles, hermite_eval
+from irl.sampler.kernels import forward_profiles, hermite_eval, limits_mask, trapezoid_distance
 
 
 def braking_envelope(curvature: np.ndarray, ds: float, v_cap: np.ndarray, a_lat: np.ndarray,
@@ -169,9 +169,14 @@ def local_samples(sugg_v: np.ndarray, v0: float, a0: float, cfg: SpeedConfig, rn
     elif goal is not None:
         kv, ka = steer_to_goal(kt, kv, ka, n, np.asarray(goal, float).reshape(-1))
     v, a = hermite_profiles(kt, kv, ka, n)
-    s = np.zeros_like(v)
-    s[:, 1:] = np.cumsum(0.5 * (v[:, 1:] + v[:, :-1]) * DT, axis=1)
-    return s, v, a, np.repeat(np.arange(S), cfg.n_local)
+    return travelled(v), v, a, np.repeat(np.arange(S), cfg.n_local)
+
+
+def travelled(v: np.ndarray) -> np.ndarray:
+    """Own arc lengths (K, n) of speed profiles (K, n) from 0, by the trapezoidal rule (the layout of ``v``)."""
+    s = np.empty_like(v)
+    trapezoid_distance(v, DT, s)
+    return s
 
 
 def smoothed_suggestions(sug_s: np.ndarray, sug_v: np.ndarray, sigmas: tuple[float, ...]
@@ -190,22 +195,24 @@ def smoothed_suggestions(sug_s: np.ndarray, sug_v: np.ndarray, sigmas: tuple[flo
         vs.append(v)
         idx.append(np.arange(S))
     v = np.concatenate(vs)
-    s = np.zeros_like(v)
-    s[:, 1:] = np.cumsum(0.5 * (v[:, 1:] + v[:, :-1]) * DT, axis=1)
-    return s, v, np.concatenate(idx)
+    return travelled(v), v, np.concatenate(idx)
 
 
-def within_limits(v: np.ndarray, a: np.ndarray, a_lat: np.ndarray, v_max: float, a_acc: float, a_dec: float,
-                  a_lat_max: float, tol: float) -> np.ndarray:
-    """(K,) samples whose speeds, longitudinal and lateral accelerations (K, N) respect the limits.
+def within_limits(s: np.ndarray, v: np.ndarray, a: np.ndarray, ok: np.ndarray, curvature: np.ndarray, ds: float,
+                  path: np.ndarray, v_max: float, a_acc: float, a_dec: float, a_lat_max: float,
+                  negative_speed_tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """(K,) samples among ``ok`` whose speeds, longitudinal and lateral accelerations respect the limits, and
+    (K,) their speed dips below ``-negative_speed_tol`` (a sample without one has its speeds clipped to >= 0 first).
 
-    Limits are widened to the initial state's values where it already exceeds them."""
-    a_acc = max(a_acc, float(a[:, 0].max(initial=0.0)))
-    a_dec = max(a_dec, float(-a[:, 0].min(initial=0.0)))
-    v_max = max(v_max, float(v[:, 0].max(initial=0.0)))
-    lat_lim = np.maximum(a_lat_max, np.abs(a_lat[:, 0]))
-    return ((v >= -tol).all(1) & (v <= v_max + 1e-9).all(1) & (a <= a_acc + 1e-9).all(1)
-            & (a >= -a_dec - 1e-9).all(1) & (np.abs(a_lat) <= lat_lim[:, None] + 1e-9).all(1))
+    Own arc lengths s, speeds v and accelerations a (K, N) on paths ``path`` (K,) of ``curvature`` (P, M) with
+    arc-length step ``ds`` (the lateral acceleration is v^2 kappa). Limits are widened to the initial state's
+    values where it already exceeds them."""
+    a_acc = max(a_acc, float(a[ok, 0].max(initial=0.0)))
+    a_dec = max(a_dec, float(-a[ok, 0].min(initial=0.0)))
+    v_max = max(v_max, float(v[ok, 0].max(initial=0.0)))   # the clipping changes no maximum above v_max > 0
+    f = lambda x: np.ascontiguousarray(x, float)   # noqa: E731
+    return limits_mask(s, v, a, np.ascontiguousarray(ok, np.bool_), f(curvature), np.ascontiguousarray(path, np.int64),
+                       float(ds), float(negative_speed_tol), float(v_max), float(a_acc), float(a_dec), float(a_lat_max))
 
 
 @dataclass(frozen=True)

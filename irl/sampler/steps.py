@@ -18,6 +18,7 @@ from roundabout_env.kinematics import DT
 
 from irl.sampler.collision import collides, disk_cover
 from irl.sampler.config import SamplerConfig
+from irl.sampler.kernels import first_of_equal_rows
 from irl.sampler.paths import extend_reference, sample_paths
 from irl.sampler.sampleset import SampleSet
 from irl.sampler.smoothing import SmoothPaths, smooth_paths
@@ -114,24 +115,22 @@ def _sample(demo, cfg: SamplerConfig, rng: np.random.Generator, seed: int | None
     s, v, a, sidx = local_samples(sug_v, v0, a0, sc, rng, goal, goal_speed)
     p = sug_path[sidx]
     stats = {"paths": int(keep.sum()), "suggestions": int(len(sug_v)), "raw": int(len(s))}
-    ok = s[:, -1] <= smooth.length
-    s, v, a, sidx, p = s[ok], v[ok], a[ok], sidx[ok], p[ok]
-    dips = ~(v >= -sc.negative_speed_tol).all(1, keepdims=True)
-    v = np.where(dips, v, np.maximum(v, 0.0))   # clip tiny dips below zero; bigger ones are rejected below
-    kap = smooth.curvature_at(p[:, None], s)   # positions and headings: below, of the samples kept
-    lim = within_limits(v, a, v ** 2 * kap, v_hard, sc.a_acc_max, sc.a_dec_max, sc.a_lat_max, 0.0)
-    stats["rejected_limits"] = int((~lim).sum()) + int((~ok).sum())
-    s, v, a, sidx, p = s[lim], v[lim], a[lim], sidx[lim], p[lim]
+    # one pass over the profiles decides the limits (positions and headings: below, of the samples kept)
+    lim, dips = within_limits(s, v, a, s[:, -1] <= smooth.length, smooth.curvature, smooth.ds, p, v_hard,
+                              sc.a_acc_max, sc.a_dec_max, sc.a_lat_max, sc.negative_speed_tol)
+    stats["rejected_limits"] = int((~lim).sum())
+    kept = np.nonzero(lim)[0]
+    s, v, a, sidx, p, dips = s[kept], v[kept], a[kept], sidx[kept], p[kept], dips[kept, None]
+    v = np.where(dips, v, np.maximum(v, 0.0))   # clip tiny dips below zero (bigger ones were rejected)
     dec = decisions(s, s_conf[p], conflict, cfg.interaction)
     good = dec != ""
     stats["rejected_decision"] = int((~good).sum())
     s, v, a, sidx, p, dec = s[good], v[good], a[good], sidx[good], p[good], dec[good]
     # duplicates (e.g. caps above the curve limit give equal suggestions) carry no information
-    _, first = np.unique(np.c_[p, np.round(s[:, ::5], 3)], axis=0, return_index=True)
-    first = np.sort(first)
+    first = np.nonzero(_first_of_equal(p, s))[0]
     stats["duplicates"] = int(len(s) - len(first))
     s, v, a, sidx, p, dec = s[first], v[first], a[first], sidx[first], p[first], dec[first]
-    xy, hd, _ = smooth.at(p[:, None], s)
+    xy, hd = smooth.pose_at(p[:, None], s)
     hit = collides(xy, hd, demo.length, demo.width, pre.obstacles, cfg.collision.n_disks, cfg.collision.margin)
     stats["rejected_collision"] = int(hit.sum())
     free = ~hit
@@ -212,6 +211,12 @@ def _prefix(demo, cfg: SamplerConfig, rng: np.random.Generator, xy0: np.ndarray,
     sug_xy = smooth.at(sug_path[:, None], sug_s)[0]
     return _Prefix(obstacles, smooth, keep, conflict, s_conf, sug_s, sug_v, sug_path, sug_dec, sug_xy,
                    copy.deepcopy(rng.bit_generator.state))
+
+
+def _first_of_equal(p: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """(K,) the first of the samples on the same path with the same own arc lengths (every 5th frame, to 1 mm)."""
+    rows = np.ascontiguousarray(np.round(s[:, ::5], 3)) + 0.0   # + 0.0: -0.0 and 0.0 hash alike
+    return first_of_equal_rows(np.ascontiguousarray(p, np.int64), rows, rows.view(np.uint64))
 
 
 def goal_offsets(rng: np.random.Generator, tolerance: float, band: str, shape: tuple[int, int]) -> np.ndarray:
