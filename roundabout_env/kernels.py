@@ -56,8 +56,14 @@ def lerp_rows(tables, rows, pos, step):
     for k in range(pos.shape[0]):
         i, u = lerp_index(pos[k], step, M)
         for c in range(C):
-            out[c, k] = tables[c, rows[k], i] * (1 - u) + tables[c, rows[k], i + 1] * u
+            out[c, k] = lerp_at(tables[c], rows[k], i, u)
     return out
+
+
+@njit(**_JIT)
+def lerp_at(table, r, i, u):
+    """Row ``r`` of ``table`` (P, M) between points i and i + 1 at weight u (see :func:`lerp_index`)."""
+    return table[r, i] * (1 - u) + table[r, i + 1] * u
 
 
 @njit(**_JIT)

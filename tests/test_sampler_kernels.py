@@ -105,3 +105,13 @@ def test_racing_line_equals_the_numpy_relaxation(d0):
         d[0] = d0
     got = racing_line(ref, s, room_l, room_r, d0=d0)
     assert np.array_equal(got, d) and np.array_equal(np.signbit(got), np.signbit(d))
+
+
+def test_pose_at_equals_the_positions_and_headings_of_at():
+    P, M = 5, 80
+    paths = SmoothPaths(1.0, rng.uniform(0, 1, (P, M, 2)), rng.uniform(0, 1, (P, M)), rng.uniform(0, 1, (P, M)),
+                        np.zeros((P, M)))
+    p, s = rng.integers(0, P, (40, 1)), rng.uniform(-5, 90, (40, 30))
+    xy, h, _ = paths.at(p, s)
+    got_xy, got_h = paths.pose_at(p, s)
+    assert np.array_equal(got_xy, xy) and np.array_equal(got_h, h) and got_xy.strides == xy.strides

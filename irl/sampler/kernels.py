@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from roundabout_env.kernels import interp_one, lerp_index
+from roundabout_env.kernels import interp_one, lerp_at, lerp_index
 from roundabout_env.kinematics import DT
 
 _JIT = dict(cache=True, nogil=True, error_model="numpy")
@@ -47,21 +47,27 @@ def forward_profiles(envelope, ds, env_row, path, a_acc, v0, n, a_dec_max, stop_
 
 
 @njit(**_JIT)
-def hermite_eval(j, h00, h10T, h01, h11T, d00, d10T, d01, d11T, T, knot_v, knot_a):
+def hermite_eval(j, h00, h10T, h01, h11T, d00, d10T, d01, d11T, T, knot_v, knot_a, v, acc):
     """Speeds and accelerations (K, n) of :func:`irl.sampler.speed.hermite_profiles` from its basis at the
-    n times (segment j, basis values with T folded in as the numpy formula groups it)."""
+    n times (segment j, basis values with T folded in as the numpy formula groups it), into ``v`` and ``acc``
+    (K, n), of either layout (the loops follow it)."""
     K, n = knot_v.shape[0], j.shape[0]
-    # filled as (n, K) and returned transposed: Fortran order, the layout the numpy formula's broadcast gave,
-    # which the later reductions over time (sums) depend on to the last bit
-    v = np.empty((n, K))
-    acc = np.empty((n, K))
-    for t in range(n):
-        jt = j[t]
+    if v.strides[0] <= v.strides[1]:   # (n, K) in memory, transposed: the layout the numpy broadcast gave
+        for t in range(n):
+            for k in range(K):
+                _hermite_point(j, h00, h10T, h01, h11T, d00, d10T, d01, d11T, T, knot_v, knot_a, v, acc, k, t)
+    else:
         for k in range(K):
-            v0, v1, a0, a1 = knot_v[k, jt], knot_v[k, jt + 1], knot_a[k, jt], knot_a[k, jt + 1]
-            v[t, k] = h00[t] * v0 + h10T[t] * a0 + h01[t] * v1 + h11T[t] * a1
-            acc[t, k] = (d00[t] * v0 + d10T[t] * a0 + d01[t] * v1 + d11T[t] * a1) / T[t]
-    return v.T, acc.T
+            for t in range(n):
+                _hermite_point(j, h00, h10T, h01, h11T, d00, d10T, d01, d11T, T, knot_v, knot_a, v, acc, k, t)
+
+
+@njit(**_JIT)
+def _hermite_point(j, h00, h10T, h01, h11T, d00, d10T, d01, d11T, T, knot_v, knot_a, v, acc, k, t):
+    jt = j[t]
+    v0, v1, a0, a1 = knot_v[k, jt], knot_v[k, jt + 1], knot_a[k, jt], knot_a[k, jt + 1]
+    v[k, t] = h00[t] * v0 + h10T[t] * a0 + h01[t] * v1 + h11T[t] * a1
+    acc[k, t] = (d00[t] * v0 + d10T[t] * a0 + d01[t] * v1 + d11T[t] * a1) / T[t]
 
 
 @njit(**_JIT)
@@ -153,7 +159,6 @@ def limits_mask(s, v, a, ok, curvature, path, ds, neg_tol, v_max, a_acc, a_dec, 
                 dip = True
                 break
         dips[k] = dip
-        row = curvature[path[k]]
         lat_hi = 0.0
         good = True
         for t in range(n):
@@ -161,7 +166,7 @@ def limits_mask(s, v, a, ok, curvature, path, ds, neg_tol, v_max, a_acc, a_dec, 
             if not dip and not vt > 0.0:   # np.maximum(v, 0.0) (a zero's sign changes no test below)
                 vt = 0.0
             i, u = lerp_index(s[k, t], ds, M)
-            lat = vt * vt * (row[i] * (1 - u) + row[i + 1] * u)
+            lat = vt * vt * lerp_at(curvature, path[k], i, u)
             if t == 0:   # np.maximum(a_lat_max, |a_lat[:, 0]|) + 1e-9 (NaN: the row fails)
                 lat_hi = (a_lat_max if a_lat_max >= abs(lat) else abs(lat)) + 1e-9
                 if lat != lat:
@@ -173,6 +178,21 @@ def limits_mask(s, v, a, ok, curvature, path, ds, neg_tol, v_max, a_acc, a_dec, 
         within[k] = good
     return within, dips
 
+
+
+@njit(**_JIT)
+def pose_rows(xy, heading, rows, pos, step):
+    """Positions (K, 2) and headings (K,) of paths ``xy`` (P, M, 2), ``heading`` (P, M) on rows ``rows`` (K,) at
+    own arc lengths ``pos`` (K,): :func:`roundabout_env.kernels.lerp_rows` of their three tables."""
+    K, M = pos.shape[0], xy.shape[1]
+    x_tab, y_tab = xy[:, :, 0], xy[:, :, 1]
+    out_xy, out_h = np.empty((K, 2)), np.empty(K)
+    for k in range(K):
+        i, u = lerp_index(pos[k], step, M)
+        out_xy[k, 0] = lerp_at(x_tab, rows[k], i, u)
+        out_xy[k, 1] = lerp_at(y_tab, rows[k], i, u)
+        out_h[k] = lerp_at(heading, rows[k], i, u)
+    return out_xy, out_h
 
 @njit(**_JIT)
 def first_of_equal_rows(path, rows, bits):
@@ -287,7 +307,8 @@ def warm() -> None:
     lerp_rows(np.zeros((1, 1, 3)), np.zeros(1, np.int64), np.zeros(1), 1.0)
     forward_profiles(np.ones((1, 3)), 1.0, i[:1].copy(), i[:1].copy(), f[:1].copy(), 1.0, 2, 1.0, f[:1].copy(),
                      i[:1].copy(), f[:1].copy(), np.zeros((1, 0, 2)), np.zeros((0, 2)), np.zeros(0), 1.0, 1.0, 1.0, DT)
-    hermite_eval(i, f, f, f, f, f, f, f, f, f, np.ones((1, 2)), np.ones((1, 2)))
+    for out in (np.empty((2, 1)).T, np.empty((1, 2))):
+        hermite_eval(i, f, f, f, f, f, f, f, f, f, np.ones((1, 2)), np.ones((1, 2)), out, out.copy(order="A"))
     contraction(np.zeros((3, 2, 2)), 1.0)
     z, o = np.zeros(1), np.zeros((1, 1))
     pursuit_targets(f, f, f, f, f, np.zeros((1, 2)), 0.0, 1.0, z.copy(), z.copy(), z.copy(), z.copy(), z.copy())
@@ -298,6 +319,7 @@ def warm() -> None:
     b, ii = np.ones(2, np.bool_), np.zeros(2, np.int64)
     limits_mask(v, v, v, b, v, ii, 1.0, 0.1, 1.0, 1.0, 1.0, 1.0)
     first_of_equal_rows(ii, v, v.view(np.uint64))
+    pose_rows(np.ones((1, 3, 2)), np.ones((1, 3)), ii, f, 1.0)
     near_pairs(np.ones((2, 3, 2)), ii, np.ones((2, 2)), f)
     clear_of_disks(np.ones((2, 2)), np.ones((2, 2)), f)
     relax_line(f, f, f, f, f, f, 0.0, 1, f.copy())

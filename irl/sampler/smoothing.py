@@ -14,7 +14,7 @@ from roundabout_env.kernels import lerp_rows
 from roundabout_env.reference import ReferencePath
 
 from irl.sampler.config import SmoothingConfig
-from irl.sampler.kernels import pursuit_advance, pursuit_targets
+from irl.sampler.kernels import pose_rows, pursuit_advance, pursuit_targets
 from irl.sampler.paths import PathSet
 
 
@@ -38,9 +38,13 @@ class SmoothPaths:
         return np.stack([x, y], -1), h, k
 
     def pose_at(self, p: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The positions and headings of :meth:`at` alone."""
-        x, y, h = self._lerp((self.xy[..., 0], self.xy[..., 1], self.heading), p, s)
-        return np.stack([x, y], -1), h
+        """The positions and headings of :meth:`at` alone (written in their final layout)."""
+        s = np.asarray(s, float)
+        shape = np.broadcast_shapes(np.shape(p), s.shape)
+        rows = np.broadcast_to(np.asarray(p, np.int64), shape).ravel()
+        xy, h = pose_rows(np.ascontiguousarray(self.xy, float), np.ascontiguousarray(self.heading, float), rows,
+                          np.ascontiguousarray(np.broadcast_to(s, shape).ravel()), float(self.ds))
+        return xy.reshape(*shape, 2), h.reshape(shape)
 
     def curvature_at(self, p: np.ndarray, s: np.ndarray) -> np.ndarray:
         """The curvatures of :meth:`at` alone (the same interpolation, without positions and headings)."""

@@ -75,17 +75,23 @@ def knot_times(n: int, interval: float) -> np.ndarray:
     return np.r_[t, end]
 
 
-def hermite_profiles(knot_t: np.ndarray, knot_v: np.ndarray, knot_a: np.ndarray, n: int
+def hermite_profiles(knot_t: np.ndarray, knot_v: np.ndarray, knot_a: np.ndarray, n: int, order: str = "F"
                      ) -> tuple[np.ndarray, np.ndarray]:
-    """Speeds and accelerations (K, n) of C1 piecewise-cubic curves through knots (K, J) at times (J,)."""
+    """Speeds and accelerations (K, n) of C1 piecewise-cubic curves through knots (K, J) at times (J,).
+
+    ``order`` "F": laid out as the numpy formula's broadcast gave them (time-major), which sums over time
+    depend on to the last bit; "C": row-major, for passes along each profile (same values)."""
     t = np.arange(n) * DT
     j = np.clip(np.searchsorted(knot_t, t, side="right") - 1, 0, len(knot_t) - 2)
     T = knot_t[j + 1] - knot_t[j]
     u = (t - knot_t[j]) / T
     h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
     d00, d10, d01, d11 = 6 * u**2 - 6 * u, 3 * u**2 - 4 * u + 1, -6 * u**2 + 6 * u, 3 * u**2 - 2 * u
-    return hermite_eval(j, h00, h10 * T, h01, h11 * T, d00, d10 * T, d01, d11 * T, T,
-                        np.ascontiguousarray(knot_v, float), np.ascontiguousarray(knot_a, float))
+    K = len(knot_v)
+    v, acc = (np.empty((n, K)).T if order == "F" else np.empty((K, n)) for _ in range(2))
+    hermite_eval(j, h00, h10 * T, h01, h11 * T, d00, d10 * T, d01, d11 * T, T,
+                 np.ascontiguousarray(knot_v, float), np.ascontiguousarray(knot_a, float), v, acc)
+    return v, acc
 
 
 def _smoothstep(knot_t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -168,7 +174,7 @@ def local_samples(sugg_v: np.ndarray, v0: float, a0: float, cfg: SpeedConfig, rn
                                      np.asarray(goal_speed, float).reshape(-1))
     elif goal is not None:
         kv, ka = steer_to_goal(kt, kv, ka, n, np.asarray(goal, float).reshape(-1))
-    v, a = hermite_profiles(kt, kv, ka, n)
+    v, a = hermite_profiles(kt, kv, ka, n, order="C")   # the filters run along each profile
     return travelled(v), v, a, np.repeat(np.arange(S), cfg.n_local)
 
 

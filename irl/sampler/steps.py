@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass, replace
+from functools import lru_cache
 
 import numpy as np
 
@@ -92,7 +93,7 @@ def _sample(demo, cfg: SamplerConfig, rng: np.random.Generator, seed: int | None
     if cfg.goal == "station":   # the demonstration's final station along the route (see SamplerConfig)
         s_goal = goal_station(demo, s0)
         reach = max(reach, s_goal - s0 + cfg.goal_tolerance + 5.0)
-    key = (replace(cfg, goal="free", goal_tolerance=1.0, goal_band="edges", goal_speed_tolerance=None).hash, reach)
+    key = (_prefix_key(cfg), reach)
     pre = None if prefixes is None else prefixes.get(key)
     if pre is None:
         pre = _prefix(demo, cfg, rng, xy0, h0, v0, v_hard, s0, d0, reach)
@@ -133,11 +134,17 @@ def _sample(demo, cfg: SamplerConfig, rng: np.random.Generator, seed: int | None
     xy, hd = smooth.pose_at(p[:, None], s)
     hit = collides(xy, hd, demo.length, demo.width, pre.obstacles, cfg.collision.n_disks, cfg.collision.margin)
     stats["rejected_collision"] = int(hit.sum())
-    free = ~hit
+    free = ~hit if hit.any() else slice(None)   # (no copies when nothing collides)
     # speeds and accelerations enter no feature: kept at the precision the cache stores
     return SampleSet(demo.key, xy[free], reduced_precision(v[free]), reduced_precision(a[free]), hd[free],
                      dec[free], p[free], sidx[free], reduced_precision(sug_v), sug_xy, sug_path, sug_dec,
                      smooth.xy, seed, cfg.hash, stats, s[free], sug_s, smooth.heading, smooth.ds)
+
+
+@lru_cache(maxsize=64)
+def _prefix_key(cfg: SamplerConfig) -> str:
+    """What a prefix depends on in a config: all of it but the goal fields."""
+    return replace(cfg, goal="free", goal_tolerance=1.0, goal_band="edges", goal_speed_tolerance=None).hash
 
 
 def _prefix(demo, cfg: SamplerConfig, rng: np.random.Generator, xy0: np.ndarray, h0: float, v0: float,
@@ -208,7 +215,7 @@ def _prefix(demo, cfg: SamplerConfig, rng: np.random.Generator, xy0: np.ndarray,
     if conflict is not None:   # suggestions realising no decision are dropped
         ok = sug_dec != ""
         sug_s, sug_v, sug_path, sug_dec = sug_s[ok], sug_v[ok], sug_path[ok], sug_dec[ok]
-    sug_xy = smooth.at(sug_path[:, None], sug_s)[0]
+    sug_xy = smooth.pose_at(sug_path[:, None], sug_s)[0]
     return _Prefix(obstacles, smooth, keep, conflict, s_conf, sug_s, sug_v, sug_path, sug_dec, sug_xy,
                    copy.deepcopy(rng.bit_generator.state))
 
