@@ -2,6 +2,7 @@
 
     PYTHONPATH=$PWD python benchmarks/bench_sampler.py                 # hand-built demonstrations
     PYTHONPATH=$PWD python benchmarks/bench_sampler.py --real [ROOT]   # SR NID and FT ID training splits
+    PYTHONPATH=$PWD python benchmarks/bench_sampler.py --real --cpu    # CPU-s per set, one process, per protocol
 
 Prints trajectories/s, the time per demonstration, the time of a whole split in a process pool
 (uncached), and the figures of ``smirl sample``: coverage (closest sample as the paper's MED
@@ -82,11 +83,36 @@ def report(name: str, demos: list, cfg: SamplerConfig, workers: int) -> None:
           f"{int(np.median(kept))} max {kept.max()}")
 
 
+def cpu_per_set(name: str, demos: list) -> None:
+    """CPU seconds per set in this process, uncached: each protocol sampled alone, then both protocols of each
+    demonstration at once (``sample_protocols``: what a ``smirl compare`` worker does)."""
+    from irl.sampler.kernels import warm
+    from irl.sampler.split import demo_seed
+    from irl.sampler.steps import sample, sample_protocols
+    warm()
+    configs = [SamplerConfig(goal=g) for g in ("station", "free")]
+    alone = []
+    for cfg in configs:
+        t = time.process_time()
+        for d in demos:
+            sample(d, cfg, demo_seed(0, d.key))
+        alone.append(time.process_time() - t)
+    t = time.process_time()
+    for d in demos:
+        sample_protocols(d, configs, demo_seed(0, d.key))
+    both = time.process_time() - t
+    ms = lambda x: 1000 * x / len(demos)   # noqa: E731
+    print(f"{name}: {len(demos)} demos, CPU ms per set: station alone {ms(alone[0]):.0f}, free alone "
+          f"{ms(alone[1]):.0f}; both at once {ms(both) / 2:.0f} per set ({both:.1f} CPU-s for the {2 * len(demos)} "
+          f"sets, {sum(alone):.1f} alone); load {os.getloadavg()[0]:.1f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--real", nargs="?", const=str(HERE.parent.parent / "shared" / "interaction"), default=None,
                     help="dataset root (default ../shared/interaction)")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--cpu", action="store_true", help="CPU seconds per set per protocol, one process")
     args = ap.parse_args()
     cfg = SamplerConfig()
     if args.real is None:
@@ -96,7 +122,10 @@ def main() -> None:
         print(f"skipped: dataset root {args.real} not found")
         return
     for name, demos in real_splits(args.real).items():
-        report(name, demos, cfg, args.workers)
+        if args.cpu:
+            cpu_per_set(name, demos)
+        else:
+            report(name, demos, cfg, args.workers)
 
 
 if __name__ == "__main__":

@@ -116,14 +116,6 @@ def test_kinematics_without_strided_sums_keep_their_bits_and_gradients():
     assert xy.grad is not None and torch.isfinite(xy.grad).all()
 
 
-def test_contraction_equals_the_broadcast_formula():
-    from irl.sampler.config import PathConfig
-    from irl.sampler.paths import _contract
-    nodes = rng.uniform(-20, 20, (7, 11, 2))
-    lap = 2 * nodes[1:-1, None, :, None] - nodes[:-2, :, None, None] - nodes[2:, None, None, :]
-    assert np.array_equal(_contract(nodes, PathConfig()), np.sqrt((lap ** 2).sum(-1)) / PathConfig().contract_scale)
-
-
 def test_viterbi_equals_the_numpy_recursion():
     """The matcher's compiled Viterbi against the numpy recursion it replaced, with ties (integer costs) and
     tracks of different lengths."""

@@ -115,3 +115,33 @@ def test_pose_at_equals_the_positions_and_headings_of_at():
     xy, h, _ = paths.at(p, s)
     got_xy, got_h = paths.pose_at(p, s)
     assert np.array_equal(got_xy, xy) and np.array_equal(got_h, h) and got_xy.strides == xy.strides
+
+
+def test_band_search_equals_the_broadcast_contraction_backward_programme_and_walk():
+    """The compiled search against the numpy forms it replaced: the (Kn-2, G, G, G) contraction, the backward
+    programme over it, and the walks towards targets."""
+    from irl.sampler.kernels import viable_pairs, walk
+    Kn, G, thr, scale, w = 9, 13, 1.0, 3.0, 1 / 3
+    nodes = np.stack([np.c_[np.full(G, 6.0 * k), np.linspace(-2, 2, G)] for k in range(Kn)]) + rng.normal(0, 0.3, (Kn, G, 2))
+    f_unary = rng.uniform(0, 0.9, (Kn, G))
+    pair_ok = rng.random((Kn - 1, G, G)) < 0.8
+    lap = 2 * nodes[1:-1, None, :, None] - nodes[:-2, :, None, None] - nodes[2:, None, None, :]
+    fc = w * (np.sqrt((lap ** 2).sum(-1)) / scale)
+    viable = [None] * (Kn - 1)
+    viable[Kn - 2] = pair_ok[Kn - 2] & (f_unary[Kn - 1][None, :] <= thr)
+    for k in range(Kn - 3, -1, -1):
+        viable[k] = pair_ok[k] & ((fc[k] + f_unary[k + 1][None, :, None] <= thr) & viable[k + 1][None]).any(2)
+    got = viable_pairs(nodes, scale, w, pair_ok, f_unary, thr)
+    assert np.array_equal(got, np.stack(viable)) and 0.05 < got.mean() < 0.95
+    starts = [i for i in range(G) if viable[0][i].any()]
+    assert starts
+    for i0 in starts:
+        target = rng.uniform(-2, 2, Kn)
+        idx = [i0]
+        cand = np.nonzero(viable[0][i0])[0]
+        idx.append(int(cand[np.argmin(np.abs(np.linspace(-2, 2, G)[cand] - target[1]))]))
+        for k in range(1, Kn - 1):
+            a, b = idx[-2], idx[-1]
+            cand = np.nonzero(viable[k][b] & (fc[k - 1][a, b] + f_unary[k, b] <= thr))[0]
+            idx.append(int(cand[np.argmin(np.abs(np.linspace(-2, 2, G)[cand] - target[k + 1]))]))
+        assert list(walk(got, nodes, scale, w, f_unary, np.linspace(-2, 2, G), thr, i0, target)) == idx

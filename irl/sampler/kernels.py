@@ -71,18 +71,54 @@ def _hermite_point(j, h00, h10T, h01, h11T, d00, d10T, d01, d11T, T, knot_v, kno
 
 
 @njit(**_JIT)
-def contraction(nodes, scale):
-    """:func:`irl.sampler.paths._contract` for nodes (Kn, G, 2): (Kn-2, G, G, G)."""
-    Kn, G = nodes.shape[0], nodes.shape[1]
-    out = np.empty((Kn - 2, G, G, G))
-    for k in range(Kn - 2):
+def _force(nodes, k, a, b, c, scale, w):
+    """``w`` times the normalised contraction |2 p_b - p_a - p_c| / scale of node b at station k+1 between node a
+    at station k and node c at station k+2 (nodes (Kn, G, 2)): the elastic band's term, see :mod:`.paths`."""
+    mx, my = 2 * nodes[k + 1, b, 0] - nodes[k, a, 0], 2 * nodes[k + 1, b, 1] - nodes[k, a, 1]
+    lx, ly = mx - nodes[k + 2, c, 0], my - nodes[k + 2, c, 1]
+    return w * (np.sqrt(lx * lx + ly * ly) / scale)
+
+
+@njit(**_JIT)
+def viable_pairs(nodes, scale, w, pair_ok, f_unary, thr):
+    """The backward programme of :func:`irl.sampler.paths.sample_paths`: viable[k, a, b] (Kn-1, G, G), the pair
+    (a at station k, b at k+1) is usable (``pair_ok``) and continues to the last station through nodes whose
+    force (contraction + ``f_unary`` (Kn, G)) stays <= ``thr``. Forces are computed where asked, not stored."""
+    n, G = pair_ok.shape[0] + 1, pair_ok.shape[1]
+    viable = np.zeros(pair_ok.shape, np.bool_)
+    for a in range(G):
+        for b in range(G):
+            viable[n - 2, a, b] = pair_ok[n - 2, a, b] and f_unary[n - 1, b] <= thr
+    for k in range(n - 3, -1, -1):
         for a in range(G):
             for b in range(G):
-                mx, my = 2 * nodes[k + 1, b, 0] - nodes[k, a, 0], 2 * nodes[k + 1, b, 1] - nodes[k, a, 1]
-                for c in range(G):
-                    lx, ly = mx - nodes[k + 2, c, 0], my - nodes[k + 2, c, 1]
-                    out[k, a, b, c] = np.sqrt(lx * lx + ly * ly) / scale
-    return out
+                if pair_ok[k, a, b]:
+                    for c in range(G):
+                        if viable[k + 1, b, c] and _force(nodes, k, a, b, c, scale, w) + f_unary[k + 1, b] <= thr:
+                            viable[k, a, b] = True
+                            break
+    return viable
+
+
+@njit(**_JIT)
+def walk(viable, nodes, scale, w, f_unary, g, thr, i0, target):
+    """Node indices (Kn,) of a path from node ``i0`` through viable pairs, each step to the successor (force
+    <= ``thr``) whose offset ``g`` is closest to ``target`` (Kn,) (the first of equal ones)."""
+    n, G = viable.shape[0] + 1, g.shape[0]
+    idx = np.empty(n, np.int64)
+    idx[0] = i0
+    for k in range(n - 1):
+        best, gap = -1, np.inf
+        for c in range(G):
+            if viable[k, idx[k], c] and (k == 0 or _force(nodes, k - 1, idx[k - 1], idx[k], c, scale, w)
+                                         + f_unary[k, idx[k]] <= thr):
+                dc = abs(g[c] - target[k + 1])
+                if dc < gap or best < 0:
+                    best, gap = c, dc
+        if best < 0:
+            raise ValueError("no viable successor")
+        idx[k + 1] = best
+    return idx
 
 
 @njit(**_JIT)
@@ -309,7 +345,8 @@ def warm() -> None:
                      i[:1].copy(), f[:1].copy(), np.zeros((1, 0, 2)), np.zeros((0, 2)), np.zeros(0), 1.0, 1.0, 1.0, DT)
     for out in (np.empty((2, 1)).T, np.empty((1, 2))):
         hermite_eval(i, f, f, f, f, f, f, f, f, f, np.ones((1, 2)), np.ones((1, 2)), out, out.copy(order="A"))
-    contraction(np.zeros((3, 2, 2)), 1.0)
+    nodes, pair_ok = np.zeros((3, 2, 2)), np.ones((2, 2, 2), np.bool_)
+    walk(viable_pairs(nodes, 1.0, 1.0, pair_ok, np.zeros((3, 2)), 1.0), nodes, 1.0, 1.0, np.zeros((3, 2)), f, 1.0, 0, f)
     z, o = np.zeros(1), np.zeros((1, 1))
     pursuit_targets(f, f, f, f, f, np.zeros((1, 2)), 0.0, 1.0, z.copy(), z.copy(), z.copy(), z.copy(), z.copy())
     pursuit_advance(z, z, z, z.copy(), z.copy(), z.copy(), z, 1.0, 0.1, 0, np.zeros((1, 1, 2)), o.copy(), o.copy(), o.copy())

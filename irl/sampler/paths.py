@@ -24,7 +24,7 @@ import numpy as np
 from roundabout_env.reference import ReferencePath
 
 from irl.sampler.config import PathConfig
-from irl.sampler.kernels import clear_of_disks, contraction, relax_line
+from irl.sampler.kernels import clear_of_disks, relax_line, viable_pairs, walk
 
 
 @dataclass(frozen=True, eq=False)
@@ -98,7 +98,8 @@ def sample_paths(ref: ReferencePath, s0: float, d0: float, s_end: float, ego_wid
             edge_free &= clear_of_disks(np.ascontiguousarray(pts, float).reshape(-1, 2), obstacle_xy,
                                         obstacle_r + ego_radius).reshape(edge_free.shape)
     step_ok = np.abs(g[:, None] - g[None, :]) <= cfg.max_lateral_change + 1e-9   # (G, G)
-    fc = cfg.w_contract * _contract(nodes, cfg)                      # (Kn-2, G, G, G)
+    # the contraction (Kn-2, G, G, G) is computed by the compiled search where it asks, never stored
+    band = (np.ascontiguousarray(nodes, float), float(cfg.contract_scale), float(cfg.w_contract))
 
     blocked = ~(clear > 0)[:, :].any(1) if len(obstacle_xy) else np.zeros(n_knots, bool)
     blocked[0] = False
@@ -115,13 +116,13 @@ def sample_paths(ref: ReferencePath, s0: float, d0: float, s_end: float, ego_wid
         f_repel[~np.isfinite(cl)] = 0.0
         f_unary = cfg.w_repel * f_repel + cfg.w_attract * f_attract      # (Kn, G)
         pair_ok = ef & step_ok[None] & ir[:-1, :, None] & ir[1:, None, :] & (cl[1:, None, :] > 0)
-        viable = _backward(pair_ok, f_unary, fc, thr)
-        if viable[0][i0].any():
+        viable = viable_pairs(*band, pair_ok, f_unary, float(thr))
+        if viable[0, i0].any():
             break
     blocked_s = float(s[np.argmax(blocked)]) if level == 1 and blocked.any() else np.inf
 
     targets = _targets(ref, s, g, room_l, room_r, n_knots, d0, cfg, rng)
-    paths = [_walk(viable, f_unary, fc, g, thr, i0, t) for t in targets]
+    paths = [walk(viable, *band, f_unary, g, float(thr), i0, np.asarray(t, float)) for t in targets]
     d = np.unique(np.array(paths), axis=0)
     d = g[d]
     d[:, 0] = d0                                                    # the start is the ego's own offset
@@ -134,24 +135,6 @@ def _clearance(points: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np
         return np.full(points.shape[:-1], np.inf)
     d = np.sqrt(((points[..., None, :] - centres) ** 2).sum(-1)) - radii
     return d.min(-1)
-
-
-def _contract(nodes: np.ndarray, cfg: PathConfig) -> np.ndarray:
-    """(Kn-2, G, G, G) normalised contraction force on the middle node of (previous at station j,
-    node at j+1, next at j+2): the distance of the node from its neighbours' midpoint, times two."""
-    return contraction(np.ascontiguousarray(nodes, float), float(cfg.contract_scale))   # compiled: no (Kn, G, G, G, 2)
-
-
-def _backward(pair_ok, f_unary, fc, thr):
-    """viable[k][a, b]: the pair (a at station k, b at station k+1) is usable and can reach the end."""
-    n = len(pair_ok) + 1
-    viable = [None] * (n - 1)
-    viable[n - 2] = pair_ok[n - 2] & (f_unary[n - 1][None, :] <= thr)
-    for k in range(n - 3, -1, -1):
-        # the force on node b at station k+1 with neighbours a (station k) and c (station k+2)
-        ok = (fc[k] + f_unary[k + 1][None, :, None] <= thr) & viable[k + 1][None]
-        viable[k] = pair_ok[k] & ok.any(2)
-    return viable
 
 
 def racing_line(ref: ReferencePath, s: np.ndarray, room_l: np.ndarray, room_r: np.ndarray,
@@ -187,17 +170,3 @@ def _targets(ref, s, g, room_l, room_r, n_knots, d0, cfg, rng):
         draws[0] = d0
         out.append(np.interp(np.arange(n_knots), knots, draws))
     return out
-
-
-def _walk(viable, f_unary, fc, g, thr, i0, target):
-    """Indices (Kn,) of a path through viable pairs, each step the successor closest to the target."""
-    n = len(viable) + 1
-    idx = [i0]
-    cand = np.nonzero(viable[0][i0])[0]
-    idx.append(int(cand[np.argmin(np.abs(g[cand] - target[1]))]))
-    for k in range(1, n - 1):
-        a, b = idx[-2], idx[-1]
-        ok = viable[k][b] & (fc[k - 1][a, b] + f_unary[k, b] <= thr)
-        cand = np.nonzero(ok)[0]
-        idx.append(int(cand[np.argmin(np.abs(g[cand] - target[k + 1]))]))
-    return idx
