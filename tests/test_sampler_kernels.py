@@ -145,3 +145,15 @@ def test_band_search_equals_the_broadcast_contraction_backward_programme_and_wal
             cand = np.nonzero(viable[k][b] & (fc[k - 1][a, b] + f_unary[k, b] <= thr))[0]
             idx.append(int(cand[np.argmin(np.abs(np.linspace(-2, 2, G)[cand] - target[k + 1]))]))
         assert list(walk(got, nodes, scale, w, f_unary, np.linspace(-2, 2, G), thr, i0, target)) == idx
+
+
+def test_disks_touch_equals_the_broadcast_disk_test():
+    from irl.sampler.kernels import disks_touch
+    Q, E = 4000, 50
+    exy, h = rng.uniform(0, 10, (Q, 2)), rng.uniform(-np.pi, np.pi, Q)
+    e_off, a_disks, ee = np.array([-1.5, 0.0, 1.5]), rng.uniform(0, 10, (E, 3, 2)), rng.integers(0, E, Q)
+    lim = rng.uniform(0.5, 2.0, Q) ** 2
+    e_disks = exy[:, None] + e_off[None, :, None] * np.stack([np.cos(h), np.sin(h)], -1)[:, None]
+    want = (((e_disks[:, :, None] - a_disks[ee][:, None]) ** 2).sum(-1) < lim[:, None, None]).any((1, 2))
+    got = disks_touch(exy, np.cos(h), np.sin(h), e_off, a_disks, ee.astype(np.int64), lim)
+    assert np.array_equal(got, want) and 0.05 < want.mean() < 0.95

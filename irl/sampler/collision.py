@@ -12,7 +12,7 @@ import numpy as np
 from roundabout_env.episode import Agents  # obstacles: roundabout_env.episode.obstacles(episode)
 from roundabout_env.geometry import rectangles_overlap
 
-from irl.sampler.kernels import near_pairs
+from irl.sampler.kernels import disks_touch, near_pairs
 
 
 def disk_cover(length: float, width: float, n: int) -> tuple[np.ndarray, float]:
@@ -61,10 +61,9 @@ def collides(ego_xy: np.ndarray, ego_heading: np.ndarray, ego_length: float, ego
         return hit
     exy = ego_xy[kk, t_idx[ee]]                                     # (pairs, 2)
     h = ego_heading[kk, t_idx[ee]]
-    e_disks = exy[:, None] + e_off[None, :, None] * np.stack([np.cos(h), np.sin(h)], -1)[:, None]
-    dd = ((e_disks[:, :, None] - a_disks[ee][:, None]) ** 2).sum(-1)   # (pairs, n, n)
-    lim = (e_r + a_r[ee] + margin) ** 2
-    bad = (dd < lim[:, None, None]).any((1, 2))
+    c = lambda x: np.ascontiguousarray(x, float)   # noqa: E731
+    bad = disks_touch(c(exy), c(np.cos(h)), c(np.sin(h)), c(e_off), c(a_disks), np.ascontiguousarray(ee, np.int64),
+                      c((e_r + a_r[ee] + margin) ** 2))
     kk, ee, h = kk[bad], ee[bad], h[bad]
     if len(kk) == 0:
         return hit

@@ -290,6 +290,28 @@ def near_pairs(ego_xy, t_idx, a_xy, reach):
     return kk[:m], ee[:m]
 
 
+
+@njit(**_JIT)
+def disks_touch(exy, cos_h, sin_h, e_off, a_disks, ee, lim):
+    """(Q,) pairs whose disk covers touch: the ego's disks at ``exy`` (Q, 2) + ``e_off`` (n,) along (cos_h, sin_h)
+    (Q,) against agent-frame ``ee`` (Q,)'s disks ``a_disks`` (E, n', 2), squared centre distance < ``lim`` (Q,):
+    the disk test of :func:`irl.sampler.collision.collides` without its (Q, n, n', 2) arrays."""
+    Q, n_e, n_a = exy.shape[0], e_off.shape[0], a_disks.shape[1]
+    out = np.zeros(Q, np.bool_)
+    for q in range(Q):
+        e = ee[q]
+        for i in range(n_e):
+            ex = exy[q, 0] + e_off[i] * cos_h[q]
+            ey = exy[q, 1] + e_off[i] * sin_h[q]
+            for j in range(n_a):
+                dx, dy = ex - a_disks[e, j, 0], ey - a_disks[e, j, 1]
+                if dx * dx + dy * dy < lim[q]:
+                    out[q] = True
+                    break
+            if out[q]:
+                break
+    return out
+
 @njit(**_JIT)
 def clear_of_disks(pts, centres, radii):
     """(Q,) points (Q, 2) farther than ``radii`` (O,) from every disk centre (O, 2): the ``> 0`` test of
@@ -359,5 +381,6 @@ def warm() -> None:
     pose_rows(np.ones((1, 3, 2)), np.ones((1, 3)), ii, f, 1.0)
     near_pairs(np.ones((2, 3, 2)), ii, np.ones((2, 2)), f)
     clear_of_disks(np.ones((2, 2)), np.ones((2, 2)), f)
+    disks_touch(np.ones((2, 2)), f, f, f, np.ones((2, 2, 2)), ii, f)
     relax_line(f, f, f, f, f, f, 0.0, 1, f.copy())
     _warm = True
