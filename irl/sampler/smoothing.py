@@ -33,9 +33,9 @@ class SmoothPaths:
         return self.ds * (self.xy.shape[1] - 1)
 
     def at(self, p: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Positions (..., 2), headings and curvatures of paths ``p`` (...) at own arc lengths ``s`` (...)."""
-        x, y, h, k = self._lerp((self.xy[..., 0], self.xy[..., 1], self.heading, self.curvature), p, s)
-        return np.stack([x, y], -1), h, k
+        """Positions (..., 2), headings and curvatures of paths ``p`` (...) at own arc lengths ``s`` (...), each in
+        an array of its own (a view of one shared buffer would keep all of it alive, e.g. in a loaded sample set)."""
+        return (*self.pose_at(p, s), self.curvature_at(p, s))
 
     def pose_at(self, p: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The positions and headings of :meth:`at` alone (written in their final layout)."""
