@@ -3,7 +3,7 @@ numpy formulas they replaced, written out here as the reference."""
 import numpy as np
 import pytest
 
-from irl.sampler.kernels import clear_of_disks, first_of_equal_rows, near_pairs
+from irl.sampler.filter_kernels import clear_of_disks, first_of_equal_rows, near_pairs
 from irl.sampler.paths import _clearance, racing_line
 from irl.sampler.smoothing import SmoothPaths
 from irl.sampler.speed import travelled, within_limits
@@ -148,7 +148,7 @@ def test_band_search_equals_the_broadcast_contraction_backward_programme_and_wal
 
 
 def test_disks_touch_equals_the_broadcast_disk_test():
-    from irl.sampler.kernels import disks_touch
+    from irl.sampler.filter_kernels import disks_touch
     Q, E = 4000, 50
     exy, h = rng.uniform(0, 10, (Q, 2)), rng.uniform(-np.pi, np.pi, Q)
     e_off, a_disks, ee = np.array([-1.5, 0.0, 1.5]), rng.uniform(0, 10, (E, 3, 2)), rng.integers(0, E, Q)

@@ -12,7 +12,7 @@ import numpy as np
 from roundabout_env.episode import Agents  # obstacles: roundabout_env.episode.obstacles(episode)
 from roundabout_env.geometry import rectangles_overlap
 
-from irl.sampler.kernels import disks_touch, near_pairs
+from irl.sampler.filter_kernels import disks_touch, near_pairs
 
 
 def disk_cover(length: float, width: float, n: int) -> tuple[np.ndarray, float]:

@@ -24,7 +24,8 @@ import numpy as np
 from roundabout_env.reference import ReferencePath
 
 from irl.sampler.config import PathConfig
-from irl.sampler.kernels import clear_of_disks, relax_line, viable_pairs, walk
+from irl.sampler.filter_kernels import clear_of_disks
+from irl.sampler.kernels import relax_line, viable_pairs, walk
 
 
 @dataclass(frozen=True, eq=False)

@@ -20,7 +20,8 @@ import numpy as np
 from roundabout_env.kinematics import DT
 
 from irl.sampler.config import InteractionConfig, SpeedConfig
-from irl.sampler.kernels import forward_profiles, hermite_eval, limits_mask, trapezoid_distance
+from irl.sampler.filter_kernels import limits_mask
+from irl.sampler.kernels import forward_profiles, hermite_eval, trapezoid_distance
 
 
 def braking_envelope(curvature: np.ndarray, ds: float, v_cap: np.ndarray, a_lat: np.ndarray,

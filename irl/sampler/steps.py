@@ -19,7 +19,7 @@ from roundabout_env.kinematics import DT
 
 from irl.sampler.collision import collides, disk_cover
 from irl.sampler.config import SamplerConfig
-from irl.sampler.kernels import first_of_equal_rows
+from irl.sampler.filter_kernels import first_of_equal_rows
 from irl.sampler.paths import extend_reference, sample_paths
 from irl.sampler.sampleset import SampleSet
 from irl.sampler.smoothing import SmoothPaths, smooth_paths
