@@ -66,14 +66,14 @@ def test_local_pool_reports_a_raising_item_and_keeps_the_others():
 def test_a_demonstration_that_raises_is_reported_by_key_and_the_rest_is_cached(demos, tmp_path, monkeypatch):
     import irl.sampler.split as split
     bad = demos[2].key
-    real = split.sample
+    real = split.sample_protocols
 
-    def sample(demo, config, rng):
+    def sample_protocols(demo, configs, rng):
         if demo.key == bad:
             raise FloatingPointError("no feasible path")
-        return real(demo, config, rng)
+        return real(demo, configs, rng)
 
-    monkeypatch.setattr(split, "sample", sample)
+    monkeypatch.setattr(split, "sample_protocols", sample_protocols)
     with pytest.raises(TaskFailures, match=f"{bad}: FloatingPointError: no feasible path") as e:
         sample_split(demos, seed=1, workers=1, cache=tmp_path, progress=False)
     assert list(e.value.failures) == [bad]
@@ -101,8 +101,8 @@ def test_a_driver_crash_keeps_the_finished_demonstrations(demos, tmp_path, monke
     assert len(saved) >= 3   # the workers write each entry as they finish it, before the driver sees it
 
     calls = []
-    real = split.sample
-    monkeypatch.setattr(split, "sample", lambda d, c, r: calls.append(d.key) or real(d, c, r))
+    real = split.sample_protocols
+    monkeypatch.setattr(split, "sample_protocols", lambda d, c, r: calls.append(d.key) or real(d, c, r))
     again = sample_split(demos, seed=2, workers=1, cache=tmp_path, progress=False)
     assert sorted(calls) == sorted({d.key for d in demos} - saved)   # the saved ones are not recomputed
     assert list(again) == [d.key for d in demos]
