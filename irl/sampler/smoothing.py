@@ -14,7 +14,7 @@ from roundabout_env.kernels import lerp_rows
 from roundabout_env.reference import ReferencePath
 
 from irl.sampler.config import SmoothingConfig
-from irl.sampler.kernels import pursuit_advance, pursuit_targets
+from irl.sampler.kernels import pose_rows, pursuit_advance, pursuit_targets
 from irl.sampler.paths import PathSet
 
 
@@ -33,20 +33,29 @@ class SmoothPaths:
         return self.ds * (self.xy.shape[1] - 1)
 
     def at(self, p: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Positions (..., 2), headings and curvatures of paths ``p`` (...) at own arc lengths ``s`` (...)."""
+        """Positions (..., 2), headings and curvatures of paths ``p`` (...) at own arc lengths ``s`` (...), each in
+        an array of its own (a view of one shared buffer would keep all of it alive, e.g. in a loaded sample set)."""
+        return (*self.pose_at(p, s), self.curvature_at(p, s))
+
+    def pose_at(self, p: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The positions and headings of :meth:`at` alone (written in their final layout)."""
         s = np.asarray(s, float)
         shape = np.broadcast_shapes(np.shape(p), s.shape)
         rows = np.broadcast_to(np.asarray(p, np.int64), shape).ravel()
-        tables = np.stack([self.xy[..., 0], self.xy[..., 1], self.heading, self.curvature])
-        x, y, h, k = lerp_rows(tables, rows, np.broadcast_to(s, shape).ravel(), float(self.ds)).reshape(4, *shape)
-        return np.stack([x, y], -1), h, k
+        xy, h = pose_rows(np.ascontiguousarray(self.xy, float), np.ascontiguousarray(self.heading, float), rows,
+                          np.ascontiguousarray(np.broadcast_to(s, shape).ravel()), float(self.ds))
+        return xy.reshape(*shape, 2), h.reshape(shape)
 
     def curvature_at(self, p: np.ndarray, s: np.ndarray) -> np.ndarray:
         """The curvatures of :meth:`at` alone (the same interpolation, without positions and headings)."""
+        return self._lerp((self.curvature,), p, s)[0]
+
+    def _lerp(self, tables, p: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """Tables (P, M) interpolated on rows ``p`` at own arc lengths ``s``: (C, ...)."""
         s = np.asarray(s, float)
         shape = np.broadcast_shapes(np.shape(p), s.shape)
         rows = np.broadcast_to(np.asarray(p, np.int64), shape).ravel()
-        return lerp_rows(self.curvature[None], rows, np.broadcast_to(s, shape).ravel(), float(self.ds)).reshape(shape)
+        return lerp_rows(np.stack(tables), rows, np.broadcast_to(s, shape).ravel(), float(self.ds)).reshape(len(tables), *shape)
 
     def subset(self, idx: np.ndarray) -> "SmoothPaths":
         return SmoothPaths(self.ds, self.xy[idx], self.heading[idx], self.curvature[idx], self.s_ref[idx])
