@@ -11,6 +11,7 @@ import os
 import re
 import zlib
 from contextlib import closing
+from dataclasses import replace
 from functools import partial
 from pathlib import Path
 
@@ -69,8 +70,7 @@ def _one(demo, config: SamplerConfig, seed: int, directory=None, prepare=None, c
     with it: :func:`~irl.sampler.steps.sample_protocols`), prepared and written there too, not returned."""
     configs = (config, *(c for c in companions if directory is not None and c.hash != config.hash
                          and not cache_path(demo, c, seed, directory).exists()))
-    sets = [SampleSet(**{**ss.__dict__, "seed": int(seed)})
-            for ss in sample_protocols(demo, configs, demo_seed(seed, demo.key))]
+    sets = [replace(ss, seed=int(seed)) for ss in sample_protocols(demo, configs, demo_seed(seed, demo.key))]
     for cfg, ss in zip(configs, sets):
         if prepare is not None:   # first: the features it remembers are stored in the entry too
             prepare(demo, ss)
