@@ -178,6 +178,23 @@ def report(title: str, st: Stages, wall: float, cpu: float, kinds: list[str]) ->
               f"{paper / wall:.1f}x faster in wall time ({paper / wall * 2:.1f}x per protocol: both ran)")
 
 
+def machine_reference() -> float:
+    """Seconds of a fixed workload that none of the project's code takes part in (a BLAS product, a Python loop,
+    a sort), best of three: the same command ran ~1.7x slower on one day than on the day before, so a time from
+    here means something only beside this figure of the same machine and day."""
+    import numpy as np
+    a = np.random.default_rng(0).random((600, 600))
+    v = np.random.default_rng(1).random(2_000_000)
+    best = float("inf")
+    for _ in range(3):
+        t = time.perf_counter()
+        a @ a
+        sum(i * i for i in range(1_000_000))
+        np.sort(v)
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--study", choices=list(STUDIES), default="nid")
@@ -193,6 +210,8 @@ def main(argv=None) -> None:
         os.environ["SMIRL_CACHE"] = args.cache or str(Path(tmp) / "cache")
         cmd += ["--out", str(Path(tmp) / "out")]
         print("command: smirl " + " ".join(cmd) + f"\n$SMIRL_CACHE={os.environ['SMIRL_CACHE']}")
+        print(f"machine reference workload: {machine_reference():.3f} s (best of 3; compare times only beside it); "
+              f"load average {os.getloadavg()[0]:.1f}")
         import io
         from contextlib import redirect_stdout
         for attempt in ("empty cache" if not args.cache else "given cache", *(["cached rerun"] if args.rerun else [])):
