@@ -2,7 +2,7 @@
 one its protocol gives alone, bit for bit (also through the cache: ``sample_split(companions=...)``)."""
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import fields, replace
 
 import numpy as np
 import pytest
@@ -18,9 +18,9 @@ PROTOCOLS = (SamplerConfig(goal="station"), SamplerConfig(goal="free"))
 
 
 def assert_same_set(a, b):
-    assert a.__dict__.keys() == b.__dict__.keys()
-    for name, x in a.__dict__.items():
-        y = b.__dict__[name]
+    """Every field equal, dtypes and shapes included (a set read from the cache computes its fields lazily)."""
+    for name in (f.name for f in fields(a)):
+        x, y = getattr(a, name), getattr(b, name)
         if isinstance(x, np.ndarray):
             assert x.dtype == y.dtype and x.shape == y.shape and np.array_equal(x, y, equal_nan=x.dtype.kind == "f"), name
         else:
