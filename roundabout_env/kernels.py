@@ -156,3 +156,38 @@ def interp_many(x, xp, fp):
     for i in range(x.shape[0]):
         out[i] = interp_one(x[i], xp, fp)
     return out
+
+
+
+@njit(**_JIT)
+def banded_kinematics(xy, start, band, eps2):
+    """Kinematics of positions ``xy`` (K, N, 2) by Savitzky-Golay operators in banded form
+    (:func:`roundabout_env.kinematics.savgol_bands`): vel and acc (K, M, 2), out[k, i] = sum_j band[d, i, j] *
+    xy[k, start[i] + j], the dense (2M, N) @ (N, 2K) product's non-zero products added in another order
+    (equal to ~1e-15 relative, not bit for bit, and N / w times fewer operations); then, bit for bit as
+    ``roundabout_env.features._kinematics`` does in numpy, speed |v|^2 / root and (a_lon, a_lat) =
+    ``along_across(vel, acc, root)`` (K, M), with root = sqrt(|v|^2 + eps2)."""
+    K, M, W = xy.shape[0], band.shape[1], band.shape[2]
+    vel = np.empty((K, M, 2))
+    acc = np.empty((K, M, 2))
+    speed = np.empty((K, M))
+    a_lon = np.empty((K, M))
+    a_lat = np.empty((K, M))
+    for k in range(K):
+        for i in range(M):
+            s = start[i]
+            vx, vy, ax, ay = 0.0, 0.0, 0.0, 0.0
+            for j in range(W):
+                x, y = xy[k, s + j, 0], xy[k, s + j, 1]
+                b1, b2 = band[0, i, j], band[1, i, j]
+                vx += b1 * x
+                vy += b1 * y
+                ax += b2 * x
+                ay += b2 * y
+            vel[k, i, 0], vel[k, i, 1], acc[k, i, 0], acc[k, i, 1] = vx, vy, ax, ay
+            sq = vx * vx + vy * vy
+            root = np.sqrt(sq + eps2)
+            speed[k, i] = sq / root
+            a_lon[k, i] = (vx * ax + vy * ay) / root
+            a_lat[k, i] = (vx * ay - vy * ax) / root
+    return vel, acc, speed, a_lon, a_lat
