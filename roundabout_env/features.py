@@ -9,8 +9,10 @@ numpy positions, and :func:`step_terms` / :func:`window_step_terms`, the environ
 hot path, which computes only the rows of the last frame).
 
 Kinematics are the project's Savitzky-Golay operators
-(:func:`roundabout_env.kinematics.savgol_operators`) applied as matrices, i.e.
-exactly :func:`roundabout_env.kinematics.kinematics`, with the division by the
+(:func:`roundabout_env.kinematics.savgol_operators`) applied as matrices (a numpy batch of K > 1:
+their w = 11 non-zeros per row, :func:`roundabout_env.kinematics.savgol_bands`, by a compiled kernel;
+the same products summed in another order, equal to ~1e-12), i.e.
+:func:`roundabout_env.kinematics.kinematics`, with the division by the
 speed guarded smoothly instead of by ``max``. Lengths that can vanish (speed, distance,
 arc-length steps) are evaluated as |x|^2 / sqrt(|x|^2 + eps^2), which is smooth, exact at 0 and
 within eps^2 / (2|x|) of |x| elsewhere, so that Hessians exist at standstill and on collision.

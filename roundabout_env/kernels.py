@@ -2,7 +2,8 @@
 
 Each kernel performs the same floating-point operations in the same order as the numpy expression it
 replaces (no fast-math, no fused multiply-add), so results are bit-identical to it; the tests compare
-each against its numpy formula. They exist because the numpy forms build (P, R) or (K, N) temporaries,
+each against its numpy formula. One exception: :func:`banded_kinematics` replaces a dense matrix product,
+whose BLAS summation order no loop reproduces; it agrees to rounding (tests/test_features_banded.py). They exist because the numpy forms build (P, R) or (K, N) temporaries,
 or step through time in Python, where a loop over the elements needs none.
 """
 from __future__ import annotations
@@ -164,9 +165,9 @@ def banded_kinematics(xy, start, band, eps2):
     """Kinematics of positions ``xy`` (K, N, 2) by Savitzky-Golay operators in banded form
     (:func:`roundabout_env.kinematics.savgol_bands`): vel and acc (K, M, 2), out[k, i] = sum_j band[d, i, j] *
     xy[k, start[i] + j], the dense (2M, N) @ (N, 2K) product's non-zero products added in another order
-    (equal to ~1e-15 relative, not bit for bit, and N / w times fewer operations); then, bit for bit as
-    ``roundabout_env.features._kinematics`` does in numpy, speed |v|^2 / root and (a_lon, a_lat) =
-    ``along_across(vel, acc, root)`` (K, M), with root = sqrt(|v|^2 + eps2)."""
+    (equal within 1e-12 of the products' magnitudes, not bit for bit; N / w times fewer operations); then,
+    bit for bit as ``roundabout_env.features._kinematics`` does in numpy, speed |v|^2 / root and
+    (a_lon, a_lat) = ``along_across(vel, acc, root)`` (K, M), with root = sqrt(|v|^2 + eps2)."""
     K, M, W = xy.shape[0], band.shape[1], band.shape[2]
     vel = np.empty((K, M, 2))
     acc = np.empty((K, M, 2))
