@@ -5,19 +5,27 @@ import numpy as np
 
 
 def figure(*args, **kwargs):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt.subplots(*args, **kwargs)
+    """``plt.subplots`` without pyplot: a Figure on its own Agg canvas, freed with its last reference (no
+    figure manager to close). Arguments as ``Figure.subplots``; ``figsize`` goes to the Figure."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=kwargs.pop("figsize", None))
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(*args, **kwargs)
 
 
-def save_figure(fig, path, dpi: int = 110, **savefig_kwargs):
-    """Write a figure atomically (a killed run never leaves a half-written picture) and close it."""
-    import matplotlib.pyplot as plt
+def save_figure(fig, path, dpi: int = 110, tight: bool = False, **savefig_kwargs):
+    """Write a figure atomically (a killed run never leaves a half-written picture). ``tight`` lays it out as
+    ``fig.tight_layout()`` would, but leaves no layout engine on the figure: ``tight_layout()`` leaves a
+    placeholder one, and with any engine set ``savefig`` draws the whole figure once more before drawing it.
+    ``rect=None``: one pass over the axes' extents; the default rect (0, 0, 1, 1) makes matplotlib measure them
+    all a second time for the same result (the whole figure is the rect either way)."""
+    from matplotlib.layout_engine import TightLayoutEngine
     from roundabout_env.cache import atomic_path
+    if tight:
+        TightLayoutEngine(rect=None).execute(fig)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=dpi, **savefig_kwargs)
-    plt.close(fig)
     return path
 
 

@@ -66,8 +66,7 @@ def _save(fig, axes, path: Path, dpi: int, digest: str) -> Path:
         for label in ax.get_legend_handles_labels()[1]:
             if label not in labels:
                 labels.append(label)
-    fig.tight_layout()
-    save_figure(fig, path, dpi=dpi, metadata={"Legend": "\n".join(labels), "Inputs": digest})
+    save_figure(fig, path, dpi=dpi, tight=True, metadata={"Legend": "\n".join(labels), "Inputs": digest})
     return path
 
 
