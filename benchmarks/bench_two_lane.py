@@ -127,9 +127,8 @@ def plot(path: Path, m, pairs, name_of, g, n_tracks: int) -> None:
     ax.legend(loc="upper right", fontsize=8)
     ax.set_title(f"{TWO_LANE_SCENARIO}: {min(n_tracks, len(changers))} lane-changing tracks")
     zoom_to(ax, np.concatenate([lane.centerline for lane in m.lanelets.values()]), margin=3.0)
-    fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    save_figure(fig, path, dpi=90)
+    save_figure(fig, path, dpi=90, tight=True)
 
 
 if __name__ == "__main__":

@@ -14,6 +14,9 @@ def figure(*args, **kwargs):
     return fig, fig.subplots(*args, **kwargs)
 
 
+PNG_COMPRESS_LEVEL = 3   # zlib level: level 6 (PIL's default) took 80 ms a map figure, 3 takes 50, and is as small
+
+
 def save_figure(fig, path, dpi: int = 110, tight: bool = False, **savefig_kwargs):
     """Write a figure atomically (a killed run never leaves a half-written picture). ``tight`` lays it out as
     ``fig.tight_layout()`` would, but leaves no layout engine on the figure: ``tight_layout()`` leaves a
@@ -25,6 +28,8 @@ def save_figure(fig, path, dpi: int = 110, tight: bool = False, **savefig_kwargs
     if tight:
         TightLayoutEngine(rect=None).execute(fig)
     with atomic_path(path) as tmp:
+        if str(path).lower().endswith(".png"):
+            savefig_kwargs.setdefault("pil_kwargs", {"compress_level": PNG_COMPRESS_LEVEL})
         fig.savefig(tmp, dpi=dpi, **savefig_kwargs)
     return path
 

@@ -180,8 +180,7 @@ def plot(args) -> dict:
                 ax.scatter(*pts.T, s=60, marker="o", facecolor="none", edgecolor="tab:orange", lw=2, zorder=5, label="merge points")
         ax.set_title(f"{sc.name}: {kind} ({len(demos)})")
         ax.legend(loc="upper right", fontsize=8)
-    fig.tight_layout()
     args.output.parent.mkdir(parents=True, exist_ok=True)
-    save_figure(fig, args.output, dpi=110)
+    save_figure(fig, args.output, dpi=110, tight=True)
     print(f"wrote {args.output}")
     return {"output": str(args.output), "scenario": sc.name, "counts": counts}

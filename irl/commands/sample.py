@@ -236,6 +236,5 @@ def plot_demo(path: Path, roadmap, demo, ss, feats: np.ndarray, idx: np.ndarray,
         ax.set_yticks([])
         if k == 0:
             ax.legend(fontsize=7)
-    fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    save_figure(fig, path, dpi=100)
+    save_figure(fig, path, dpi=100, tight=True)
