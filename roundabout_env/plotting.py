@@ -14,15 +14,15 @@ def figure(*args, **kwargs):
     return fig, fig.subplots(*args, **kwargs)
 
 
-PNG_COMPRESS_LEVEL = 3   # zlib level: level 6 (PIL's default) took 80 ms a map figure, 3 takes 50, and is as small
+PNG_COMPRESS_LEVEL = 3   # zlib: PIL's default 6 took 80 ms a map figure, 3 takes 50 ms (same pixels, +-10 % bytes)
 
 
 def save_figure(fig, path, dpi: int = 110, tight: bool = False, **savefig_kwargs):
     """Write a figure atomically (a killed run never leaves a half-written picture). ``tight`` lays it out as
     ``fig.tight_layout()`` would, but leaves no layout engine on the figure: ``tight_layout()`` leaves a
     placeholder one, and with any engine set ``savefig`` draws the whole figure once more before drawing it.
-    ``rect=None``: one pass over the axes' extents; the default rect (0, 0, 1, 1) makes matplotlib measure them
-    all a second time for the same result (the whole figure is the rect either way)."""
+    ``rect=None`` as in ``tight_layout()``: the engine's default rect (0, 0, 1, 1) would measure every axes'
+    extents a second time for the same result."""
     from matplotlib.layout_engine import TightLayoutEngine
     from roundabout_env.cache import atomic_path
     if tight:
