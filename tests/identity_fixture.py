@@ -4,10 +4,7 @@ leaves every result as it was.
     SMIRL_CACHE=/tmp/x PYTHONPATH=$PWD python tests/identity_fixture.py --write   # (re)write the fixture
 
 The committed fixture ``tests/data/identity_digests.json`` was written by the code *before* the speed work
-of issue 15; ``tests/test_identity.py`` recomputes the digests and compares. One exception: the exact digests of
-the test features and of θ were rewritten when the sampling workers' features moved to a banded Savitzky-Golay
-product (``roundabout_env.kernels.banded_kinematics``), which adds the same products in another order than BLAS
-(every other digest, rounded ones included, and the tables stayed as they were). Two digests per array: ``exact``
+of issue 15; ``tests/test_identity.py`` recomputes the digests and compares. Two digests per array: ``exact``
 (every bit, what the speed work was checked against on the machine that wrote the fixture) and ``rounded``
 (to 1e-8: what the test compares, robust to another CPU's last-bit differences in libm).
 """
