@@ -9,10 +9,8 @@ numpy positions, and :func:`step_terms` / :func:`window_step_terms`, the environ
 hot path, which computes only the rows of the last frame).
 
 Kinematics are the project's Savitzky-Golay operators
-(:func:`roundabout_env.kinematics.savgol_operators`) applied as matrices (a numpy batch of K > 1:
-their w = 11 non-zeros per row, :func:`roundabout_env.kinematics.savgol_bands`, by a compiled kernel;
-the same products summed in another order, equal to ~1e-12), i.e.
-:func:`roundabout_env.kinematics.kinematics`, with the division by the
+(:func:`roundabout_env.kinematics.savgol_operators`) applied as matrices, i.e.
+exactly :func:`roundabout_env.kinematics.kinematics`, with the division by the
 speed guarded smoothly instead of by ``max``. Lengths that can vanish (speed, distance,
 arc-length steps) are evaluated as |x|^2 / sqrt(|x|^2 + eps^2), which is smooth, exact at 0 and
 within eps^2 / (2|x|) of |x| elsewhere, so that Hessians exist at standstill and on collision.
@@ -40,8 +38,7 @@ from typing import TYPE_CHECKING, Callable, NamedTuple, Sequence
 import numpy as np
 import torch
 
-from roundabout_env.kernels import banded_kinematics
-from roundabout_env.kinematics import DT, along_across, savgol_bands, savgol_operators
+from roundabout_env.kinematics import DT, along_across, savgol_operators
 
 if TYPE_CHECKING:
     from roundabout_env.episode import Episode
@@ -192,15 +189,14 @@ def _kinematics(xy: Array, config: FeatureConfig, lo: int = 0) -> BatchKinematic
     xp = _xp(xy)
     k, n, _ = xy.shape
     m = n - lo
+    ops = _ops_for(xy, n, lo)
     if k == 1:   # the env's step: one small product, no reshapes
-        both = _ops_for(xy, n, lo) @ xy[0]
+        both = ops @ xy[0]
         vel, acc = both[None, :m], both[None, m:]
-    elif xp is np:   # a sample set: each row of the operators has only w (11) non-zeros; one pass, no temporaries
-        vel, acc, speed, a_lon, a_lat = banded_kinematics(np.ascontiguousarray(xy), *savgol_bands(n, lo),
-                                                          config.speed_eps ** 2)
-        return BatchKinematics(xy, vel, acc, speed, a_lon, a_lat, _jerk(a_lon), lo)
-    else:        # torch (the learners' graph): one (2m, n) @ (n, 2K) product is ~4x faster than K batched ones
-        both = (_ops_for(xy, n, lo) @ xy.transpose(0, 1).reshape(n, 2 * k)).reshape(2, m, k, 2).transpose(1, 2)
+    else:        # one (2m, n) @ (n, 2K) product is ~4x faster than K batched (n, n) @ (n, 2) ones
+        flat = xy.transpose(0, 1).reshape(n, 2 * k) if xp is torch else xy.transpose(1, 0, 2).reshape(n, 2 * k)
+        both = (ops @ flat).reshape(2, m, k, 2)
+        both = both.transpose(1, 2) if xp is torch else both.transpose(0, 2, 1, 3)
         vel, acc = both[0], both[1]
     # component-wise, not .sum(-1): vel is a strided view of the product, over which a reduction is slow
     # (the same two additions, so the same bits)
@@ -208,11 +204,8 @@ def _kinematics(xy: Array, config: FeatureConfig, lo: int = 0) -> BatchKinematic
     root = xp.sqrt(sq + config.speed_eps ** 2)  # the guarded |v| that a_lon and a_lat divide by
     speed = sq / root
     a_lon, a_lat = along_across(vel, acc, root)
-    return BatchKinematics(xy, vel, acc, speed, a_lon, a_lat, _jerk(a_lon), lo)
-
-
-def _jerk(a_lon: Array) -> Array:
-    return (a_lon[..., 1:] - a_lon[..., :-1]) / DT
+    j_lon = (a_lon[..., 1:] - a_lon[..., :-1]) / DT
+    return BatchKinematics(xy, vel, acc, speed, a_lon, a_lat, j_lon, lo)
 
 
 def batch_kinematics(xy: Array, config: FeatureConfig = FeatureConfig()) -> BatchKinematics:
@@ -331,11 +324,10 @@ def _terms(batch: Array, context: FeatureContext, names: tuple[str, ...], config
     m = batch.shape[1] - first   # every term's rows end at frame N-1: keep the last m
     if isinstance(batch, torch.Tensor):
         return torch.stack([_TERMS[name](kin, context, config)[:, -m:] for name in names], dim=-1)
-    # (F, K, m) in memory, each term written and averaged over contiguous rows (4x faster than (K, m, F))
-    out = np.empty((len(names), batch.shape[0], m))
+    out = np.empty((batch.shape[0], m, len(names)))
     for j, name in enumerate(names):
-        out[j] = _TERMS[name](kin, context, config)[:, -m:]
-    return out.transpose(1, 2, 0)
+        out[..., j] = _TERMS[name](kin, context, config)[:, -m:]
+    return out
 
 
 def per_step_terms(xy: Array, context: FeatureContext, names: Sequence[str],
@@ -363,7 +355,7 @@ def feature_array(xy: Array, context: FeatureContext, names: Sequence[str],
         with torch.no_grad():
             return compute_features(xy, context, names, config).numpy().copy()
     batch, single = _as_batch(xy, "numpy")
-    f = np.ascontiguousarray(_terms(batch, context, names, config).mean(axis=-2))   # (K, F) rows, as torch's
+    f = _terms(batch, context, names, config).mean(axis=-2)
     return f[0] if single else f
 
 

@@ -2,8 +2,7 @@
 
 Each kernel performs the same floating-point operations in the same order as the numpy expression it
 replaces (no fast-math, no fused multiply-add), so results are bit-identical to it; the tests compare
-each against its numpy formula. One exception: :func:`banded_kinematics` replaces a dense matrix product,
-whose BLAS summation order no loop reproduces; it agrees to rounding (tests/test_features_banded.py). They exist because the numpy forms build (P, R) or (K, N) temporaries,
+each against its numpy formula. They exist because the numpy forms build (P, R) or (K, N) temporaries,
 or step through time in Python, where a loop over the elements needs none.
 """
 from __future__ import annotations
@@ -157,38 +156,3 @@ def interp_many(x, xp, fp):
     for i in range(x.shape[0]):
         out[i] = interp_one(x[i], xp, fp)
     return out
-
-
-
-@njit(**_JIT)
-def banded_kinematics(xy, start, band, eps2):
-    """Kinematics of positions ``xy`` (K, N, 2) by Savitzky-Golay operators in banded form
-    (:func:`roundabout_env.kinematics.savgol_bands`): vel and acc (K, M, 2), out[k, i] = sum_j band[d, i, j] *
-    xy[k, start[i] + j], the dense (2M, N) @ (N, 2K) product's non-zero products added in another order
-    (equal within 1e-12 of the products' magnitudes, not bit for bit; N / w times fewer operations); then,
-    bit for bit as ``roundabout_env.features._kinematics`` does in numpy, speed |v|^2 / root and
-    (a_lon, a_lat) = ``along_across(vel, acc, root)`` (K, M), with root = sqrt(|v|^2 + eps2)."""
-    K, M, W = xy.shape[0], band.shape[1], band.shape[2]
-    vel = np.empty((K, M, 2))
-    acc = np.empty((K, M, 2))
-    speed = np.empty((K, M))
-    a_lon = np.empty((K, M))
-    a_lat = np.empty((K, M))
-    for k in range(K):
-        for i in range(M):
-            s = start[i]
-            vx, vy, ax, ay = 0.0, 0.0, 0.0, 0.0
-            for j in range(W):
-                x, y = xy[k, s + j, 0], xy[k, s + j, 1]
-                b1, b2 = band[0, i, j], band[1, i, j]
-                vx += b1 * x
-                vy += b1 * y
-                ax += b2 * x
-                ay += b2 * y
-            vel[k, i, 0], vel[k, i, 1], acc[k, i, 0], acc[k, i, 1] = vx, vy, ax, ay
-            sq = vx * vx + vy * vy
-            root = np.sqrt(sq + eps2)
-            speed[k, i] = sq / root
-            a_lon[k, i] = (vx * ax + vy * ay) / root
-            a_lat[k, i] = (vx * ay - vy * ax) / root
-    return vel, acc, speed, a_lon, a_lat

@@ -53,28 +53,6 @@ def savgol_operators(n: int, window: int = SG_WINDOW, order: int = SG_ORDER,
     return mats  # type: ignore[return-value]
 
 
-@lru_cache(maxsize=1024)
-def savgol_bands(n: int, lo: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """Rows lo..n-1 of :func:`savgol_operators` (n)'s S1 and S2 in banded form: ``(start, band)`` with
-    ``S_{d+1}[lo + i, start[i] + j] == band[d, i, j]``, start (n-lo,) and band (2, n-lo, w), holding every
-    non-zero of those rows (a row of the fit depends on one window of w samples only)."""
-    _, s1, s2 = savgol_operators(n)
-    w, _ = _window(n)
-    w = w if w >= 3 else n   # two samples: the finite differences use both
-    start = np.clip(np.arange(lo, n) - w // 2, 0, n - w)
-    cols = start[:, None] + np.arange(w)
-    rows = np.arange(lo, n)[:, None]
-    band = np.ascontiguousarray(np.stack([s1[rows, cols], s2[rows, cols]]))
-    for s, b in zip((s1, s2), band):
-        rest = s[lo:].copy()
-        rest[rows - lo, cols] = 0.0
-        if np.any(rest):   # the band must be the whole row, else the banded product is not the operator
-            raise AssertionError(f"savgol operator rows of n={n} have non-zeros outside their {w}-wide window")
-    for a in (start, band):
-        a.setflags(write=False)
-    return start, band
-
-
 def _window(n: int, window: int = SG_WINDOW, order: int = SG_ORDER) -> tuple[int, int]:
     if n < 2:
         raise ValueError(f"need at least 2 samples for kinematics, got {n}")
