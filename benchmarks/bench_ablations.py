@@ -37,11 +37,11 @@ from roundabout_env.scenario import load_scenario
 
 SCENARIOS = {"NID": "DR_USA_Roundabout_SR", "ID": "DR_USA_Roundabout_FT"}
 # The goal rows name every goal field (tolerance, band, end speed), so that they do not depend on the defaults
-GOAL_25 = {"goal_tolerance": 2.5, "goal_band": "uniform", "goal_speed_tolerance": None}   # previous defaults
+GOAL_25 = {"goal_tolerance": 2.5, "goal_band": "uniform", "goal_speed_tolerance": None}   # the goal defaults before
 # name: (sampler overrides, re-distribution mode[, SMIRL options]); the first row is the default configuration
 ROWS = {
     "default": ({}, "bins"),
-    "previous defaults (2.5 m uniform + end speed free)": (GOAL_25, "bins"),
+    "previous goal (2.5 m uniform + end speed free; the current racing lines)": (GOAL_25, "bins"),
     "tolerance 1 m": ({**GOAL_25, "goal_tolerance": 1.0}, "bins"),
     "tolerance 1 m edges": ({**GOAL_25, "goal_tolerance": 1.0, "goal_band": "edges"}, "bins"),
     "tolerance 1.5 m": ({**GOAL_25, "goal_tolerance": 1.5}, "bins"),

@@ -87,3 +87,22 @@ def test_set_parses_to_the_field_type():
     assert irl.make_trainer("SMIRL", over["methods"]["SMIRL"]).config.l1 == 0.5
     with pytest.raises(ValueError, match="n_local"):
         config_overrides(Namespace(set=["sampler.speed.n_local=many"]))
+
+
+def test_unseen_split_test_scores_the_unseen_roundabouts_test_splits_and_says_so(tmp_path):
+    from irl.data.demonstrations import load_demonstrations
+    from roundabout_env.synthetic import UNSEEN_SCENARIO
+    out, result = _compare(tmp_path, "Toy", "--protocols", "free", "--unseen-split", "test",
+                           "--unseen", UNSEEN_SCENARIO)
+    test = load_demonstrations(default_root(), UNSEEN_SCENARIO, "NID", progress=False).split("test")
+    study = result["studies"][0]
+    assert result["config"]["unseen_split"] == "test"
+    assert study["counts"][f"unseen:{UNSEEN_SCENARIO}"] == len(test) > 0
+    md = (out / "tables.md").read_text()
+    assert f"{UNSEEN_SCENARIO} test ({len(test)})" in md and "their test split only" in md
+
+
+def test_unseen_split_is_refused_with_all_files(capsys):
+    code = main(["compare", "--data-root", str(default_root()), "--all-files", "--unseen-split", "test", "--quiet"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "--unseen-split" in err and "\n" not in err

@@ -85,3 +85,23 @@ def test_split_samples_the_companion_protocols_into_the_cache(tmp_path, counted)
         alone = sample_split(demos, cfg, seed=5, workers=1, cache=False, progress=False)
         for k in alone:
             assert_same_set(got[k], alone[k])
+
+
+def test_a_failing_companion_leaves_the_requested_set(tmp_path, monkeypatch):
+    """A companion protocol that raises does not fail the requested protocol's study: its set is sampled alone
+    and nothing is cached for the companion, whose own study then samples it and reports its failure."""
+    demos = [make_demo(n=60, v=6.0, key="syn/000/cf")]
+    station, free = PROTOCOLS
+    real = steps._sample
+
+    def failing(demo, cfg, *a, **k):
+        if cfg.goal == "free":
+            raise FloatingPointError("free-end protocol failed")
+        return real(demo, cfg, *a, **k)
+
+    monkeypatch.setattr(steps, "_sample", failing)
+    got = sample_split(demos, station, seed=5, workers=1, cache=tmp_path, progress=False, companions=(free,))
+    assert len(list(tmp_path.glob("*.npz"))) == 1
+    monkeypatch.setattr(steps, "_sample", real)
+    assert_same_set(got["syn/000/cf"], sample_split(demos, station, seed=5, workers=1, cache=False,
+                                                    progress=False)["syn/000/cf"])

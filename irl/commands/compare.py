@@ -202,6 +202,9 @@ def _paper_inputs(args, ds, scenarios, kinds, seen_for, scenario):
                 continue
             if demos:
                 unseen[u] = demos
+            elif found.demos:   # --unseen-split test, and the test split is empty
+                skipped[f"{kind}:{u}"] = (f"its {len(found.demos)} {kind} demonstrations are all in the train split "
+                                          f"(--unseen-split test; --unseen-split all scores them)")
             else:
                 skipped[f"{kind}:{u}"] = f"no {kind} demonstrations under the Foundation rules"
         inputs.append((kind, seen, dset, unseen, {name: scenario(name).map for name in (seen, *unseen)}))

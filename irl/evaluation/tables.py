@@ -150,7 +150,8 @@ def time_table(studies) -> str:
                                                        if m in s.reused else "") for m in s.rewards),
                      *(paper.MINUTES[s.kind][m] for m in s.rewards if m in paper.MINUTES[s.kind])])
     return ("**Time** (sampling is cached on disk: a rerun reuses the samples; a method that reads no samples is "
-            "fitted once per kind and its fit reused under the other protocol).\n\n" + _table(header, rows))
+            "fitted once per kind and its fit reused under the other protocol; the first protocol's sampling includes "
+            "the other protocols' sets, sampled alongside in the same tasks, and theirs is reading them back).\n\n" + _table(header, rows))
 
 
 def all_tables(studies, unseen_split: str = "all") -> str:

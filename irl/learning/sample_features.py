@@ -76,8 +76,9 @@ class PickedPositions(Sequence):
         if isinstance(i, slice):
             return [self[j] for j in range(*i.indices(len(self)))]
         i = range(len(self))[i]   # negative and out-of-range indices as a list has them
-        if i not in self._done:
+        if i not in self._done:   # the set is let go once its rows are computed (a study keeps these, not the sets)
             self._done[i] = self._sets[i].positions(self._picks[i])
+            self._sets[i] = None
         return self._done[i]
 
 

@@ -38,9 +38,10 @@ class SMIRLConfig:
     """Hyper-parameters of the SMIRL fit. Defaults follow the paper where it gives a value (beta = 1,
     demonstration in its partition sum as in its likelihood metric, eq. of section III-D)."""
 
-    # l1 penalty on theta (paper: "an additional l1 regularization"). Validation, paper protocol
-    # (benchmarks/bench_ablations.py --rows "default,l1 0,l1 0.01"): FT ID val MED 0.101 m at 1e-3, 0.105 at 0,
-    # 0.124 at 0.01; SR NID 0.274, 0.270, 0.244: the kinds disagree, and ID's margin is the larger
+    # l1 penalty on theta (paper: "an additional l1 regularization"). 5-fold CV over the training split, paper
+    # protocol (benchmarks/bench_ablations.py --cv 5, rows "l1 0" and "l1 0.01", run when the sampler defaults were
+    # station +-2.5 m, final speed free and one racing line): NID MED 0.284 at 1e-3, 0.279 at 0 and at 0.01; ID
+    # 0.110, 0.110, 0.129; known-reward NID min 0.963, 0.963, 0.664. Not re-measured under the current defaults.
     l1: float = 1e-3
     beta: float = 1.0                     # Boltzmann rationality (paper: beta = 1)
     include_demo_in_partition: bool = True

@@ -96,7 +96,8 @@ class SpeedConfig:
                                        # a driver a little faster or slower all along
     # m/s^2, half range of the knot acceleration perturbation: wide enough that j_lon varies apart from a_lon
     # across a set (at 0.4, known-reward recovery on synthetic NID under the paper protocol fell to cosine 0.91
-    # on one of 10 seeds; at 0.8 0.97: benchmarks/bench_known_reward.py)
+    # on one of 10 seeds; at 0.8 0.97: benchmarks/bench_known_reward.py, under the goal defaults before the
+    # current ones, station +-2.5 m and the final speed free)
     da_knot: float = 0.8
     # Each sample's perturbations are scaled by one of these: humans change speed gently, so a share of
     # the samples must be as smooth as they are (SMIRL needs samples on both sides of a demonstration).
@@ -156,7 +157,8 @@ class SamplerConfig:
     # Defaults of the three goal fields below chosen together by 5-fold cross-validation over the training
     # split (SR NID 80, FT ID 150 demonstrations; benchmarks/bench_ablations.py --cv 5 --known-reward 10; the
     # test split was not read), under the constraint that known-reward recovery on synthetic NID keep cosine
-    # >= 0.95 on each of 10 seeds. Held-out MED, NID / ID (m, ± se over demonstrations; known-reward NID min):
+    # >= 0.95 on each of 10 seeds. Held-out MED, NID / ID (m, ± se over demonstrations; known-reward NID min;
+    # measured with one 0.25 racing line, the default then: with (0.25, 1.0) the chosen goal gives 0.228 / 0.078):
     #   station +-2.5 m uniform, end speed free (the previous defaults)  0.284 ± 0.014 / 0.110 ± 0.007  (0.963)
     #   station +-1 m uniform                                           0.260 / 0.087                    (0.893)
     #   station +-2.5 m, end speed +-0.5 m/s uniform                     0.230 / 0.099                    (0.942)

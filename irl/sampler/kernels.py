@@ -228,7 +228,7 @@ def warm() -> None:
     lerp_rows(np.zeros((1, 1, 3)), np.zeros(1, np.int64), np.zeros(1), 1.0)
     forward_profiles(np.ones((1, 3)), 1.0, i[:1].copy(), i[:1].copy(), f[:1].copy(), 1.0, 2, 1.0, f[:1].copy(),
                      i[:1].copy(), f[:1].copy(), np.zeros((1, 0, 2)), np.zeros((0, 2)), np.zeros(0), 1.0, 1.0, 1.0, DT)
-    for out in (np.empty((2, 1)).T, np.empty((1, 2))):
+    for out in (np.empty((3, 2)).T, np.empty((1, 2))):   # (2, 1).T would be typed C-contiguous: (3, 2).T is F
         hermite_eval(i, f, f, f, f, f, f, f, f, f, np.ones((1, 2)), np.ones((1, 2)), out, out.copy(order="A"))
     nodes, pair_ok = np.zeros((3, 2, 2)), np.ones((2, 2, 2), np.bool_)
     walk(viable_pairs(nodes, 1.0, 1.0, pair_ok, np.zeros((3, 2)), 1.0), nodes, 1.0, 1.0, np.zeros((3, 2)), f, 1.0, 0, f)

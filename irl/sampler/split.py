@@ -70,7 +70,15 @@ def _one(demo, config: SamplerConfig, seed: int, directory=None, prepare=None, c
     with it: :func:`~irl.sampler.steps.sample_protocols`), prepared and written there too, not returned."""
     configs = (config, *(c for c in companions if directory is not None and c.hash != config.hash
                          and not cache_path(demo, c, seed, directory).exists()))
-    sets = [replace(ss, seed=int(seed)) for ss in sample_protocols(demo, configs, demo_seed(seed, demo.key))]
+    try:
+        sets = [replace(ss, seed=int(seed)) for ss in sample_protocols(demo, configs, demo_seed(seed, demo.key))]
+    except Exception:
+        if len(configs) == 1:
+            raise
+        # a companion that fails must not take the requested set down with it: sample that one alone, and
+        # leave the companion to its own study, which reports its failure under its own protocol
+        configs = configs[:1]
+        sets = [replace(sample_protocols(demo, configs, demo_seed(seed, demo.key))[0], seed=int(seed))]
     for cfg, ss in zip(configs, sets):
         if prepare is not None:   # first: the features it remembers are stored in the entry too
             prepare(demo, ss)
