@@ -71,9 +71,9 @@ class SampleSet:
             entry = self.__dict__["_entry"]
             self.__dict__[name] = entry[name]
         elif name in ("xy", "heading"):
-            self.__dict__["xy"], self.__dict__["heading"], _ = self._paths.at(self.path_index[:, None], self.s)
+            self.__dict__["xy"], self.__dict__["heading"] = self._paths.pose_at(self.path_index[:, None], self.s)
         elif name == "suggested_xy":
-            self.__dict__[name] = self._paths.at(self.suggested_path[:, None], self.suggested_s)[0]
+            self.__dict__[name] = self._paths.pose_at(self.suggested_path[:, None], self.suggested_s)[0]
         else:
             raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
         return self.__dict__[name]
@@ -107,7 +107,7 @@ class SampleSet:
         if idx is None or "xy" in self.__dict__:
             return self.xy if idx is None else self.xy[idx]
         idx = np.asarray(idx)
-        return self._paths.at(self.path_index[idx][:, None], self._rows("s", idx))[0]
+        return self._paths.pose_at(self.path_index[idx][:, None], self._rows("s", idx))[0]
 
     def features(self, names: tuple[str, ...], config, compute: Callable[[], np.ndarray]) -> np.ndarray:
         """The (K, F) features ``names`` under ``config``: remembered (computed by the sampling worker, stored in
