@@ -38,7 +38,8 @@ from roundabout_env.scenario import load_scenario
 SCENARIOS = {"NID": "DR_USA_Roundabout_SR", "ID": "DR_USA_Roundabout_FT"}
 # The goal rows name every goal field (tolerance, band, end speed), so that they do not depend on the defaults
 GOAL_25 = {"goal_tolerance": 2.5, "goal_band": "uniform", "goal_speed_tolerance": None}   # the goal defaults before
-# name: (sampler overrides, re-distribution mode[, SMIRL options]); the first row is the default configuration
+# name: (sampler overrides, re-distribution mode or RedistributionConfig fields[, SMIRL options]); the first row is
+# the default configuration
 ROWS = {
     "default": ({}, "bins"),
     "previous goal (2.5 m uniform + end speed free; the current racing lines)": (GOAL_25, "bins"),
@@ -79,6 +80,27 @@ ROWS = {
     "l1 0": ({}, "bins", {"l1": 0.0}),
     "l1 0.01": ({}, "bins", {"l1": 1e-2}),
     "demo out of Z": ({}, "bins", {"include_demo_in_partition": False}),
+    # ID accuracy (issue 10): a tighter goal, re-distribution grids and sizes, l1, knot accelerations, yield / pass
+    "tolerance 0.5 m edges": ({"goal_tolerance": 0.5}, "bins"),
+    "tolerance 0.75 m edges": ({"goal_tolerance": 0.75}, "bins"),
+    "tolerance 0.5 m uniform": ({"goal_tolerance": 0.5, "goal_band": "uniform"}, "bins"),
+    "tolerance 0.5 m edges + end speed +-0.5 m/s": ({"goal_tolerance": 0.5, "goal_speed_tolerance": 0.5}, "bins"),
+    "tolerance 0.25 m edges": ({"goal_tolerance": 0.25}, "bins"),
+    "tolerance 0.25 m edges + end speed +-0.5 m/s": ({"goal_tolerance": 0.25, "goal_speed_tolerance": 0.5}, "bins"),
+    "end speed +-0.5 m/s (edges; tolerance 1 m)": ({"goal_speed_tolerance": 0.5}, "bins"),
+    "bins 2": ({}, {"mode": "bins", "bins": 2}),
+    "bins 4": ({}, {"mode": "bins", "bins": 4}),
+    "bins 3 on a_lon / j_lon / v_des only": ({}, {"mode": "bins", "bins": (3, 3, 1, 3, 1, 1)}),
+    "bins 3 on a_lat and the interaction features only": ({}, {"mode": "bins", "bins": (1, 1, 3, 1, 3, 3)}),
+    "re-distribute to 250": ({}, {"mode": "bins", "n_samples": 250}),
+    "re-distribute to 1000": ({}, {"mode": "bins", "n_samples": 1000}),
+    "l1 0.1": ({}, "bins", {"l1": 0.1}),
+    "knot acceleration 1.2": ({"speed": {"da_knot": 1.2}}, "bins"),
+    "knot acceleration 1.6": ({"speed": {"da_knot": 1.6}}, "bins"),
+    "stop decelerations 0.5/0.7/1.2/2/3": ({"interaction": {"stop_decels": [0.5, 0.7, 1.2, 2.0, 3.0]}}, "bins"),
+    "yield gap 0 s": ({"interaction": {"yield_gap": 0.0}}, "bins"),
+    "yield gap 1 s": ({"interaction": {"yield_gap": 1.0}}, "bins"),
+    "pass gap 1 s": ({"interaction": {"pass_gap": 1.0}}, "bins"),
     "free end": ({"goal": "free"}, "bins"),
     "free end + density": ({"goal": "free"}, "density"),
     "free end + random": ({"goal": "free"}, "random"),
@@ -104,12 +126,17 @@ def cv_folds(train: list, k: int, seed: int = 0) -> list[tuple[list, list]]:
             for i in range(k)]
 
 
-def validation_row(train: list, folds: list[tuple[list, list]], sampler: SamplerConfig, mode: str, seed: int = 0,
-                   workers: int | None = None, smirl: dict | None = None) -> dict:
+def redistribution_config(mode: str | dict, seed: int) -> RedistributionConfig:
+    """A row's re-distribution: a mode name, or RedistributionConfig fields (e.g. {"mode": "bins", "bins": 2})."""
+    return RedistributionConfig(**({"mode": mode} if isinstance(mode, str) else mode), seed=seed)
+
+
+def validation_row(train: list, folds: list[tuple[list, list]], sampler: SamplerConfig, mode: str | dict,
+                   seed: int = 0, workers: int | None = None, smirl: dict | None = None) -> dict:
     """Sample ``train`` once with one sampler config, then for each (fit, held-out) fold fit SMIRL (options
     ``smirl``, re-distribution ``mode``) on fit and score it on held-out; per-demonstration figures of all folds."""
     names = default_names(train)
-    rc = RedistributionConfig(mode=mode, seed=seed)
+    rc = redistribution_config(mode, seed)
     t0 = time.perf_counter()
     sets = sample_split(train, sampler, seed=seed, workers=workers, progress=False)
     t_sample = time.perf_counter() - t0
@@ -140,12 +167,12 @@ def validation_row(train: list, folds: list[tuple[list, list]], sampler: Sampler
             "sampling_s": t_sample, "n_scored": len(per["med"])}
 
 
-def known_reward_column(kind: str, sampler: SamplerConfig, mode: str, seeds: int, seed: int,
+def known_reward_column(kind: str, sampler: SamplerConfig, mode: str | dict, seeds: int, seed: int,
                         workers: int | None, smirl: dict | None) -> dict:
     """The row's known-reward recovery on the synthetic sets (its sampler, re-distribution and SMIRL options
     on top of the recovery's l1 = 0): cosine min / mean over ``seeds``."""
     cfg = merge_config(SMIRLConfig(l1=0.0), smirl or {}, "smirl")
-    r = known_reward(kind, seeds, sampler=sampler, redistribution=RedistributionConfig(mode=mode, seed=seed),
+    r = known_reward(kind, seeds, sampler=sampler, redistribution=redistribution_config(mode, seed),
                      smirl=cfg, workers=workers)
     return {"cos_min": float(r["cosine"].min()), "cos_mean": float(r["cosine"].mean()),
             "cosines": r["cosine"].tolist(), "fisher_angle": r["fisher"]["angle_rms"]}
@@ -216,7 +243,11 @@ def main() -> None:
         for name in tqdm(names, desc=f"{kind} variants", unit="row"):
             overrides, mode, *smirl = ROWS[name]
             sampler = SamplerConfig().replace(**overrides)
-            r = validation_row(train, folds, sampler, mode, args.seed, args.workers, smirl[0] if smirl else None)
+            try:
+                r = validation_row(train, folds, sampler, mode, args.seed, args.workers, smirl[0] if smirl else None)
+            except ValueError as exc:   # e.g. a variant that leaves a demonstration without a feasible sample
+                tqdm.write(f"[{kind}] {name}: left out of the table: {exc}")
+                continue
             if args.known_reward:
                 r.update(known_reward_column(kind, sampler, mode, args.known_reward, args.seed, args.workers,
                                              smirl[0] if smirl else None))
