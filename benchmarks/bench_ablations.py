@@ -36,7 +36,8 @@ from roundabout_env.configs import merge_config
 from roundabout_env.scenario import load_scenario
 
 SCENARIOS = {"NID": "DR_USA_Roundabout_SR", "ID": "DR_USA_Roundabout_FT"}
-# The goal rows name every goal field (tolerance, band, end speed), so that they do not depend on the defaults
+# The goal rows name every goal field (tolerance, band, end speed), so that they do not depend on the defaults; a
+# row's goal_tolerance holds for ID too (main() sets interaction_goal_tolerance None unless the row names it)
 GOAL_25 = {"goal_tolerance": 2.5, "goal_band": "uniform", "goal_speed_tolerance": None}   # the goal defaults before
 # name: (sampler overrides, re-distribution mode or RedistributionConfig fields[, SMIRL options]); the first row is
 # the default configuration
@@ -87,7 +88,9 @@ ROWS = {
     "tolerance 0.5 m edges + end speed +-0.5 m/s": ({"goal_tolerance": 0.5, "goal_speed_tolerance": 0.5}, "bins"),
     "tolerance 0.25 m edges": ({"goal_tolerance": 0.25}, "bins"),
     "tolerance 0.25 m edges + end speed +-0.5 m/s": ({"goal_tolerance": 0.25, "goal_speed_tolerance": 0.5}, "bins"),
-    "end speed +-0.5 m/s (edges; tolerance 1 m)": ({"goal_speed_tolerance": 0.5}, "bins"),
+    "end speed +-0.5 m/s (edges; tolerance 1 m)": ({"goal_tolerance": 1.0, "goal_speed_tolerance": 0.5}, "bins"),
+    "ID goal +-1 m (the previous default)": ({"interaction_goal_tolerance": None}, "bins"),
+    "ID goal +-0.25 m": ({"interaction_goal_tolerance": 0.25}, "bins"),
     "bins 2": ({}, {"mode": "bins", "bins": 2}),
     "bins 4": ({}, {"mode": "bins", "bins": 4}),
     "bins 3 on a_lon / j_lon / v_des only": ({}, {"mode": "bins", "bins": (3, 3, 1, 3, 1, 1)}),
@@ -242,6 +245,8 @@ def main() -> None:
         out[kind] = {}
         for name in tqdm(names, desc=f"{kind} variants", unit="row"):
             overrides, mode, *smirl = ROWS[name]
+            if "goal_tolerance" in overrides:   # a row's station band is that of both kinds unless it names ID's
+                overrides = {"interaction_goal_tolerance": None, **overrides}
             sampler = SamplerConfig().replace(**overrides)
             try:
                 r = validation_row(train, folds, sampler, mode, args.seed, args.workers, smirl[0] if smirl else None)

@@ -305,3 +305,19 @@ def test_goal_band_edges_puts_every_perturbed_sample_on_an_edge_of_the_band(free
     assert SamplerConfig(goal_band="edges").hash != SamplerConfig(goal_band="uniform").hash
     with pytest.raises(ValueError, match="goal_band"):
         SamplerConfig(goal_band="middle")
+
+
+def test_interactive_demonstrations_have_their_own_station_band(free_road):
+    demo, _ = free_road   # not interactive: interaction_goal_tolerance leaves its set as it is
+    same = [sample(demo, SamplerConfig(interaction_goal_tolerance=t), rng=0) for t in (None, 0.25)]
+    assert np.array_equal(same[0].xy, same[1].xy)
+    inter, _, _ = crossing_demo()
+    goal = inter.reference.project(inter.kin.xy[-1:])[0][0]
+    ends = {}
+    for tol in (None, 0.5):
+        cfg = SamplerConfig(goal_tolerance=1.0, goal_band="edges", interaction_goal_tolerance=tol)
+        assert cfg.goal_tolerance_of(True) == (tol or 1.0) and cfg.goal_tolerance_of(False) == 1.0
+        ends[tol] = np.abs(inter.reference.project(sample(inter, cfg, rng=0).xy[:, -1])[0] - goal)
+    assert ends[None].max() > 0.9 and ends[0.5].max() <= 0.5 + 0.05 and (ends[0.5] > 0.45).mean() > 0.5
+    with pytest.raises(ValueError, match="interaction_goal_tolerance"):
+        SamplerConfig(interaction_goal_tolerance=0.0)

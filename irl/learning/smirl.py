@@ -41,7 +41,9 @@ class SMIRLConfig:
     # l1 penalty on theta (paper: "an additional l1 regularization"). 5-fold CV over the training split, paper
     # protocol (benchmarks/bench_ablations.py --cv 5, rows "l1 0" and "l1 0.01", run when the sampler defaults were
     # station +-2.5 m, final speed free and one racing line): NID MED 0.284 at 1e-3, 0.279 at 0 and at 0.01; ID
-    # 0.110, 0.110, 0.129; known-reward NID min 0.963, 0.963, 0.664. Not re-measured under the current defaults.
+    # 0.110, 0.110, 0.129; known-reward NID min 0.963, 0.963, 0.664. Re-measured on ID under the goal and racing-line
+    # defaults (ID station band +-1 m, before interaction_goal_tolerance; rows "l1 0", "l1 0.01", "l1 0.1"): ID MED
+    # 0.078 ± 0.005 at 1e-3, paired ΔMED +0.004 ± 0.002 at 0, +0.002 ± 0.001 at 0.01, +0.006 ± 0.003 at 0.1.
     l1: float = 1e-3
     beta: float = 1.0                     # Boltzmann rationality (paper: beta = 1)
     include_demo_in_partition: bool = True

@@ -170,6 +170,25 @@ class SamplerConfig:
     # m, half width of the band around the final station the samples end in (about a quarter car length
     # each way)
     goal_tolerance: float = 1.0
+    # m: the station band of interactive (ID) demonstrations when it differs from ``goal_tolerance`` (None: the
+    # same). On FT ID the learned cost prefers the band's near edge: under +-1 m edges the argmax ends about 1 m
+    # short of the goal in 79 % of the held-out demonstrations (the sample closest to the human ends on it), 65 %
+    # of its ADE is along the path rather than across it, and no theta >= 0 picks better (the direction chosen
+    # for MED on the fit folds scores 0.079 held out). Chosen by 5-fold CV over the training split (FT ID 150;
+    # the test split was not read) under a rule fixed before measuring: paired ΔMED below -2 standard errors and
+    # a known-reward ID cosine minimum over 10 seeds not below the default's 0.839, NID unchanged.
+    # benchmarks/bench_ablations.py --kinds ID --cv 5 --known-reward 10; ID held-out MED (m, ± se; paired ΔMED
+    # to +-1 m) and known-reward ID cosine min / mean:
+    #   +-1 m edges (the previous default)   0.078 ± 0.005                     0.839 / 0.952
+    #   +-0.75 m edges                       0.069 ± 0.006 (-0.009 ± 0.002)    0.452 / 0.878
+    #   +-0.5 m edges (chosen)               0.062 ± 0.006 (-0.016 ± 0.003)    0.875 / 0.959
+    #   +-0.5 m uniform                      0.063 ± 0.006 (-0.015 ± 0.003)    0.560 / 0.910
+    #   +-0.5 m edges, end speed +-0.5 m/s   0.062 ± 0.006 (-0.016 ± 0.003)    0.796 / 0.948
+    #   +-0.25 m edges                       0.057 ± 0.007 (-0.021 ± 0.003)    0.557 / 0.894
+    # NID keeps +-1 m: a shared +-0.5 m band leaves its held-out MED at 0.228 and drops its known-reward minimum
+    # to 0.927 (< 0.95). Re-distribution grids (2, 4 bins, subsets), set sizes 250 / 1000, l1 0 / 0.01 / 0.1,
+    # knot accelerations 1.2 / 1.6 and wider stop decelerations all stay within 0.077-0.089 on the old band.
+    interaction_goal_tolerance: float | None = 0.5
     # How the perturbed samples' goal offsets (station and, if fixed, final speed) are drawn from their bands:
     # "uniform" over them, or "edges", at +- the tolerance (the unperturbed sample of each suggestion still ends
     # on the goal). With the distance pinned, the mean speed, hence v_des, varies across a set only through the
@@ -195,8 +214,17 @@ class SamplerConfig:
             raise ValueError(f"sampler goal_band must be one of {', '.join(GOAL_BANDS)}, got {self.goal_band!r}")
         if not self.goal_tolerance > 0:
             raise ValueError(f"goal_tolerance must be positive (m), got {self.goal_tolerance!r}")
+        if self.interaction_goal_tolerance is not None and not self.interaction_goal_tolerance > 0:
+            raise ValueError(f"interaction_goal_tolerance must be None or positive (m), got "
+                             f"{self.interaction_goal_tolerance!r}")
         if self.goal_speed_tolerance is not None and not self.goal_speed_tolerance >= 0:
             raise ValueError(f"goal_speed_tolerance must be None or >= 0 (m/s), got {self.goal_speed_tolerance!r}")
+
+    def goal_tolerance_of(self, interactive: bool) -> float:
+        """m, the half width of the station band of a demonstration (interactive: an ID pair's)."""
+        if interactive and self.interaction_goal_tolerance is not None:
+            return self.interaction_goal_tolerance
+        return self.goal_tolerance
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -93,7 +93,8 @@ def _sample(demo, cfg: SamplerConfig, rng: np.random.Generator, seed: int | None
     s_goal = None
     if cfg.goal == "station":   # the demonstration's final station along the route (see SamplerConfig)
         s_goal = goal_station(demo, s0)
-        reach = max(reach, s_goal - s0 + cfg.goal_tolerance + 5.0)
+        tolerance = cfg.goal_tolerance_of(demo.interaction is not None)
+        reach = max(reach, s_goal - s0 + tolerance + 5.0)
     key = (_prefix_key(cfg), reach)
     pre = None if prefixes is None else prefixes.get(key)
     if pre is None:
@@ -108,7 +109,7 @@ def _sample(demo, cfg: SamplerConfig, rng: np.random.Generator, seed: int | None
     # --- local samples around each suggestion ---
     goal = None
     if s_goal is not None:   # each sample ends at its own draw from the goal band, on its own path
-        goal = smooth.own_s(s_goal)[sug_path][:, None] + goal_offsets(rng, cfg.goal_tolerance, cfg.goal_band,
+        goal = smooth.own_s(s_goal)[sug_path][:, None] + goal_offsets(rng, tolerance, cfg.goal_band,
                                                                       (len(sug_v), sc.n_local))
     goal_speed = None
     if s_goal is not None and cfg.goal_speed_tolerance is not None:   # ... and at the final speed's band
@@ -145,7 +146,8 @@ def _sample(demo, cfg: SamplerConfig, rng: np.random.Generator, seed: int | None
 @lru_cache(maxsize=64)
 def _prefix_key(cfg: SamplerConfig) -> str:
     """What a prefix depends on in a config: all of it but the goal fields."""
-    return replace(cfg, goal="free", goal_tolerance=1.0, goal_band="edges", goal_speed_tolerance=None).hash
+    return replace(cfg, goal="free", goal_tolerance=1.0, interaction_goal_tolerance=None, goal_band="edges",
+                   goal_speed_tolerance=None).hash
 
 
 def _prefix(demo, cfg: SamplerConfig, rng: np.random.Generator, xy0: np.ndarray, h0: float, v0: float,
