@@ -145,8 +145,9 @@ class SamplerConfig:
 
     ``goal`` is the protocol. "station" is the paper's: eq. (4) defines a demonstration's sample set as the
     trajectories sharing its initial *and goal* conditions, and the paper's goal is the state the driver got
-    to over the horizon: its final station (arc length) along the route, within ``goal_tolerance``, and its
-    final speed, within ``goal_speed_tolerance`` (``None`` frees it; the defaults' figures are there). The
+    to over the horizon: its final station (arc length) along the route, within ``goal_tolerance`` (ID pairs:
+    ``interaction_goal_tolerance``), and its final speed, within ``goal_speed_tolerance`` (``None`` frees it;
+    the defaults' figures are there). The
     lateral offset stays free, and so does the speed profile (they are what the reward explains:
     the path's shape and how the driver gets to the goal). Profiles are generated towards the goal
     (closed-form speed shapes per sample, :func:`irl.sampler.speed.steer_to_goal_state`), not filtered.
