@@ -5,7 +5,8 @@ the other k-1 and scores its own held-out demonstrations, so every training demo
 fits on the project's "fit" split and scores its "val" split. Rows: both protocols (goal-conditioned "station",
 the paper's, and free-end), the goal's station and final-speed bands and how offsets are drawn from them (and
 ID's own station band), racing lines, knot perturbations, the number of local samples, yield / pass options, the
-four re-distribution modes with their grids and sizes, and SMIRL's own options. Prints a Markdown table per kind (NID on SR, ID on FT): held-out MED (m, mean ± standard error over the
+four re-distribution modes with their grids and sizes, and SMIRL's own options. Prints a Markdown table per
+kind (NID on SR, ID on FT): held-out MED (m, mean ± standard error over the
 demonstrations) of the argmax, its paired difference to the first row, the closest sample's MED, ADE / FDE of
 the argmax, log-likelihood per demonstration, where the humans sit in their samples' a_lon / j_lon (median
 percentile, after re-distribution), feasible samples per demonstration, distinct samples kept and, with
