@@ -148,18 +148,23 @@ def simulate(routes: RouteSet, config: SyntheticConfig, duration: float, seed: i
     state = np.zeros(V, int)                  # 0 waiting to enter the map, 1 driving, 2 gone
     committed = np.zeros(V, bool)             # past the point of no return at its own yield line
     first_frame = np.full(V, -1)
-    hist: list[list[float]] = [[] for _ in range(V)]
+    # the queue of each arm's entry lane, in order of arrival (the drivers are sorted by it): vehicles enter
+    # only at the head of their queue, so a pointer per queue replaces a scan of every vehicle each step
+    lanes = [(k, lane) for k in range(4) for lane in range(config.arm_lanes)]
+    queues = [np.flatnonzero((arm == k) & (arrive == lane)) for k, lane in lanes]
+    heads = [0] * len(lanes)
+    into_lane = [(arm == k) & ((arrive == lane) | (enter == lane)) for k, lane in lanes]
+    kept_ids, kept_s = [], []         # per step, the vehicles sampled and their arc lengths
     n_steps = int(round(duration / dt))
     for step in range(n_steps):
         t = step * dt
         # --- arrivals: the first waiting vehicle of each arm enters when there is room ---
-        for k, lane in ((k, lane) for k in range(4) for lane in range(config.arm_lanes)):
-            wait = np.flatnonzero((state == 0) & (arm == k) & (arrive == lane) & (d.arrival <= t))
-            if not len(wait):
+        for q, queue in enumerate(queues):
+            if heads[q] == len(queue) or d.arrival[queue[heads[q]]] > t:
                 continue
-            i = wait[0]
+            i = queue[heads[q]]
             # the vehicles ahead in its lane, or changing into it
-            ahead = np.flatnonzero((state == 1) & (arm == k) & (s < yield_s) & ((arrive == lane) | (enter == lane)))
+            ahead = np.flatnonzero((state == 1) & into_lane[q] & (s < yield_s))
             v_in = min(d.v0[i], vlim[i, 0])
             if len(ahead):
                 j = ahead[np.argmin(s[ahead])]
@@ -168,6 +173,7 @@ def simulate(routes: RouteSet, config: SyntheticConfig, duration: float, seed: i
                 if gap < max(d.s0[i] + d.T[i] * v_in, 1.5 * v_in):
                     continue
             state[i], s[i], v[i], first_frame[i] = 1, s_start, v_in, step + 1   # sampled after this step, at t = (step + 1) dt
+            heads[q] += 1
         act = np.flatnonzero(state == 1)
         if not len(act):
             continue
@@ -231,10 +237,14 @@ def simulate(routes: RouteSet, config: SyntheticConfig, duration: float, seed: i
         committed[act[s[act] + La / 2 >= yield_s[act]]] = True
         gone = s[act] > s_end[act]             # left the map during this step: no sample
         state[act[gone]] = 2
-        for vid in act[~gone]:
-            hist[vid].append(s[vid])
+        kept_ids.append(act[~gone])
+        kept_s.append(s[act[~gone]])
     # vehicles still on the map at the end keep their partial tracks
-    return Simulation(d, routes, first_frame, [np.asarray(h) for h in hist], state == 2, dt)
+    ids = np.concatenate(kept_ids) if kept_ids else np.zeros(0, int)
+    order = np.argsort(ids, kind="stable")    # by vehicle, each in step order
+    kept = np.concatenate(kept_s)[order] if kept_s else np.zeros(0)
+    per_vehicle = np.split(kept, np.cumsum(np.bincount(ids, minlength=V))[:-1])
+    return Simulation(d, routes, first_frame, per_vehicle, state == 2, dt)
 
 
 def track_table(sim: Simulation) -> np.ndarray:
@@ -267,9 +277,8 @@ def write_tracks_csv(path: str | os.PathLike, table: np.ndarray) -> None:
     """Write rows of :func:`track_table` in the INTERACTION vehicle_tracks format."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    lines = [CSV_HEADER]
-    for r in table:
-        fid = int(r[1])
-        lines.append(f"{int(r[0])},{fid},{fid * 100},car,{r[2]:.3f},{r[3]:.3f},{r[4]:.3f},{r[5]:.3f},"
-                     f"{r[6]:.3f},{r[7]:.2f},{r[8]:.2f}")
+    # one format of Python floats per row (tolist): formatting numpy scalars one field at a time took 0.25 s a file
+    row = "%d,%d,%d,car,%.3f,%.3f,%.3f,%.3f,%.3f,%.2f,%.2f"
+    lines = [CSV_HEADER] + [row % (tid, fid, int(fid) * 100, x, y, vx, vy, psi, length, width)
+                            for tid, fid, x, y, vx, vy, psi, length, width in table.tolist()]
     path.write_text("\n".join(lines) + "\n")
