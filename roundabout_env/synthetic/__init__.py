@@ -15,6 +15,7 @@ import os
 import shutil
 import tempfile
 import warnings
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from roundabout_env.synthetic.config import ARMS, SyntheticConfig
@@ -88,10 +89,9 @@ def default_root(seed: int = DEFAULT_SEED) -> Path:
     tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}-", dir=final.parent))
     old = None
     try:
-        make_synthetic_dataset(tmp, seed=seed)
-        make_synthetic_dataset(tmp, seed=seed + 1, config=UNSEEN_CONFIG, name=UNSEEN_SCENARIO)
-        make_synthetic_dataset(tmp, seed=seed + 2, duration=TWO_LANE_DURATION, config=TWO_LANE_CONFIG,
-                               name=TWO_LANE_SCENARIO)
+        _make_scenarios(tmp, [dict(seed=seed), dict(seed=seed + 1, config=UNSEEN_CONFIG, name=UNSEEN_SCENARIO),
+                              dict(seed=seed + 2, duration=TWO_LANE_DURATION, config=TWO_LANE_CONFIG,
+                                   name=TWO_LANE_SCENARIO)])
         files = sorted(p for p in tmp.rglob("*") if p.is_file())
         write_text(tmp / MANIFEST, json.dumps({str(p.relative_to(tmp)): file_digest(p) for p in files}, indent=1))
         if final.exists():   # move the broken copy aside first (a rename is atomic, a removal is not)
@@ -107,6 +107,18 @@ def default_root(seed: int = DEFAULT_SEED) -> Path:
             if leftover is not None and leftover.exists():
                 shutil.rmtree(leftover, ignore_errors=True)
     return final
+
+
+def _make_scenarios(root: Path, scenarios: list[dict]) -> None:
+    """:func:`make_synthetic_dataset` of each scenario (its keyword arguments) into ``root``, one process
+    each: the simulations are independent, seconds each, and the first ``smirl demo`` waits for all of them."""
+    if len(scenarios) == 1 or (os.cpu_count() or 1) == 1:
+        for kwargs in scenarios:
+            make_synthetic_dataset(root, **kwargs)
+        return
+    with ProcessPoolExecutor(len(scenarios)) as pool:
+        for done in [pool.submit(make_synthetic_dataset, root, **kwargs) for kwargs in scenarios]:
+            done.result()
 
 
 def _verify(root: Path) -> str | None:
