@@ -31,16 +31,18 @@ speed along their own paths (fut_int_dist) from t on; the minima have closed for
 """
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import TYPE_CHECKING, Callable, NamedTuple, Sequence
 
 import numpy as np
-import torch
 
 from roundabout_env.kinematics import DT, along_across, savgol_operators
 
 if TYPE_CHECKING:
+    import torch
+
     from roundabout_env.episode import Episode
 
 # The one table of feature names: the non-interactive ones, the interaction ones, and ID = both.
@@ -49,7 +51,6 @@ INTERACTION_FEATURES: tuple[str, ...] = ("fut_dist", "fut_int_dist")
 ID_FEATURES: tuple[str, ...] = NID_FEATURES + INTERACTION_FEATURES
 FEATURE_WINDOW = 21   # frames (2 s) of driven history the per-step terms of a live trajectory are computed on
 
-_DTYPE = torch.float64
 # Guards that keep square roots differentiable (twice) where a length vanishes.
 _EPS_DIST = 1e-3     # m; a collision course has d = 0 exactly, where |.| has no gradient
 _EPS_LENGTH = 1e-3   # m, the dataset's position resolution; standing still gives 0-length steps
@@ -127,13 +128,25 @@ class FeatureContext:
 Array = "np.ndarray | torch.Tensor"
 
 
+def _torch():
+    """torch, imported on first use: its import is a third of every command's start-up, and numpy positions
+    (the sampler, the env's step, SMIRL) never need it."""
+    import torch
+    return torch
+
+
+def _is_tensor(x) -> bool:
+    torch = sys.modules.get("torch")   # no tensor exists before torch is imported
+    return torch is not None and isinstance(x, torch.Tensor)
+
+
 def _xp(x):
     """The array module of ``x``: the same code below runs on numpy (the env's step) and torch (learners)."""
-    return torch if isinstance(x, torch.Tensor) else np
+    return _torch() if _is_tensor(x) else np
 
 
 def _cat(parts, axis: int):
-    return torch.cat(parts, dim=axis) if isinstance(parts[0], torch.Tensor) else np.concatenate(parts, axis=axis)
+    return _torch().cat(parts, dim=axis) if _is_tensor(parts[0]) else np.concatenate(parts, axis=axis)
 
 
 class BatchKinematics(NamedTuple):
@@ -160,11 +173,11 @@ def _operators(n: int, lo: int, backend: str):
     _, s1, s2 = savgol_operators(n)
     both = np.ascontiguousarray(np.concatenate([s1[lo:], s2[lo:]]))
     both.setflags(write=False)
-    return torch.as_tensor(both.copy(), dtype=_DTYPE) if backend == "torch" else both
+    return _torch().as_tensor(both.copy(), dtype=_torch().float64) if backend == "torch" else both
 
 
 def _ops_for(x, n: int, lo: int = 0):
-    return _operators(n, lo, "torch" if isinstance(x, torch.Tensor) else "numpy")
+    return _operators(n, lo, "torch" if _is_tensor(x) else "numpy")
 
 
 def _as_batch(xy: Array, backend: str = "torch") -> tuple[Array, bool]:
@@ -172,7 +185,8 @@ def _as_batch(xy: Array, backend: str = "torch") -> tuple[Array, bool]:
     series."""
     if backend == "torch":
         # numpy input is copied: torch cannot wrap read-only arrays, and the caller's array stays untouched
-        t = xy.to(_DTYPE) if isinstance(xy, torch.Tensor) else torch.as_tensor(np.array(xy, dtype=float))
+        torch = _torch()
+        t = xy.to(torch.float64) if isinstance(xy, torch.Tensor) else torch.as_tensor(np.array(xy, dtype=float))
     else:
         t = np.asarray(xy, dtype=np.float64)
     single = t.ndim == 2
@@ -194,9 +208,9 @@ def _kinematics(xy: Array, config: FeatureConfig, lo: int = 0) -> BatchKinematic
         both = ops @ xy[0]
         vel, acc = both[None, :m], both[None, m:]
     else:        # one (2m, n) @ (n, 2K) product is ~4x faster than K batched (n, n) @ (n, 2) ones
-        flat = xy.transpose(0, 1).reshape(n, 2 * k) if xp is torch else xy.transpose(1, 0, 2).reshape(n, 2 * k)
+        flat = xy.transpose(0, 1).reshape(n, 2 * k) if xp is not np else xy.transpose(1, 0, 2).reshape(n, 2 * k)
         both = (ops @ flat).reshape(2, m, k, 2)
-        both = both.transpose(1, 2) if xp is torch else both.transpose(0, 2, 1, 3)
+        both = both.transpose(1, 2) if xp is not np else both.transpose(0, 2, 1, 3)
         vel, acc = both[0], both[1]
     # component-wise, not .sum(-1): vel is a strided view of the product, over which a reduction is slow
     # (the same two additions, so the same bits)
@@ -248,7 +262,7 @@ def _other_kinematics(ctx: FeatureContext, kin: BatchKinematics, cfg: FeatureCon
     n, lo = kin.n, kin.lo
     if len(ctx.other_xy) != n:
         raise ValueError(f"FeatureContext.other_xy has {len(ctx.other_xy)} frames but the trajectories have N = {n}")
-    p = torch.as_tensor(ctx.other_xy, dtype=_DTYPE) if isinstance(kin.xy, torch.Tensor) else ctx.other_xy
+    p = _torch().as_tensor(ctx.other_xy, dtype=_torch().float64) if _is_tensor(kin.xy) else ctx.other_xy
     v = _ops_for(kin.xy, n, lo)[: n - lo] @ p
     return p[lo:], v, _smooth_length(v, cfg.speed_eps)
 
@@ -278,7 +292,7 @@ def _term_fut_int_dist(kin: BatchKinematics, ctx: FeatureContext, cfg: FeatureCo
     _, _, speed_o = _other_kinematics(ctx, kin, cfg)
     if len(ctx.other_s) != kin.n:
         raise ValueError(f"FeatureContext.other_s has {len(ctx.other_s)} frames but the trajectories have N = {kin.n}")
-    s_o = torch.as_tensor(ctx.other_s, dtype=_DTYPE) if xp is torch else ctx.other_s
+    s_o = xp.as_tensor(ctx.other_s, dtype=xp.float64) if xp is not np else ctx.other_s
     # g(tau) = (s_e - s_o) - (speed_e - speed_o) tau is linear: min |g| over [0, tau_p] is 0 if g changes
     # sign on the horizon, else the smaller end value.
     g0 = _ego_remaining(kin, ctx.ego_s0) - s_o[kin.lo:]
@@ -322,8 +336,8 @@ def _terms(batch: Array, context: FeatureContext, names: tuple[str, ...], config
     lo = max(first - 1, 0)   # j_lon at ``first`` needs a_lon one frame earlier
     kin = _kinematics(batch, config, lo)
     m = batch.shape[1] - first   # every term's rows end at frame N-1: keep the last m
-    if isinstance(batch, torch.Tensor):
-        return torch.stack([_TERMS[name](kin, context, config)[:, -m:] for name in names], dim=-1)
+    if _is_tensor(batch):
+        return _torch().stack([_TERMS[name](kin, context, config)[:, -m:] for name in names], dim=-1)
     out = np.empty((batch.shape[0], m, len(names)))
     for j, name in enumerate(names):
         out[..., j] = _TERMS[name](kin, context, config)[:, -m:]
@@ -351,8 +365,8 @@ def feature_array(xy: Array, context: FeatureContext, names: Sequence[str],
     """:func:`compute_features` as a numpy array: numpy positions are computed in numpy (no graph), torch
     ones in torch without a graph."""
     names = _check(names, context)
-    if isinstance(xy, torch.Tensor):
-        with torch.no_grad():
+    if _is_tensor(xy):
+        with _torch().no_grad():
             return compute_features(xy, context, names, config).numpy().copy()
     batch, single = _as_batch(xy, "numpy")
     f = _terms(batch, context, names, config).mean(axis=-2)
@@ -392,7 +406,7 @@ def fit_scales(f_demo: np.ndarray | torch.Tensor, min_scale: float = 1e-12) -> n
     A feature whose maximum is below ``min_scale`` (never active on the training set, e.g. an interaction
     term that is always ~0) keeps scale 1 rather than dividing by ~0.
     """
-    f = np.asarray(f_demo.detach().numpy() if isinstance(f_demo, torch.Tensor) else f_demo, dtype=np.float64)
+    f = np.asarray(f_demo.detach().numpy() if _is_tensor(f_demo) else f_demo, dtype=np.float64)
     if f.ndim < 1 or f.size == 0:
         raise ValueError(f"cannot fit scales on an empty feature set (shape {f.shape})")
     f = f.reshape(-1, f.shape[-1])

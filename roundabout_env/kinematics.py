@@ -16,7 +16,6 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from scipy.signal import savgol_filter
 
 DT = 0.1  # s, the INTERACTION recording rate
 SG_WINDOW = 11
@@ -45,6 +44,9 @@ def savgol_operators(n: int, window: int = SG_WINDOW, order: int = SG_ORDER,
         s0 = np.eye(n)
         s1 = np.array([[-1.0, 1.0], [-1.0, 1.0]]) / dt
         return s0, s1, np.zeros((n, n))
+    # imported here: scipy.signal is a second of start-up (it imports scipy.stats), and commands that never
+    # smooth a series (--help, cache, train) should not pay it
+    from scipy.signal import savgol_filter
     eye = np.eye(n)
     mats = tuple(np.ascontiguousarray(savgol_filter(eye, w, p, deriv=d, delta=dt, axis=0, mode="interp"))
                  for d in (0, 1, 2))

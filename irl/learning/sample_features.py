@@ -8,6 +8,7 @@ samples.
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -103,10 +104,13 @@ def check_memory(demos, n_samples: int, n_features: int) -> None:
 def set_features(demos, sample_sets: dict, names=None, feature_config: FeatureConfig = FeatureConfig()
                  ) -> dict[str, np.ndarray]:
     """Features (K, F) of every demonstration's samples, by key (names: the paper's set for the kind)."""
-    import torch
     out = {}
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # elementwise work on small tensors: extra threads only contend (8x slower under load)
+    # elementwise work on small tensors: extra threads only contend (8x slower under load); numpy positions
+    # compute in numpy, so without torch imported there are no torch threads to set (and no 1.7 s import)
+    torch = sys.modules.get("torch")
+    threads = torch.get_num_threads() if torch else None
+    if torch:
+        torch.set_num_threads(1)
     try:
         for d in demos:
             if d.key not in sample_sets:
@@ -118,7 +122,8 @@ def set_features(demos, sample_sets: dict, names=None, feature_config: FeatureCo
             out[d.key] = ss.features(chosen, feature_config, lambda: feature_array(
                 ss.positions(), FeatureContext.of(d), chosen, feature_config))
     finally:
-        torch.set_num_threads(threads)
+        if torch:
+            torch.set_num_threads(threads)
     return out
 
 

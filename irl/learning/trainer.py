@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from importlib.metadata import entry_points
+from importlib.metadata import EntryPoint, entry_points
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Mapping, Protocol, Sequence, runtime_checkable
 
@@ -122,7 +122,7 @@ class Trainer(Protocol):
 
 # --------------------------------------------------------------------------- registry
 MethodFactory = Callable[[Mapping[str, Any] | None], Trainer]
-_METHODS: dict[str, MethodFactory] = {}
+_METHODS: dict[str, MethodFactory | EntryPoint] = {}   # an entry point is loaded when its method is made
 ENTRY_POINT_GROUP = "smirl.methods"
 
 
@@ -134,9 +134,11 @@ def register_method(name: str, factory: MethodFactory) -> None:
 
 
 def _load_entry_points() -> None:
+    # names only: loading CIOC's and GCL's modules imports torch and stable-baselines3 (3 s), and every
+    # command's parser lists the methods
     for ep in entry_points(group=ENTRY_POINT_GROUP):
         if ep.name not in _METHODS:
-            _METHODS[ep.name] = ep.load()
+            _METHODS[ep.name] = ep
 
 
 def available_methods() -> tuple[str, ...]:
@@ -148,6 +150,8 @@ def make_trainer(name: str, overrides: Mapping[str, Any] | None = None) -> Train
     _load_entry_points()
     if name not in _METHODS:
         raise ValueError(f"unknown method {name!r}; available: {', '.join(_METHODS) or 'none'}")
+    if isinstance(_METHODS[name], EntryPoint):
+        _METHODS[name] = _METHODS[name].load()
     return _METHODS[name](overrides)
 
 

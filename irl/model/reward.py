@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -109,10 +110,7 @@ class LinearReward:
     def __call__(self, features):
         """Rewards of raw (un-normalised) feature arrays (..., F) -> (...). numpy in, numpy out; torch in,
         torch out (differentiable, same dtype and device)."""
-        try:
-            import torch
-        except ImportError:  # torch is a dependency, but numpy use must not need it
-            torch = None
+        torch = sys.modules.get("torch")   # no tensor exists before torch is imported (numpy use never imports it)
         is_torch = torch is not None and isinstance(features, torch.Tensor)
         if not is_torch:
             features = np.asarray(features, dtype=np.float64)
