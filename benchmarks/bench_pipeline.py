@@ -118,6 +118,10 @@ def patches(st: Stages) -> list:
            mock.patch.object(tables, "all_tables", st.timed("tables + figures")(tables.all_tables))]
     out += [mock.patch.object(figures, f, st.timed("tables + figures")(getattr(figures, f)))
             for f in ("learning_curves", "med_per_demo", "predictions_on_map")]
+    # the figures are drawn in forked processes while the tables are written: their wall time is the wait
+    # for them, their CPU time is counted when the processes are reaped (at the end of the wait)
+    out.append(mock.patch.object(figures.BackgroundFigures, "wait",
+                                 st.timed("tables + figures")(figures.BackgroundFigures.wait)))
     return out
 
 

@@ -151,6 +151,15 @@ def compare(args) -> dict:
     for s in studies:   # every reward saves itself (JSON; a network also its torch state beside it)
         for m, r in s.rewards.items():
             s.reward_files[m] = str(r.save(out / f"reward_{name(s)}_{s.protocol}_{m}.json"))
+    # the figures are drawn in other processes while this one writes the tables
+    jobs = []
+    for group in (whole_dataset.groups(studies).values() if plan else [studies]):
+        tag = f"_{name(group[0])}" if plan else ""
+        jobs += [(figures.learning_curves, (group, out / f"learning_curves{tag}.png")),
+                 (figures.med_per_demo, (group, out / f"med_per_demo{tag}.png"))]
+    jobs += [(figures.predictions_on_map, (s, loaded[s.scenario].map, out / f"predictions_{name(s)}_{s.protocol}.png"))
+             for s in studies]
+    drawing = figures.BackgroundFigures(jobs)
     if plan:
         md = whole_dataset.dataset_tables(plan, runs, plan_text)
     else:
@@ -160,14 +169,7 @@ def compare(args) -> dict:
     if skipped:
         md += "\n\nNot evaluated: " + "; ".join(f"{k} ({v})" for k, v in skipped.items())
     write_text(out / "tables.md", md + "\n")
-    figs = []
-    for group in (whole_dataset.groups(studies).values() if plan else [studies]):
-        tag = f"_{name(group[0])}" if plan else ""
-        figs += [figures.learning_curves(group, out / f"learning_curves{tag}.png"),
-                 figures.med_per_demo(group, out / f"med_per_demo{tag}.png")]
-    for s in studies:
-        figs.append(figures.predictions_on_map(s, loaded[s.scenario].map,
-                                               out / f"predictions_{name(s)}_{s.protocol}.png"))
+    figs = drawing.wait()
     result = {"data_root": str(ds.root),
               "config": {"methods": list(methods), "seed": seeds[0], "seeds": seeds, "set": list(args.set),
                          "unseen_split": _split_of(args),

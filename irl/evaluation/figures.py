@@ -6,8 +6,13 @@ more than the rest of it)."""
 from __future__ import annotations
 
 import hashlib
+import multiprocessing
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor
 from functools import lru_cache
 from pathlib import Path
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -68,6 +73,48 @@ def _save(fig, axes, path: Path, dpi: int, digest: str) -> Path:
                 labels.append(label)
     save_figure(fig, path, dpi=dpi, tight=True, metadata={"Legend": "\n".join(labels), "Inputs": digest})
     return path
+
+
+_JOBS: list = []   # the figures of the running BackgroundFigures, which its forked processes inherit
+
+
+def _draw(i: int) -> Path:
+    fn, args = _JOBS[i]
+    return fn(*args)
+
+
+class BackgroundFigures:
+    """Figures drawn in forked processes while the caller goes on (the tables, say): one figure is a second
+    of matplotlib in one process, and a study's figures were a fifth of ``smirl demo``. ``jobs`` are
+    ``(function, args)`` of this module's figures; :meth:`wait` returns their paths in that order. The
+    processes inherit the studies by fork, so no sample set travels through a pipe; without fork (or with
+    one core, or one figure, or Ray's threads in this process) :meth:`wait` draws them here, in order."""
+
+    def __init__(self, jobs: Sequence[tuple[Callable[..., Path], tuple]], workers: int | None = None):
+        global _JOBS
+        self.jobs = list(jobs)
+        self.pool, self.futures = None, []
+        workers = min(workers or os.cpu_count() or 1, len(self.jobs))
+        if workers < 2 or "fork" not in multiprocessing.get_all_start_methods() or "ray" in sys.modules:
+            return
+        # imported before the fork: each process would import matplotlib again (~0.4 s of CPU each)
+        import matplotlib.backends.backend_agg  # noqa: F401
+        import matplotlib.collections  # noqa: F401
+        import matplotlib.figure  # noqa: F401
+        import matplotlib.layout_engine  # noqa: F401
+        _JOBS = self.jobs
+        self.pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"))
+        self.futures = [self.pool.submit(_draw, i) for i in range(len(self.jobs))]
+
+    def wait(self) -> list[Path]:
+        global _JOBS
+        if self.pool is None:
+            return [fn(*args) for fn, args in self.jobs]
+        try:
+            return [f.result() for f in self.futures]
+        finally:
+            self.pool.shutdown(cancel_futures=True)
+            _JOBS = []
 
 
 def _curve_names(studies) -> list[str]:
