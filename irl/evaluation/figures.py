@@ -5,6 +5,7 @@ reader (or a test) can tell which methods a figure shows without looking, and a 
 more than the rest of it)."""
 from __future__ import annotations
 
+import gc
 import hashlib
 import multiprocessing
 import os
@@ -103,6 +104,8 @@ class BackgroundFigures:
         import matplotlib.figure  # noqa: F401
         import matplotlib.layout_engine  # noqa: F401
         _JOBS = self.jobs
+        # the processes' garbage collector would walk (and so copy) every object of this one: freeze them
+        gc.freeze()
         self.pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"))
         self.futures = [self.pool.submit(_draw, i) for i in range(len(self.jobs))]
 
@@ -114,6 +117,7 @@ class BackgroundFigures:
             return [f.result() for f in self.futures]
         finally:
             self.pool.shutdown(cancel_futures=True)
+            gc.unfreeze()
             _JOBS = []
 
 
