@@ -18,6 +18,7 @@ from tqdm.auto import tqdm
 from roundabout_env.cache import cache_dir, file_digest, key_of, load_entry, save_entry
 from roundabout_env.dataset import InteractionDataset, TrackFile, read_tracks
 from roundabout_env.errors import DataError
+from roundabout_env.kinematics import SG_WINDOW, savgol_operators
 from roundabout_env.matching import VERSION, Match, MapMatcher, MatchConfig
 from roundabout_env.roadmap import RoadMap
 from roundabout_env.tracks import Track
@@ -81,7 +82,10 @@ def load_scenario(dataset: InteractionDataset | str | os.PathLike | None, name: 
         _MATCHERS[map_path, config] = MapMatcher(roadmap, config)   # here, of the map loaded above
     loaded: list[RecordedFile | None] = [None] * len(jobs)
     with tqdm(desc=f"loading {name}", unit="file", disable=not progress, total=len(jobs), leave=False) as bar:
-        pool = ProcessPoolExecutor(workers) if workers > 1 and len(todo) > 2 else None
+        pool = None
+        if workers > 1 and len(todo) > 2:
+            savgol_operators(SG_WINDOW)   # built (scipy.signal imported) once here, for the forked workers
+            pool = ProcessPoolExecutor(workers)
         try:
             matched = {i: pool.submit(_load_file, jobs[i]) for i in todo} if pool else {}
             for i, job in enumerate(jobs):   # the cached ones (and all of them without a pool) meanwhile, here
