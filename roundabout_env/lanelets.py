@@ -125,8 +125,9 @@ class LaneletMap:
             oncoming = tuple(sorted(i for i in sharing if i != ll.id and i not in changes + adjacent))
             lanes[ll.id] = Lane(ll.id, xy(ll.centerline), xy(ll.leftBound), xy(ll.rightBound),
                                 ids(*graph.following(ll)), ids(*graph.previous(ll)), changes, adjacent, oncoming)
+        shapes = _shapes(lanes)
         lanes = {lid: replace(lane, overlapping=found) for lid, lane, found in
-                 ((lid, lane, _overlapping(lanes, lid)) for lid, lane in lanes.items())}
+                 ((lid, lane, _overlapping(lanes, lid, shapes)) for lid, lane in lanes.items())}
         speed, rows = None, []
         for reg in lmap.regulatoryElementLayer:
             attrs = dict(reg.attributes)
@@ -213,18 +214,29 @@ OVERLAP_SHARE = 0.2   # of the smaller lanelet's area: lanelets overlapping less
 SAME_WAY = np.radians(30.0)   # rad: the most their directions may differ inside the overlap
 
 
-def _overlapping(lanes: dict[int, Lane], lid: int) -> tuple[int, ...]:
-    """The lanelets that overlap lanelet ``lid`` by at least OVERLAP_SHARE of the smaller one's area and whose
-    centrelines go within SAME_WAY of its direction inside the overlap, other than its graph neighbours."""
+def _shapes(lanes: dict[int, Lane]):
+    """(ids, valid polygons, their STRtree) of a map's lanelets, in the order of ``lanes``."""
     import shapely
+    ids = list(lanes)
+    polygons = [shapely.make_valid(shapely.Polygon(lanes[i].polygon)) for i in ids]
+    return ids, polygons, shapely.STRtree(polygons)
+
+
+def _overlapping(lanes: dict[int, Lane], lid: int, shapes=None) -> tuple[int, ...]:
+    """The lanelets that overlap lanelet ``lid`` by at least OVERLAP_SHARE of the smaller one's area and whose
+    centrelines go within SAME_WAY of its direction inside the overlap, other than its graph neighbours.
+    ``shapes``: :func:`_shapes` of ``lanes``, shared by the calls of one map (built here without it)."""
+    import shapely
+    ids, polygons, tree = shapes or _shapes(lanes)
     lane = lanes[lid]
-    me = shapely.make_valid(shapely.Polygon(lane.polygon))
+    me = polygons[ids.index(lid)]
     known = set(lane.successors + lane.predecessors + lane.neighbours + lane.oncoming) | {lid}
     out = []
-    for other in lanes.values():
+    # only lanelets that intersect it can overlap it (the tree finds them; sorted: the order of ``lanes``)
+    for k in np.sort(tree.query(me, predicate="intersects")):
+        other, them = lanes[ids[k]], polygons[k]
         if other.id in known:
             continue
-        them = shapely.make_valid(shapely.Polygon(other.polygon))
         common = me.intersection(them)
         if common.area < OVERLAP_SHARE * min(me.area, them.area):
             continue
