@@ -253,6 +253,12 @@ def _connection(m: RoadMap, a: int, b: int) -> tuple[int, ...] | None:
     return None
 
 
+def warm() -> None:
+    """Load the matcher's compiled kernel (and numba's own start-up, about a second) in this process, with the
+    argument types :meth:`MapMatcher._viterbi` passes: the workers a pool forks next inherit it."""
+    viterbi_paths(np.zeros((1, 1, 1)), np.ones(1, np.int64), np.zeros((1, 1), np.int64), np.zeros((1, 1)), 1.0)
+
+
 def _transitions(m: RoadMap, index: dict[int, int], c: MatchConfig) -> tuple[np.ndarray, np.ndarray]:
     """(L, P) predecessor indices of every lanelet and the cost of each step, padded with an infinite cost.
 

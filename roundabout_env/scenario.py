@@ -20,6 +20,7 @@ from roundabout_env.dataset import InteractionDataset, TrackFile, read_tracks
 from roundabout_env.errors import DataError
 from roundabout_env.kinematics import SG_WINDOW, savgol_operators
 from roundabout_env.matching import VERSION, Match, MapMatcher, MatchConfig
+from roundabout_env.matching import warm as warm_matcher
 from roundabout_env.roadmap import RoadMap
 from roundabout_env.tracks import Track
 
@@ -84,7 +85,9 @@ def load_scenario(dataset: InteractionDataset | str | os.PathLike | None, name: 
     with tqdm(desc=f"loading {name}", unit="file", disable=not progress, total=len(jobs), leave=False) as bar:
         pool = None
         if workers > 1 and len(todo) > 2:
-            savgol_operators(SG_WINDOW)   # built (scipy.signal imported) once here, for the forked workers
+            # built once here (scipy.signal imported, numba started), for the workers forked next
+            savgol_operators(SG_WINDOW)
+            warm_matcher()
             pool = ProcessPoolExecutor(workers)
         try:
             matched = {i: pool.submit(_load_file, jobs[i]) for i in todo} if pool else {}
