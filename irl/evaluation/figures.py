@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import gc
 import hashlib
+import importlib
 import multiprocessing
 import os
 import sys
@@ -99,10 +100,9 @@ class BackgroundFigures:
         if workers < 2 or "fork" not in multiprocessing.get_all_start_methods() or "ray" in sys.modules:
             return
         # imported before the fork: each process would import matplotlib again (~0.4 s of CPU each)
-        import matplotlib.backends.backend_agg  # noqa: F401
-        import matplotlib.collections  # noqa: F401
-        import matplotlib.figure  # noqa: F401
-        import matplotlib.layout_engine  # noqa: F401
+        for module in ("matplotlib.backends.backend_agg", "matplotlib.collections", "matplotlib.figure",
+                       "matplotlib.layout_engine"):
+            importlib.import_module(module)
         _JOBS = self.jobs
         # the processes' garbage collector would walk (and so copy) every object of this one: freeze them
         gc.freeze()
