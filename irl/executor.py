@@ -14,6 +14,8 @@ to share a filesystem with the driver; the driver writes the cache.
 from __future__ import annotations
 
 import copy
+import ctypes
+import ctypes.util
 import math
 import os
 import signal
@@ -26,6 +28,9 @@ from typing import Any, Callable, Iterator, Sequence
 RAY_ADDRESS_VAR = "SMIRL_RAY_ADDRESS"
 INSTALL_RAY = 'Ray is not installed: pip install -e ".[ray]"'
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+# glibc's mallopt parameters (malloc.h), and the sizes the workers use (see retain_freed_memory)
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+_WORKER_MMAP_THRESHOLD, _WORKER_TRIM_THRESHOLD = 256 << 20, 512 << 20
 
 
 @dataclass(frozen=True)
@@ -86,6 +91,23 @@ def single_threaded() -> None:
     if "torch" in sys.modules:
         sys.modules["torch"].set_num_threads(1)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    retain_freed_memory()
+
+
+def retain_freed_memory() -> bool:
+    """Let glibc's malloc keep freed memory for the next allocation (True if it could be told): a sampling
+    worker allocates and frees (K, N) float64 arrays of several MB many times a set. By default glibc maps
+    every allocation above a few MB afresh and returns freed memory at the top of the heap to the kernel,
+    which then zeroes every page again on its first touch: a sixth of a worker's CPU time went to that
+    (system time and page faults). Short-lived workers only: their peak memory does not grow by it."""
+    name = ctypes.util.find_library("c")
+    try:
+        libc = ctypes.CDLL(name)
+        mallopt = libc.mallopt
+    except (OSError, AttributeError, TypeError):   # not glibc (macOS, musl): its allocator as it is
+        return False
+    return bool(mallopt(_M_MMAP_THRESHOLD, _WORKER_MMAP_THRESHOLD)) & bool(mallopt(_M_TRIM_THRESHOLD,
+                                                                                 _WORKER_TRIM_THRESHOLD))
 
 
 def run_batch(fn: Callable, items: Sequence) -> list:
