@@ -151,7 +151,7 @@ class SampleSet:
         save_entry(path, entry_key or self.key, FORMAT_VERSION, arrays, meta)
 
     @classmethod
-    def load(cls, path, entry_key: str | None = None) -> "SampleSet | None":
+    def load(cls, path, entry_key: str | None = None, whole: bool = False) -> "SampleSet | None":
         """The set stored at ``path`` (as entry ``entry_key``, if given), or None (with a warning) when the entry is
         absent or does not validate. Its stored features are remembered on it if the same feature code
         computed them.
@@ -159,10 +159,12 @@ class SampleSet:
         Lazy: every member but the speeds, accelerations and suggestions is read and checked against its CRC-32
         here (a damaged one makes the entry a miss); those, which no study reads (the plots of ``smirl sample``
         do), when first used: a damaged one then raises :class:`roundabout_env.cache.DamagedEntry` and removes
-        the entry. Positions and headings are computed when first used, :meth:`positions` for the rows asked."""
+        the entry. Positions and headings are computed when first used, :meth:`positions` for the rows asked.
+        ``whole``: every member read (and checked) here, so that the set no longer needs its entry's file (a
+        set just sampled into a temporary cache outlives it)."""
         from roundabout_env.cache import open_entry
         from roundabout_env.features import FeatureConfig
-        entry = open_entry(path, entry_key, FORMAT_VERSION, _validate, deferred=_DEFERRED)
+        entry = open_entry(path, entry_key, FORMAT_VERSION, _validate, deferred=() if whole else _DEFERRED)
         if entry is None:
             return None
         meta = entry.meta

@@ -11,7 +11,7 @@ import os
 import re
 import zlib
 from contextlib import closing
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
 
@@ -62,12 +62,23 @@ def cache_path(demo, config: SamplerConfig, seed: int, directory=None) -> Path:
     return cache_dir(directory) / f"{safe}-{tag}.npz"
 
 
-def _one(demo, config: SamplerConfig, seed: int, directory=None, prepare=None, companions=()) -> SampleSet:
+@dataclass(frozen=True)
+class StoredSet:
+    """A set a worker wrote to the cache, as it travels back to the driver: the entry's path and key, not the
+    set's arrays (tens of MB each, pickled through a pipe and held in the driver's memory)."""
+
+    path: Path
+    entry_key: str
+
+
+def _one(demo, config: SamplerConfig, seed: int, directory=None, prepare=None, companions=(),
+         handle: bool = False) -> SampleSet | StoredSet:
     """The set of one demonstration; ``prepare(demo, set)`` runs on it in the worker (e.g. computing the
     features the caller will need, remembered on the set); with ``directory``, the set (and what prepare
-    remembered) is then also written to the cache there, by the worker, in parallel. With ``directory``, the
-    sets of the ``companions`` configs not cached yet are sampled alongside (sharing what they have in common
-    with it: :func:`~irl.sampler.steps.sample_protocols`), prepared and written there too, not returned."""
+    remembered) is then also written to the cache there, by the worker, in parallel, and with ``handle`` only
+    its :class:`StoredSet` is returned. With ``directory``, the sets of the ``companions`` configs not cached
+    yet are sampled alongside (sharing what they have in common with it:
+    :func:`~irl.sampler.steps.sample_protocols`), prepared and written there too, not returned."""
     configs = (config, *(c for c in companions if directory is not None and c.hash != config.hash
                          and not cache_path(demo, c, seed, directory).exists()))
     try:
@@ -84,6 +95,8 @@ def _one(demo, config: SamplerConfig, seed: int, directory=None, prepare=None, c
             prepare(demo, ss)
         if directory is not None:
             ss.save(cache_path(demo, cfg, seed, directory), entry_key(demo, cfg, seed))
+    if handle and directory is not None:
+        return StoredSet(cache_path(demo, config, seed, directory), entry_key(demo, config, seed))
     return sets[0]
 
 
@@ -99,7 +112,8 @@ def sample_split(demos, config: SamplerConfig | None = None, seed: int = 0, work
     demonstration is saved as soon as it arrives, and the ones that raised are reported by key at the end.
     prepare: a picklable ``f(demo, sample_set)`` run on each newly sampled set where it was sampled (in the
     workers), e.g. :func:`irl.learning.sample_features.remember_features`; cached sets are returned as loaded
-    (with the features stored in their entries).
+    (with the features stored in their entries), and so are the new sets the workers wrote to the cache (but
+    read whole: they do not need the cache's files afterwards).
     companions: other configs of the same demonstrations (e.g. the other protocols, which share the paths and
     suggestions) whose missing sets the workers sample alongside each new set and write to the cache, for a
     later call to read; only where the workers write the cache (a local pool, ``cache`` not False), else ignored.
@@ -134,7 +148,8 @@ def sample_split(demos, config: SamplerConfig | None = None, seed: int = 0, work
         worker_saves = cache is not False and ex.name == "local"
         results = ex.map_batched(partial(_one, config=config, seed=seed,
                                          directory=cache_dir(directory) if worker_saves else None,
-                                         prepare=prepare, companions=tuple(companions) if worker_saves else ()),
+                                         prepare=prepare, companions=tuple(companions) if worker_saves else (),
+                                         handle=True),
                                  todo)
         with closing(results):  # Ctrl-C or an error here stops the workers at once
             for i, ss in results:
@@ -143,6 +158,8 @@ def sample_split(demos, config: SamplerConfig | None = None, seed: int = 0, work
                 if isinstance(ss, Failure):
                     failed[d.key] = ss
                     continue
+                if isinstance(ss, StoredSet):   # read as a cached rerun reads it (sampled here if it cannot be)
+                    ss = SampleSet.load(ss.path, ss.entry_key, whole=True) or _one(d, config, seed, prepare=prepare)
                 out[d.key] = ss
                 if cache is not False and not worker_saves:  # saved at once: a driver crash never loses it
                     ss.save(cache_path(d, config, seed, directory), entry_key(d, config, seed))
