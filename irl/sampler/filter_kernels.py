@@ -91,26 +91,37 @@ def first_of_equal_rows(path, rows, bits):
 @njit(**_JIT)
 def near_pairs(ego_xy, t_idx, a_xy, reach):
     """(k, e) index pairs, in row-major order, of ego positions ``ego_xy[k, t_idx[e]]`` (K, N, 2) within
-    ``reach[e]`` of ``a_xy[e]``: ``np.nonzero(((ego_xy[:, t_idx] - a_xy) ** 2).sum(-1) < reach ** 2)``."""
+    ``reach[e]`` of ``a_xy[e]``: ``np.nonzero(((ego_xy[:, t_idx] - a_xy) ** 2).sum(-1) < reach ** 2)``.
+    Counted first, then written: growing the output inside the loop made every test ten times slower."""
     K, E = ego_xy.shape[0], t_idx.shape[0]
-    cap = 1024
-    kk = np.empty(cap, np.int64)
-    ee = np.empty(cap, np.int64)
+    ax, ay, r2 = a_xy[:, 0].copy(), a_xy[:, 1].copy(), reach * reach
     m = 0
     for k in range(K):
-        for e in range(E):
-            dx = ego_xy[k, t_idx[e], 0] - a_xy[e, 0]
-            dy = ego_xy[k, t_idx[e], 1] - a_xy[e, 1]
-            if dx * dx + dy * dy < reach[e] * reach[e]:
-                if m == cap:
-                    cap *= 2
-                    kk2, ee2 = np.empty(cap, np.int64), np.empty(cap, np.int64)
-                    kk2[:m], ee2[:m] = kk[:m], ee[:m]
-                    kk, ee = kk2, ee2
-                kk[m], ee[m] = k, e
-                m += 1
-    return kk[:m], ee[:m]
+        m += _near_row(ego_xy[k], t_idx, ax, ay, r2, np.empty(0, np.int64), 0)
+    kk, ee = np.empty(m, np.int64), np.empty(m, np.int64)
+    m = 0
+    for k in range(K):
+        got = _near_row(ego_xy[k], t_idx, ax, ay, r2, ee, m)
+        kk[m:m + got] = k
+        m += got
+    return kk, ee
 
+
+@njit(**_JIT)
+def _near_row(row, t_idx, ax, ay, r2, out, at):
+    """How many agent frames ``e`` are within reach of positions ``row`` (N, 2); written to ``out[at:]`` unless
+    ``out`` is empty."""
+    m = 0
+    write = out.shape[0] > 0
+    for e in range(t_idx.shape[0]):
+        t = t_idx[e]
+        dx = row[t, 0] - ax[e]
+        dy = row[t, 1] - ay[e]
+        if dx * dx + dy * dy < r2[e]:
+            if write:
+                out[at + m] = e
+            m += 1
+    return m
 
 
 @njit(**_JIT)
