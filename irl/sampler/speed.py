@@ -243,19 +243,20 @@ def conflict_window(other_s: np.ndarray, ego_length: float, other_length: float,
     return Conflict(int(idx[0]), int(idx[-1]) + 1, ego_length / 2 + cfg.zone_margin, r_o)
 
 
-def decisions(s: np.ndarray, s_conflict: np.ndarray, conflict: Conflict | None, cfg: InteractionConfig
-              ) -> np.ndarray:
-    """(K,) tags of own-arc-length profiles s (K, N) with conflict points s_conflict (K,):
-    "free" without a conflict, else "yield", "pass", or "" (neither: the sample is to be rejected)."""
-    K, n = s.shape
+def decisions(s: np.ndarray, s_conflict: np.ndarray, conflict: Conflict | None, cfg: InteractionConfig,
+              rows: np.ndarray | None = None) -> np.ndarray:
+    """(K,) tags of own-arc-length profiles s (K, N) (or of its ``rows`` (K,)) with conflict points s_conflict
+    (K,): "free" without a conflict, else "yield", "pass", or "" (neither: the sample is to be rejected)."""
+    rows = slice(None) if rows is None else rows
+    K, n = len(s_conflict), s.shape[1]
     if conflict is None:
         return np.full(K, "free", dtype="<U5")
     enter, leave = s_conflict - conflict.r_ego, s_conflict + conflict.r_ego
     out = np.full(K, "", dtype="<U5")
     until = min(n, conflict.t_out + int(np.ceil(cfg.yield_gap / DT - 1e-9)) + 1)   # steps that must stay out
-    yielded = (s[:, :until] < enter[:, None]).all(1)
+    yielded = (s[rows, :until] < enter[:, None]).all(1)
     by = conflict.t_in - int(np.ceil(cfg.pass_gap / DT - 1e-9))                   # step by which it has left
-    passed = (s[:, max(by, 0)] > leave) if by >= 0 else s[:, 0] > leave
+    passed = (s[rows, max(by, 0)] > leave) if by >= 0 else s[rows, 0] > leave
     out[passed] = "pass"
     out[yielded & ~passed] = "yield"
     return out

@@ -121,24 +121,26 @@ def _sample(demo, cfg: SamplerConfig, rng: np.random.Generator, seed: int | None
     lim, dips = within_limits(s, v, a, s[:, -1] <= smooth.length, smooth.curvature, smooth.ds, p, v_hard,
                               sc.a_acc_max, sc.a_dec_max, sc.a_lat_max, sc.negative_speed_tol)
     stats["rejected_limits"] = int((~lim).sum())
-    kept = np.nonzero(lim)[0]
-    s, v, a, sidx, p, dips = s[kept], v[kept], a[kept], sidx[kept], p[kept], dips[kept, None]
-    v = np.where(dips, v, np.maximum(v, 0.0))   # clip tiny dips below zero (bigger ones were rejected)
-    dec = decisions(s, s_conf[p], conflict, cfg.interaction)
+    # the filters narrow one index into the raw samples; each (K, N) array is gathered once, at the end
+    rows = np.nonzero(lim)[0]
+    dec = decisions(s, s_conf[p[rows]], conflict, cfg.interaction, rows)
     good = dec != ""
     stats["rejected_decision"] = int((~good).sum())
-    s, v, a, sidx, p, dec = s[good], v[good], a[good], sidx[good], p[good], dec[good]
+    rows, dec = rows[good], dec[good]
     # duplicates (e.g. caps above the curve limit give equal suggestions) carry no information
-    first = np.nonzero(_first_of_equal(p, s))[0]
-    stats["duplicates"] = int(len(s) - len(first))
-    s, v, a, sidx, p, dec = s[first], v[first], a[first], sidx[first], p[first], dec[first]
+    first = np.nonzero(_first_of_equal(p[rows], s, rows))[0]
+    stats["duplicates"] = int(len(rows) - len(first))
+    rows, dec = rows[first], dec[first]
+    s, p = s[rows], p[rows]
     xy, hd = smooth.pose_at(p[:, None], s)
     hit = collides(xy, hd, demo.length, demo.width, pre.obstacles, cfg.collision.n_disks, cfg.collision.margin)
     stats["rejected_collision"] = int(hit.sum())
     free = ~hit if hit.any() else slice(None)   # (no copies when nothing collides)
-    # speeds and accelerations enter no feature: kept at the precision the cache stores
-    return SampleSet(demo.key, xy[free], reduced_precision(v[free]), reduced_precision(a[free]), hd[free],
-                     dec[free], p[free], sidx[free], reduced_precision(sug_v), sug_xy, sug_path, sug_dec,
+    rows = rows[free]
+    v = np.where(dips[rows, None], v[rows], np.maximum(v[rows], 0.0))   # tiny dips below zero clipped (bigger
+    # ones were rejected); speeds and accelerations enter no feature: kept at the precision the cache stores
+    return SampleSet(demo.key, xy[free], reduced_precision(v), reduced_precision(a[rows]), hd[free],
+                     dec[free], p[free], sidx[rows], reduced_precision(sug_v), sug_xy, sug_path, sug_dec,
                      smooth.xy, seed, cfg.hash, stats, s[free], sug_s, smooth.heading, smooth.ds)
 
 
@@ -221,9 +223,10 @@ def _prefix(demo, cfg: SamplerConfig, rng: np.random.Generator, xy0: np.ndarray,
                    copy.deepcopy(rng.bit_generator.state))
 
 
-def _first_of_equal(p: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """(K,) the first of the samples on the same path with the same own arc lengths (every 5th frame, to 1 mm)."""
-    rows = np.ascontiguousarray(np.round(s[:, ::5], 3)) + 0.0   # + 0.0: -0.0 and 0.0 hash alike
+def _first_of_equal(p: np.ndarray, s: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """(len(rows),) the first of the samples ``s[rows]`` on the same path ``p`` with the same own arc lengths
+    (every 5th frame, to 1 mm)."""
+    rows = np.ascontiguousarray(np.round(s[rows, ::5], 3)) + 0.0   # + 0.0: -0.0 and 0.0 hash alike
     return first_of_equal_rows(np.ascontiguousarray(p, np.int64), rows, rows.view(np.uint64))
 
 
