@@ -2,7 +2,7 @@
 
     PYTHONPATH=$PWD python benchmarks/bench_sampler.py                 # hand-built demonstrations
     PYTHONPATH=$PWD python benchmarks/bench_sampler.py --real [ROOT]   # SR NID and FT ID training splits
-    PYTHONPATH=$PWD python benchmarks/bench_sampler.py --real --cpu    # CPU-s per set, one process, per protocol
+    PYTHONPATH=$PWD python benchmarks/bench_sampler.py --real --cpu    # user / system CPU per set, one process
 
 Prints trajectories/s, the time per demonstration, the time of a whole split in a process pool
 (uncached), and the figures of ``smirl sample``: coverage (closest sample as the paper's MED
@@ -84,27 +84,37 @@ def report(name: str, demos: list, cfg: SamplerConfig, workers: int) -> None:
 
 
 def cpu_per_set(name: str, demos: list) -> None:
-    """CPU seconds per set in this process, uncached: each protocol sampled alone, then both protocols of each
-    demonstration at once (``sample_protocols``: what a ``smirl compare`` worker does)."""
+    """User and system CPU seconds per set in this process, uncached, with the pool workers' malloc settings
+    (:func:`irl.executor.retain_freed_memory`): each protocol sampled alone; both protocols of each
+    demonstration at once (``sample_protocols``); and a ``smirl compare`` worker's whole task (both protocols
+    sampled, their features computed and both entries written to a temporary cache)."""
+    import resource
+    from functools import partial
+    from irl.executor import retain_freed_memory
+    from irl.learning.sample_features import default_names, remember_features
     from irl.sampler.kernels import warm
-    from irl.sampler.split import demo_seed
+    from irl.sampler.split import _one, demo_seed
     from irl.sampler.steps import sample, sample_protocols
+    retain_freed_memory()
     warm()
     configs = [SamplerConfig(goal=g) for g in ("station", "free")]
-    alone = []
-    for cfg in configs:
-        t = time.process_time()
+
+    def timed(run) -> tuple[float, float]:
+        r0 = resource.getrusage(resource.RUSAGE_SELF)
         for d in demos:
-            sample(d, cfg, demo_seed(0, d.key))
-        alone.append(time.process_time() - t)
-    t = time.process_time()
-    for d in demos:
-        sample_protocols(d, configs, demo_seed(0, d.key))
-    both = time.process_time() - t
-    ms = lambda x: 1000 * x / len(demos)   # noqa: E731
-    print(f"{name}: {len(demos)} demos, CPU ms per set: station alone {ms(alone[0]):.0f}, free alone "
-          f"{ms(alone[1]):.0f}; both at once {ms(both) / 2:.0f} per set ({both:.1f} CPU-s for the {2 * len(demos)} "
-          f"sets, {sum(alone):.1f} alone); load {os.getloadavg()[0]:.1f}")
+            run(d)
+        r1 = resource.getrusage(resource.RUSAGE_SELF)
+        return r1.ru_utime - r0.ru_utime, r1.ru_stime - r0.ru_stime
+
+    rows = [(f"{cfg.goal} alone", 1, timed(lambda d, c=cfg: sample(d, c, demo_seed(0, d.key)))) for cfg in configs]
+    rows.append(("both at once", 2, timed(lambda d: sample_protocols(d, configs, demo_seed(0, d.key)))))
+    prepare = partial(remember_features, names=default_names(demos))
+    with tempfile.TemporaryDirectory() as tmp:
+        rows.append(("worker task", 2, timed(lambda d: _one(d, configs[0], 0, tmp, prepare, configs[1:], True))))
+    ms = lambda x, per: 1000 * x / (len(demos) * per)   # noqa: E731
+    cells = "; ".join(f"{what} {ms(u, per):.0f} + {ms(s, per):.0f}" for what, per, (u, s) in rows)
+    print(f"{name}: {len(demos)} demos, CPU ms per set (user + system): {cells}; peak RSS "
+          f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB; load {os.getloadavg()[0]:.1f}")
 
 
 def main() -> None:
@@ -112,7 +122,9 @@ def main() -> None:
     ap.add_argument("--real", nargs="?", const=str(HERE.parent.parent / "shared" / "interaction"), default=None,
                     help="dataset root (default ../shared/interaction)")
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--cpu", action="store_true", help="CPU seconds per set per protocol, one process")
+    ap.add_argument("--cpu", action="store_true", help="user and system CPU per set, one process: each protocol "
+                    "alone, both at once, and a worker's whole task (with features and cache writes)")
+    ap.add_argument("--max-demos", type=int, default=None, help="at most this many demonstrations per split")
     args = ap.parse_args()
     cfg = SamplerConfig()
     if args.real is None:
@@ -122,6 +134,7 @@ def main() -> None:
         print(f"skipped: dataset root {args.real} not found")
         return
     for name, demos in real_splits(args.real).items():
+        demos = demos[:args.max_demos]
         if args.cpu:
             cpu_per_set(name, demos)
         else:
