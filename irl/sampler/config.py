@@ -8,6 +8,7 @@ driver styles, see ``SpeedConfig``).
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from functools import cached_property
 
 from roundabout_env.cache import key_of
 from roundabout_env.configs import merge_config
@@ -210,7 +211,7 @@ class SamplerConfig:
         """A copy with nested overrides, e.g. ``cfg.replace(speed={"n_local": 4})``."""
         return merge_config(self, overrides, "sampler")
 
-    @property
+    @cached_property   # (computed once per config: every cache path and every set asks for it)
     def hash(self) -> str:
         """A short stable digest of every parameter (part of the sample cache key)."""
         return key_of({"algorithm": ALGORITHM_VERSION, **asdict(self)})
