@@ -137,8 +137,9 @@ def _sample(demo, cfg: SamplerConfig, rng: np.random.Generator, seed: int | None
     stats["rejected_collision"] = int(hit.sum())
     free = ~hit if hit.any() else slice(None)   # (no copies when nothing collides)
     rows = rows[free]
-    v = np.where(dips[rows, None], v[rows], np.maximum(v[rows], 0.0))   # tiny dips below zero clipped (bigger
-    # ones were rejected); speeds and accelerations enter no feature: kept at the precision the cache stores
+    # tiny dips below zero clipped (bigger ones were rejected); speeds and accelerations enter no feature: kept
+    # at the precision the cache stores
+    v = np.where(dips[rows, None], v[rows], np.maximum(v[rows], 0.0))
     return SampleSet(demo.key, xy[free], reduced_precision(v), reduced_precision(a[rows]), hd[free],
                      dec[free], p[free], sidx[rows], reduced_precision(sug_v), sug_xy, sug_path, sug_dec,
                      smooth.xy, seed, cfg.hash, stats, s[free], sug_s, smooth.heading, smooth.ds)
@@ -226,8 +227,8 @@ def _prefix(demo, cfg: SamplerConfig, rng: np.random.Generator, xy0: np.ndarray,
 def _first_of_equal(p: np.ndarray, s: np.ndarray, rows: np.ndarray) -> np.ndarray:
     """(len(rows),) the first of the samples ``s[rows]`` on the same path ``p`` with the same own arc lengths
     (every 5th frame, to 1 mm)."""
-    rows = np.ascontiguousarray(np.round(s[rows, ::5], 3)) + 0.0   # + 0.0: -0.0 and 0.0 hash alike
-    return first_of_equal_rows(np.ascontiguousarray(p, np.int64), rows, rows.view(np.uint64))
+    marks = np.ascontiguousarray(np.round(s[rows, ::5], 3)) + 0.0   # + 0.0: -0.0 and 0.0 hash alike
+    return first_of_equal_rows(np.ascontiguousarray(p, np.int64), marks, marks.view(np.uint64))
 
 
 def goal_offsets(rng: np.random.Generator, tolerance: float, band: str, shape: tuple[int, int]) -> np.ndarray:
