@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import copy
 import ctypes
-import ctypes.util
 import math
 import os
 import signal
@@ -97,14 +96,13 @@ def single_threaded() -> None:
 def retain_freed_memory() -> bool:
     """Let glibc's malloc keep freed memory for the next allocation (True if it could be told): a sampling
     worker allocates and frees (K, N) float64 arrays of several MB many times a set. By default glibc maps
-    every allocation above a few MB afresh and returns freed memory at the top of the heap to the kernel,
-    which then zeroes every page again on its first touch: a sixth of a worker's CPU time went to that
-    (system time and page faults). Short-lived workers only: their peak memory does not grow by it."""
-    name = ctypes.util.find_library("c")
+    large allocations afresh (above a threshold that starts at 128 kB and follows what is freed, up to 32 MB)
+    and returns freed memory at the top of its heap to the kernel, which then zeroes every page again on its
+    first touch: a tenth of a worker's CPU time and a sixth of sampling's went to that (system time, page
+    faults). For the short-lived pool workers only: their peak memory did not grow by it."""
     try:
-        libc = ctypes.CDLL(name)
-        mallopt = libc.mallopt
-    except (OSError, AttributeError, TypeError):   # not glibc (macOS, musl): its allocator as it is
+        mallopt = ctypes.CDLL(None).mallopt   # the C library this process runs on
+    except (OSError, AttributeError, TypeError):   # no mallopt (macOS, Windows): its allocator as it is
         return False
     return bool(mallopt(_M_MMAP_THRESHOLD, _WORKER_MMAP_THRESHOLD)) & bool(mallopt(_M_TRIM_THRESHOLD,
                                                                                  _WORKER_TRIM_THRESHOLD))
