@@ -24,6 +24,8 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from typing import Any, Callable, Iterator, Sequence
 
+from threadpoolctl import threadpool_limits
+
 RAY_ADDRESS_VAR = "SMIRL_RAY_ADDRESS"
 INSTALL_RAY = 'Ray is not installed: pip install -e ".[ray]"'
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
@@ -85,8 +87,11 @@ def raise_failures(what: str, failures: dict[str, Failure]) -> None:
 def single_threaded() -> None:
     """Worker setup: one BLAS / torch thread (the workers are the parallelism; more threads per process
     only oversubscribe the cores), and SIGINT left to the driver, which stops the workers itself."""
-    for v in _THREAD_VARS:
+    for v in _THREAD_VARS:   # for libraries loaded from here on ...
         os.environ[v] = "1"
+    # ... and the BLAS numpy already loaded before the fork, which read its thread count then: two workers
+    # with two spinning BLAS threads each on two cores took the NID study from 18.7 to 22-25 s
+    threadpool_limits(1)
     if "torch" in sys.modules:
         sys.modules["torch"].set_num_threads(1)
     signal.signal(signal.SIGINT, signal.SIG_IGN)

@@ -64,3 +64,17 @@ def test_a_worker_reuses_freed_memory_without_page_faults():
     # 40 MB: above the largest size glibc serves from its heap by default, so each such block is mapped afresh
     faults = dict(LocalPool(ExecutorConfig(workers=2)).map_batched(_faults_of_a_reused_block, [40, 40]))
     assert max(faults.values()) < 1000   # of 10240 pages: the freed block was handed out again, still resident
+
+
+def _blas_threads(_) -> list[int]:
+    from threadpoolctl import threadpool_info
+    return [lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"]
+
+
+def test_pool_workers_run_one_blas_thread_though_the_driver_loaded_blas_with_more():
+    # the BLAS library numpy loaded in this process kept its thread count through the fork: two workers with
+    # two BLAS threads each oversubscribe two cores
+    from threadpoolctl import threadpool_limits
+    with threadpool_limits(2, user_api="blas"):
+        threads = dict(LocalPool(ExecutorConfig(workers=2)).map_batched(_blas_threads, [0, 1]))
+    assert all(t and max(t) == 1 for t in threads.values()), threads
