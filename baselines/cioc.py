@@ -29,6 +29,7 @@ from baselines.expansion import HALF_BAND, control_log_jacobian, control_regular
 from baselines.forward import ForwardConfig, predict_trajectories
 from baselines.laplace import BandedBatch, DenseBatch, Expansion, curvature, dense_of, factor
 from baselines.lbfgs import minimize_lbfgs
+from irl.executor import one_thread
 from irl.learning.trainer import FitHistory, TrainingData
 from irl.model.reward import LinearReward, make_metadata
 from roundabout_env.configs import merge_config
@@ -92,12 +93,8 @@ class CIOC:
         self.config = config
 
     def fit(self, data: TrainingData) -> tuple[LinearReward, FitHistory]:
-        threads = torch.get_num_threads()
-        torch.set_num_threads(1)   # small tensors: extra threads only contend (several-fold slower under load)
-        try:
+        with one_thread():   # small tensors: extra threads only contend, and change the sums' order
             return self._fit(data)
-        finally:
-            torch.set_num_threads(threads)
 
     def _fit(self, data: TrainingData) -> tuple[LinearReward, FitHistory]:
         cfg, t0 = self.config, time.perf_counter()

@@ -28,6 +28,7 @@ import torch
 from scipy.interpolate import CubicSpline
 from scipy.ndimage import gaussian_filter1d
 
+from irl.executor import one_thread
 from irl.sampler.config import SpeedConfig
 from irl.sampler.paths import extend_reference
 from roundabout_env.features import FeatureConfig, FeatureContext, compute_features
@@ -180,15 +181,11 @@ class ForwardProblem:
             value.backward()
             return value
 
-        threads = torch.get_num_threads()
-        torch.set_num_threads(1)   # many small tensors: extra threads only contend
-        try:
+        with one_thread():   # many small tensors: extra threads only contend, and change the sums' order
             opt.step(closure)
             with torch.no_grad():
                 self.z, self.c = z.detach(), c.detach()
                 _, cost = self.objective(weights, self.z, self.c)
-        finally:
-            torch.set_num_threads(threads)
         return cost.numpy()
 
     def positions(self) -> list[np.ndarray]:

@@ -46,6 +46,7 @@ from baselines.gcl_policy import (Episode, LinearGaussianController, NetRewardVe
                                   make_env_fn, warm_start, predict, replay_demonstrations, trajectory_log_probs)
 from baselines.gcl_reward import GCLReward, pad_inputs, smoothness_penalties, trajectory_returns
 from irl.evaluation.metrics import trajectory_errors
+from irl.executor import one_thread
 from irl.learning.sample_features import sample_features
 from irl.learning.trainer import FitHistory, TrainingData
 from irl.model.reward import make_metadata
@@ -150,12 +151,8 @@ class GCL:
         return out
 
     def fit(self, data: TrainingData) -> tuple[GCLReward, FitHistory]:
-        threads = torch.get_num_threads()
-        torch.set_num_threads(1)   # small networks and batches: extra threads only contend (10x slower under load)
-        try:
+        with one_thread():   # small networks and batches: extra threads only contend (10x slower under load)
             return self._fit(data)
-        finally:
-            torch.set_num_threads(threads)
 
     def _fit(self, data: TrainingData) -> tuple[GCLReward, FitHistory]:
         from stable_baselines3.common.env_util import make_vec_env

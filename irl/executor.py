@@ -14,6 +14,7 @@ to share a filesystem with the driver; the driver writes the cache.
 from __future__ import annotations
 
 import copy
+from contextlib import contextmanager
 import ctypes
 import math
 import os
@@ -96,6 +97,25 @@ def single_threaded() -> None:
         sys.modules["torch"].set_num_threads(1)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     retain_freed_memory()
+
+
+@contextmanager
+def one_thread():
+    """One BLAS, OpenMP and torch thread within (restored after): what the learners and the studies run under.
+    Their arrays are small, so more threads only contend, and a sum split over threads adds in another order:
+    CIOC's fit on 30 FT ID pairs ended at fut_dist 0.65 with one BLAS thread and 7.2 with two
+    (``benchmarks/bench_baselines.py --kinds ID --methods CIOC --limit 30`` under OMP_NUM_THREADS=1 and 2), so
+    without this the same seed gave other tables on another thread count."""
+    torch = sys.modules.get("torch")   # imported later, inside: its intra-op pool is OpenMP's, limited below
+    threads = torch.get_num_threads() if torch else None
+    if torch:
+        torch.set_num_threads(1)
+    try:
+        with threadpool_limits(1):
+            yield
+    finally:
+        if torch:
+            torch.set_num_threads(threads)
 
 
 def retain_freed_memory() -> bool:

@@ -78,3 +78,17 @@ def test_pool_workers_run_one_blas_thread_though_the_driver_loaded_blas_with_mor
     with threadpool_limits(2, user_api="blas"):
         threads = dict(LocalPool(ExecutorConfig(workers=2)).map_batched(_blas_threads, [0, 1]))
     assert all(t and max(t) == 1 for t in threads.values()), threads
+
+
+def test_one_thread_limits_blas_and_torch_within_and_restores_them():
+    import torch
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from irl.executor import one_thread
+    with threadpool_limits(2, user_api="blas"):
+        torch_threads = torch.get_num_threads()
+        with one_thread():
+            assert {lib["num_threads"] for lib in threadpool_info() if lib["user_api"] in ("blas", "openmp")} == {1}
+            assert torch.get_num_threads() == 1
+        assert torch.get_num_threads() == torch_threads
+        assert max(lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas") == 2

@@ -26,7 +26,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from irl.executor import ExecutorConfig
+from irl.executor import ExecutorConfig, one_thread
 from irl.evaluation.metrics import Evaluation, evaluate, trajectory_errors, win_counts
 from irl.learning.sample_features import (RedistributionConfig, SampleFeatures, default_names, remember_features,
                                           sample_features, set_features)
@@ -160,7 +160,13 @@ def run_study(kind: str, scenario: str, train: list, test: list, unseen: dict[st
     scenario name, handed to the methods in TrainingData). ``reuse``: an earlier study of the same demonstrations
     whose fits of sample-free methods (``uses_samples = False``) are taken instead of fitting again.
     ``companions``: other protocols (sampler goals) whose sets are sampled alongside this study's, sharing the
-    paths and suggestions, and cached for their own studies (see ``sample_split``)."""
+    paths and suggestions, and cached for their own studies (see ``sample_split``).
+    Runs on one thread (:func:`~irl.executor.one_thread`): the tables do not depend on the thread count."""
+    with one_thread():
+        return _run_study(kind, scenario, train, test, unseen, config, progress, log, road_maps, reuse, companions)
+
+
+def _run_study(kind, scenario, train, test, unseen, config, progress, log, road_maps, reuse, companions):
     if not train or not test:
         raise ValueError(f"{kind} on {scenario}: need training and test demonstrations, got {len(train)} and {len(test)}")
     names = default_names(train)

@@ -27,6 +27,7 @@ from typing import Any, Literal, Mapping, Sequence
 import numpy as np
 from scipy.optimize import minimize
 
+from irl.executor import one_thread
 from irl.learning.trainer import FitHistory, TrainingData, register_method
 from irl.model.reward import LinearReward, make_metadata
 from roundabout_env.configs import merge_config
@@ -166,7 +167,8 @@ class SMIRL:
         """Fit on the training data's (re-distributed) feature arrays with its scales."""
         sf = data.arrays()
         meta = {"split_keys": sf.keys, **(metadata or {})}
-        return self.fit_arrays(sf.f_demo, sf.f_samples, sf.mask, sf.names, data.scales, metadata=meta)
+        with one_thread():   # the same theta whatever the machine's thread count (see one_thread)
+            return self.fit_arrays(sf.f_demo, sf.f_samples, sf.mask, sf.names, data.scales, metadata=meta)
 
     def fit_arrays(
         self,
