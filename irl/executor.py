@@ -14,7 +14,6 @@ to share a filesystem with the driver; the driver writes the cache.
 from __future__ import annotations
 
 import copy
-from contextlib import contextmanager
 import ctypes
 import math
 import os
@@ -22,6 +21,7 @@ import signal
 import sys
 import traceback
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any, Callable, Iterator, Sequence
 

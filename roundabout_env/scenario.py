@@ -85,7 +85,7 @@ def load_scenario(dataset: InteractionDataset | str | os.PathLike | None, name: 
     with tqdm(desc=f"loading {name}", unit="file", disable=not progress, total=len(jobs), leave=False) as bar:
         pool = None
         if workers > 1 and len(todo) > 2:
-            # built once here (scipy.signal imported, numba started), for the workers forked next
+            # scipy.signal imported (by building one operator) and numba started once here, not in every worker
             savgol_operators(SG_WINDOW)
             warm_matcher()
             pool = ProcessPoolExecutor(workers)

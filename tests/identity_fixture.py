@@ -3,8 +3,10 @@ leaves every result as it was.
 
     SMIRL_CACHE=/tmp/x PYTHONPATH=$PWD python tests/identity_fixture.py --write   # (re)write the fixture
 
-The committed fixture ``tests/data/identity_digests.json`` was written by the code *before* the speed work
-of issue 15; ``tests/test_identity.py`` recomputes the digests and compares. Two digests per array: ``exact``
+The committed fixture ``tests/data/identity_digests.json`` was written by the code before each round of speed
+work (the last rewrite: the ID station band of 0.5 m, before the sampler's single-index filters and stored-set
+hand-back; those reproduce the previous fixture exactly with ``interaction_goal_tolerance=None``);
+``tests/test_identity.py`` recomputes the digests and compares. Two digests per array: ``exact``
 (every bit, what the speed work was checked against on the machine that wrote the fixture) and ``rounded``
 (to 1e-8: what the test compares, robust to another CPU's last-bit differences in libm).
 """

@@ -1,6 +1,8 @@
 """The synthetic INTERACTION-format roundabout: map topology, track file format, traffic sanity, caching."""
 from __future__ import annotations
 
+import multiprocessing
+
 import lanelet2
 import numpy as np
 import pandas as pd
@@ -283,3 +285,26 @@ def test_config_errors_name_the_value():
         RoundaboutGeometry(CFG).route("E", "E")
     with pytest.raises(ValueError, match="duration"):
         simulate_traffic(duration=0.0)
+
+
+@pytest.mark.skipif("fork" not in multiprocessing.get_all_start_methods(), reason="needs fork for the daemon")
+def test_scenarios_are_made_one_after_another_inside_a_daemonic_worker(tmp_path):
+    # SB3's SubprocVecEnv workers are daemonic (no children allowed) and make the env, which may generate
+    # the synthetic data on an empty cache
+    ctx = multiprocessing.get_context("fork")
+
+    def make_in_daemon(queue):
+        import roundabout_env.synthetic as syn
+        syn.make_synthetic_dataset = lambda root, name: (root / name).mkdir()
+        try:
+            syn._make_scenarios(tmp_path, [{"name": "a"}, {"name": "b"}])
+            queue.put("made")
+        except BaseException as e:
+            queue.put(repr(e))
+
+    queue = ctx.Queue()
+    worker = ctx.Process(target=make_in_daemon, args=(queue,), daemon=True)
+    worker.start()
+    worker.join(60)
+    assert queue.get(timeout=5) == "made"
+    assert (tmp_path / "a").is_dir() and (tmp_path / "b").is_dir()

@@ -159,17 +159,17 @@ def compare(args) -> dict:
                  (figures.med_per_demo, (group, out / f"med_per_demo{tag}.png"))]
     jobs += [(figures.predictions_on_map, (s, loaded[s.scenario].map, out / f"predictions_{name(s)}_{s.protocol}.png"))
              for s in studies]
-    drawing = figures.BackgroundFigures(jobs)
-    if plan:
-        md = whole_dataset.dataset_tables(plan, runs, plan_text)
-    else:
-        md = tables.all_tables(studies, unseen_split=_split_of(args))
-        if len(seeds) > 1:
-            md += "\n\n" + tables.seeds_table(runs)
-    if skipped:
-        md += "\n\nNot evaluated: " + "; ".join(f"{k} ({v})" for k, v in skipped.items())
-    write_text(out / "tables.md", md + "\n")
-    figs = drawing.wait()
+    with figures.BackgroundFigures(jobs, workers=cfg.executor.workers) as drawing:
+        if plan:
+            md = whole_dataset.dataset_tables(plan, runs, plan_text)
+        else:
+            md = tables.all_tables(studies, unseen_split=_split_of(args))
+            if len(seeds) > 1:
+                md += "\n\n" + tables.seeds_table(runs)
+        if skipped:
+            md += "\n\nNot evaluated: " + "; ".join(f"{k} ({v})" for k, v in skipped.items())
+        write_text(out / "tables.md", md + "\n")
+        figs = drawing.wait()
     result = {"data_root": str(ds.root),
               "config": {"methods": list(methods), "seed": seeds[0], "seeds": seeds, "set": list(args.set),
                          "unseen_split": _split_of(args),

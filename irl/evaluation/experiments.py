@@ -30,7 +30,8 @@ from irl.executor import ExecutorConfig, one_thread
 from irl.evaluation.metrics import Evaluation, evaluate, trajectory_errors, win_counts
 from irl.learning.sample_features import (RedistributionConfig, SampleFeatures, default_names, remember_features,
                                           sample_features, set_features)
-from irl.learning.trainer import FitHistory, Reward, TrainingData, available_methods, make_trainer
+from irl.learning.trainer import (FitHistory, Reward, TrainingData, available_methods, make_trainer,
+                                  method_factory)
 from irl.sampler import SamplerConfig, sample_split
 from irl.sampler.config import GOALS, PROTOCOL_LABELS
 from roundabout_env.features import FeatureContext
@@ -162,6 +163,8 @@ def run_study(kind: str, scenario: str, train: list, test: list, unseen: dict[st
     ``companions``: other protocols (sampler goals) whose sets are sampled alongside this study's, sharing the
     paths and suggestions, and cached for their own studies (see ``sample_split``).
     Runs on one thread (:func:`~irl.executor.one_thread`): the tables do not depend on the thread count."""
+    for method in config.methods:   # imported first (CIOC and GCL import torch), for one_thread to limit it too
+        method_factory(method)
     with one_thread():
         return _run_study(kind, scenario, train, test, unseen, config, progress, log, road_maps, reuse, companions)
 

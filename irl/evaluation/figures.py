@@ -10,6 +10,7 @@ import hashlib
 import importlib
 import multiprocessing
 import os
+import signal
 import sys
 from concurrent.futures import ProcessPoolExecutor
 from functools import lru_cache
@@ -88,16 +89,18 @@ def _draw(i: int) -> Path:
 class BackgroundFigures:
     """Figures drawn in forked processes while the caller goes on (the tables, say): one figure is a second
     of matplotlib in one process, and a study's figures were a fifth of ``smirl demo``. ``jobs`` are
-    ``(function, args)`` of this module's figures; :meth:`wait` returns their paths in that order. The
-    processes inherit the studies by fork, so no sample set travels through a pipe; without fork (or with
-    one core, or one figure, or Ray's threads in this process) :meth:`wait` draws them here, in order."""
+    ``(function, args)`` of this module's figures; :meth:`wait` returns their paths in that order, and
+    :meth:`close` (or leaving the ``with`` block) stops what has not been drawn. The processes inherit the
+    studies by fork, so no sample set travels through a pipe; where the start method is not fork (macOS,
+    Windows), with one worker or one figure, or with Ray's threads in this process, :meth:`wait` draws them
+    here, in order."""
 
     def __init__(self, jobs: Sequence[tuple[Callable[..., Path], tuple]], workers: int | None = None):
         global _JOBS
         self.jobs = list(jobs)
         self.pool, self.futures = None, []
         workers = min(workers or os.cpu_count() or 1, len(self.jobs))
-        if workers < 2 or "fork" not in multiprocessing.get_all_start_methods() or "ray" in sys.modules:
+        if workers < 2 or multiprocessing.get_start_method() != "fork" or "ray" in sys.modules:
             return
         # imported before the fork: each process would import matplotlib again (~0.4 s of CPU each)
         for module in ("matplotlib.backends.backend_agg", "matplotlib.collections", "matplotlib.figure",
@@ -106,19 +109,37 @@ class BackgroundFigures:
         _JOBS = self.jobs
         # the processes' garbage collector would walk (and so copy) every object of this one: freeze them
         gc.freeze()
-        self.pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"))
-        self.futures = [self.pool.submit(_draw, i) for i in range(len(self.jobs))]
+        try:
+            self.pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"),
+                                            initializer=signal.signal, initargs=(signal.SIGINT, signal.SIG_IGN))
+            self.futures = [self.pool.submit(_draw, i) for i in range(len(self.jobs))]
+        except BaseException:
+            self.close()
+            raise
 
     def wait(self) -> list[Path]:
-        global _JOBS
         if self.pool is None:
             return [fn(*args) for fn, args in self.jobs]
         try:
             return [f.result() for f in self.futures]
         finally:
+            self.close()
+
+    def close(self) -> None:
+        """Stop the figures not drawn yet and release what the fork needed (idempotent)."""
+        global _JOBS
+        if self.pool is not None:
             self.pool.shutdown(cancel_futures=True)
+            self.pool = None
+        if _JOBS is self.jobs:
             gc.unfreeze()
             _JOBS = []
+
+    def __enter__(self) -> "BackgroundFigures":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
 
 def _curve_names(studies) -> list[str]:

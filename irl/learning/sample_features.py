@@ -8,13 +8,13 @@ samples.
 from __future__ import annotations
 
 import os
-import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from roundabout_env.features import ID_FEATURES, NID_FEATURES, FeatureConfig, FeatureContext, feature_array
+from irl.executor import one_thread
 from irl.learning.redistribution import DEFAULT_BINS, redistribute_sets
 from irl.sampler.split import demo_seed
 
@@ -105,13 +105,7 @@ def set_features(demos, sample_sets: dict, names=None, feature_config: FeatureCo
                  ) -> dict[str, np.ndarray]:
     """Features (K, F) of every demonstration's samples, by key (names: the paper's set for the kind)."""
     out = {}
-    # elementwise work on small tensors: extra threads only contend (8x slower under load); numpy positions
-    # compute in numpy, so without torch imported there are no torch threads to set (and no 1.7 s import)
-    torch = sys.modules.get("torch")
-    threads = torch.get_num_threads() if torch else None
-    if torch:
-        torch.set_num_threads(1)
-    try:
+    with one_thread():   # small arrays: extra threads only contend (8x slower under load)
         for d in demos:
             if d.key not in sample_sets:
                 raise ValueError(f"no sample set for demonstration {d.key}")
@@ -121,9 +115,6 @@ def set_features(demos, sample_sets: dict, names=None, feature_config: FeatureCo
             chosen = tuple(names or default_names([d]))
             out[d.key] = ss.features(chosen, feature_config, lambda: feature_array(
                 ss.positions(), FeatureContext.of(d), chosen, feature_config))
-    finally:
-        if torch:
-            torch.set_num_threads(threads)
     return out
 
 

@@ -146,13 +146,18 @@ def available_methods() -> tuple[str, ...]:
     return tuple(_METHODS)
 
 
-def make_trainer(name: str, overrides: Mapping[str, Any] | None = None) -> Trainer:
+def method_factory(name: str) -> MethodFactory:
+    """The factory of a registered method, its module imported now (an entry point is loaded on first use)."""
     _load_entry_points()
     if name not in _METHODS:
         raise ValueError(f"unknown method {name!r}; available: {', '.join(_METHODS) or 'none'}")
     if isinstance(_METHODS[name], EntryPoint):
         _METHODS[name] = _METHODS[name].load()
-    return _METHODS[name](overrides)
+    return _METHODS[name]
+
+
+def make_trainer(name: str, overrides: Mapping[str, Any] | None = None) -> Trainer:
+    return method_factory(name)(overrides)
 
 
 def timed_fit(trainer: Trainer, data: TrainingData) -> tuple[Reward, FitHistory, float]:

@@ -158,8 +158,9 @@ def sample_split(demos, config: SamplerConfig | None = None, seed: int = 0, work
                 if isinstance(ss, Failure):
                     failed[d.key] = ss
                     continue
-                if isinstance(ss, StoredSet):   # read as a cached rerun reads it (sampled here if it cannot be)
-                    ss = SampleSet.load(ss.path, ss.entry_key, whole=True) or _one(d, config, seed, prepare=prepare)
+                if isinstance(ss, StoredSet):   # read as a cached rerun reads it (sampled and saved here if not)
+                    ss = (SampleSet.load(ss.path, ss.entry_key, whole=True)
+                          or _one(d, config, seed, cache_dir(directory), prepare=prepare))
                 out[d.key] = ss
                 if cache is not False and not worker_saves:  # saved at once: a driver crash never loses it
                     ss.save(cache_path(d, config, seed, directory), entry_key(d, config, seed))

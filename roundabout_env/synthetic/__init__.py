@@ -11,6 +11,7 @@ and the data of most tests. ``make_synthetic_dataset(root)`` writes::
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
 import shutil
 import tempfile
@@ -111,8 +112,11 @@ def default_root(seed: int = DEFAULT_SEED) -> Path:
 
 def _make_scenarios(root: Path, scenarios: list[dict]) -> None:
     """:func:`make_synthetic_dataset` of each scenario (its keyword arguments) into ``root``, one process
-    each: the simulations are independent, seconds each, and the first ``smirl demo`` waits for all of them."""
-    if len(scenarios) == 1 or (os.cpu_count() or 1) == 1:
+    each: the simulations are independent, seconds each, and the first ``smirl demo`` waits for all of them.
+    One after another in this process where it cannot have children (a daemonic worker, e.g. SB3's
+    SubprocVecEnv making the env on an empty cache) or would spawn (re-importing the caller's script)."""
+    if (len(scenarios) == 1 or (os.cpu_count() or 1) == 1 or multiprocessing.current_process().daemon
+            or multiprocessing.get_start_method() != "fork"):
         for kwargs in scenarios:
             make_synthetic_dataset(root, **kwargs)
         return
