@@ -106,7 +106,9 @@ def one_thread():
     CIOC's fit on 30 FT ID pairs ended at fut_dist 0.65 with one BLAS thread and 7.2 with two
     (``benchmarks/bench_baselines.py --kinds ID --methods CIOC --limit 30`` under OMP_NUM_THREADS=1 and 2), so
     without this the same seed gave other tables on another thread count."""
-    torch = sys.modules.get("torch")   # imported later, inside: its intra-op pool is OpenMP's, limited below
+    # torch imported inside the block would keep its own thread count (threadpoolctl limits only the libraries
+    # loaded on entry), so callers import what they need first (run_study imports the methods)
+    torch = sys.modules.get("torch")
     threads = torch.get_num_threads() if torch else None
     if torch:
         torch.set_num_threads(1)
