@@ -51,6 +51,8 @@ THETA_RTOL = FEATURE_RTOL = 1e-6
 # across a threshold (a limit, a collision distance), so up to this share of a set's samples may differ.
 DISCRETE_SHARE = 0.01
 _NUMBER = re.compile(r"(-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?)")
+# worst |difference| / tolerance per check, filled by the comparison while `margins` runs (None: not recorded)
+_WORST: dict | None = None
 
 
 # --------------------------------------------------------------------------- running the studies
@@ -189,7 +191,11 @@ def table_changes(want: str, got: str) -> list[str]:
     for i, (a, b) in enumerate(zip(w, g)):
         if i % 2 == 0 and a != b:
             bad.append(f"tables: text {a!r} became {b!r}")
-        elif i % 2 == 1 and abs(float(a) - float(b)) > max(_last_unit(a), _last_unit(b)) * (1 + 1e-9):
+        elif i % 2 == 1:
+            unit = max(_last_unit(a), _last_unit(b))
+            _record("tables", [abs(float(a) - float(b))], [unit])
+            if abs(float(a) - float(b)) <= unit * (1 + 1e-9):
+                continue
             bad.append(f"tables: {a} became {b} (in {''.join(w[max(i - 3, 0):i + 2])[-80:]!r})")
     return bad
 
@@ -212,6 +218,7 @@ def _set_changes(key: str, w: dict, g: dict) -> list[str]:
     moved["K"] = abs(g["K"] - w["K"]) / raw
     for name in ("decisions", "paths", "suggestions"):
         moved[name] = _histogram_distance(w[name], g[name]) / k
+    _record("moved", list(moved.values()), [DISCRETE_SHARE] * len(moved))
     bad += [f"{key}: {n} moved {share:.2%} of the samples (> {DISCRETE_SHARE:.0%})"
             for n, share in moved.items() if share > DISCRETE_SHARE]
     if bad:
@@ -260,11 +267,24 @@ def _close(name: str, want, got, rtol: float, atol: float) -> list[str]:
     w, g = (np.array([np.nan if x is None else x for x in v], float) for v in (want, got))
     if w.shape != g.shape:
         return [f"{name}: {len(w)} values became {len(g)}"]
-    far = ~((np.abs(w - g) <= atol + rtol * np.abs(w)) | (np.isnan(w) & np.isnan(g)))
+    tolerance = atol + rtol * np.abs(w)
+    far = ~((np.abs(w - g) <= tolerance) | (np.isnan(w) & np.isnan(g)))
+    _record(name, np.abs(w - g)[~np.isnan(w - g)], tolerance[~np.isnan(w - g)])
     if not far.any():
         return []
     i = int(np.flatnonzero(far)[0])
     return [f"{name}: {int(far.sum())} of {len(w)} values differ, e.g. [{i}] {w[i]!r} became {g[i]!r}"]
+
+
+def _record(name: str, diff, tolerance) -> None:
+    if _WORST is not None and len(diff):
+        check = CHECKS[next(i for i, words in enumerate(_CHECK_WORDS) if any(x in name for x in words))]
+        ratio = float(np.max(diff / np.maximum(tolerance, 1e-300)))
+        _WORST[check] = max(_WORST.get(check, 0.0), ratio)
+
+
+CHECKS = ("tables", "theta", "test features", "sample statistics", "sample rows", "discrete outcomes")
+_CHECK_WORDS = (("tables",), ("theta",), ("test feature", "test_xy"), ("statistics",), ("row",), ("moved",))
 
 
 def _max_abs(values) -> float:
@@ -277,11 +297,53 @@ def bit_changes(want: dict, got: dict) -> list[str]:
     return bad + (["tables: text differs"] if want["tables"] != got["tables"] else [])
 
 
+def margins(want: dict, ulps: int = 4) -> dict[str, dict[str, float]]:
+    """Worst |difference| / tolerance of each check against the fixture ``want`` (over 1: the detector fails):
+    every study on positions moved by up to ``ulps`` ulps, and NID/station with the knot speeds' half range
+    (dv_knot) moved by 1 %."""
+    global _WORST
+    from irl.sampler import SamplerConfig
+    runs = {f"positions ±{ulps} ulps (4 studies)": dict(perturb_ulps=ulps),
+            "dv_knot +1 % (NID/station)": dict(studies=("NID/station",), sampler_overrides={
+                "speed": {"dv_knot": SamplerConfig().speed.dv_knot * 1.01}})}
+    out = {}
+    for label, kwargs in runs.items():
+        got = compute(**kwargs)
+        _WORST = {}
+        try:
+            for study in got:
+                changes(want[study], got[study])
+            out[label] = _WORST
+        finally:
+            _WORST = None
+    return out
+
+
+def _write_margins(want: dict, json_dir: str) -> None:
+    from irl.results import write_result
+    found = margins(want)
+    rows = [[check, *(f"{worst[check]:.2g}" if check in worst else "-" for worst in found.values())]
+            for check in CHECKS]
+    note = ("worst |difference| / tolerance per check against tests/data/identity_study.json: over 1 fails; "
+            "'-': not compared (a set whose discrete outcomes moved skips its statistics)")
+    path = write_result("identity_margins", {"margins": {"columns": ["check", *found], "rows": rows, "note": note}},
+                        code=["tests/identity_fixture.py", "irl", "roundabout_env"],
+                        data="embedded synthetic roundabouts (seed 0)", seeds=[0, 26],   # sampling, perturbation
+                        out_dir=json_dir)
+    print("\n".join(" | ".join(r) for r in [["check", *found], *rows]) + f"\nwrote {path}")
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--write", action="store_true", help=f"write {FIXTURE.name} (else compare with it)")
     p.add_argument("--bits", action="store_true", help="also compare every array's bits (this machine's fixture)")
+    p.add_argument("--margins", action="store_true",
+                   help="print (and with --json-dir write) how close perturbed and changed studies come to the tolerances")
+    p.add_argument("--json-dir", help="with --margins: write the result file identity_margins.json here")
     args = p.parse_args(argv)
+    if args.margins:
+        want = json.loads(FIXTURE.read_text())
+        return _write_margins(want, args.json_dir) if args.json_dir else print(json.dumps(margins(want), indent=1))
     got = compute()
     if args.write:
         FIXTURE.parent.mkdir(parents=True, exist_ok=True)
