@@ -273,7 +273,7 @@ def _close(name: str, want, got, rtol: float, atol: float) -> list[str]:
     if not far.any():
         return []
     i = int(np.flatnonzero(far)[0])
-    return [f"{name}: {int(far.sum())} of {len(w)} values differ, e.g. [{i}] {w[i]!r} became {g[i]!r}"]
+    return [f"{name}: {int(far.sum())} of {len(w)} values differ, e.g. [{i}] {float(w[i])!r} became {float(g[i])!r}"]
 
 
 def _record(name: str, diff, tolerance) -> None:
