@@ -11,6 +11,8 @@ along some direction (at the same reward) cannot tell that direction's weights a
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from irl.learning.sample_features import SampleFeatures
@@ -81,3 +83,44 @@ def recover(sf: SampleFeatures, theta_star: np.ndarray, n_demos: int = 100, seed
     return {"names": list(sf.names), "theta_star": theta_star.tolist(), "theta": theta.tolist(),
             "cosine": cos, "scale_ratio": float(np.linalg.norm(theta) / np.linalg.norm(theta_star)),
             "iterations": history.iterations, "seconds": history.wall_time, "n_demos": n_demos}
+
+
+def draw_demonstrations(demos, sf: SampleFeatures, theta_star: np.ndarray, seed: int = 0) -> tuple[list, np.ndarray]:
+    """Every demonstration replaced by one of its own set's samples drawn Boltzmann-rationally under theta*
+    (SMIRL's model), as demonstrations any method can train on; and the scales theta* is expressed in."""
+    if [d.key for d in demos] != list(sf.keys):
+        raise ValueError("draw_demonstrations needs the demonstrations in the order of their sample features")
+    rng = np.random.default_rng(seed)
+    scales, weights = boltzmann(sf, np.asarray(theta_star, float))
+    drawn = []
+    for i, d in enumerate(demos):
+        valid = np.flatnonzero(sf.mask[i])
+        p = weights[i, valid]
+        drawn.append(replace(d, xy=np.asarray(sf.xy_samples[i][rng.choice(valid, p=p / p.sum())])))
+    return drawn, scales
+
+
+def cosine_on_scales(theta: np.ndarray, reward_scales: np.ndarray, scales: np.ndarray,
+                     theta_star: np.ndarray) -> float:
+    """Cosine between theta* and weights learned on other normalisers, once both are on ``scales``
+    (R = -theta^T f / reward_scales = -(theta scales / reward_scales)^T f / scales)."""
+    w = np.asarray(theta, float) / np.asarray(reward_scales, float) * np.asarray(scales, float)
+    t = np.asarray(theta_star, float)
+    return float(w @ t / (np.linalg.norm(w) * np.linalg.norm(t) + 1e-300))
+
+
+def linear_projection(rewards: list[np.ndarray], sf: SampleFeatures, scales: np.ndarray) -> tuple[np.ndarray, float]:
+    """The linear cost weights that best explain any reward's scores of the sample sets: least squares of the
+    (K,) rewards of each set on its normalised features, both centred within the set (a Boltzmann model sees
+    a reward only up to a constant per set), so theta = -slope; and R^2, how much of the within-set spread of
+    the scores a linear reward explains."""
+    g_rows, r_rows = [], []
+    for i, r in enumerate(rewards):
+        valid = np.flatnonzero(sf.mask[i])
+        g = sf.f_samples[i, valid] / scales
+        g_rows.append(g - g.mean(axis=0))
+        r_rows.append(np.asarray(r, float)[valid] - np.mean(np.asarray(r, float)[valid]))
+    g, r = np.concatenate(g_rows), np.concatenate(r_rows)
+    slope = np.linalg.lstsq(g, r, rcond=None)[0]
+    resid = r - g @ slope
+    return -slope, float(1.0 - resid @ resid / max(r @ r, 1e-300))
