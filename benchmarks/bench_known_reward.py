@@ -90,9 +90,10 @@ def method_cosine(reward, sf, contexts, scales, theta_star) -> tuple[float, floa
     return cosine_on_scales(theta, scales, scales, theta_star), r2
 
 
-def method_rows(kind: str, methods: list[str], seeds: int, model: str, noise: float, overrides: dict,
+def method_rows(kind: str, methods: dict[str, int], model: str, noise: float, overrides: dict,
                 sampler: SamplerConfig | None, n_sets: int | None = None) -> list[dict]:
-    """One row per (method, seed): demonstrations drawn in ``model`` ("smirl" or "own"), fitted, compared."""
+    """One row per (method, seed): demonstrations drawn in ``model`` ("smirl" or "own"), fitted, compared;
+    ``methods``: the number of seeds of each method (the same draws for every method up to its count)."""
     from roundabout_env.features import FeatureContext
     ds = InteractionDataset(default_root())
     demos = load_demonstrations(ds, SYNTHETIC_SCENARIO, kind, progress=False).demos[:n_sets]
@@ -103,11 +104,11 @@ def method_rows(kind: str, methods: list[str], seeds: int, model: str, noise: fl
     scales = boltzmann(sf, theta_star)[0]
     maps = {SYNTHETIC_SCENARIO: ds.load_map(SYNTHETIC_SCENARIO)}
     rows = []
-    for seed in tqdm(range(seeds), desc=f"{kind} seeds ({model} model)"):
+    for seed in tqdm(range(max(methods.values())), desc=f"{kind} seeds ({model} model)"):
         drawn = (draw_demonstrations(demos, sf, theta_star, seed)[0] if model == "smirl"
                  else forward_demonstrations(demos, sf.names, scales, theta_star, noise, seed))
         data = TrainingData.of(drawn, sets, sf.names, road_maps=maps, seed=seed)
-        for method in methods:
+        for method in [m for m, n in methods.items() if seed < n]:
             t0 = time.perf_counter()
             reward, history = make_trainer(method, overrides.get(method)).fit(data)
             cos, r2 = method_cosine(reward, sf, contexts, scales, theta_star)
@@ -138,12 +139,13 @@ def run_methods(args, sampler) -> None:
         import baselines
         baselines.register()
     overrides = {"GCL": {"progress": False, **({"total_timesteps": args.gcl_timesteps} if args.gcl_timesteps else {})}}
+    seeds = {m: min(args.seeds, args.max_seeds.get(m, args.seeds)) for m in args.methods}
+    own = {m: min(n, args.own_model) for m, n in seeds.items() if m in ("CIOC", "Opt-IRL")}
     rows = []
     for kind in args.kinds:
-        rows += method_rows(kind, args.methods, args.seeds, "smirl", args.noise, overrides, sampler, args.sets)
-        own = [m for m in args.methods if m in ("CIOC", "Opt-IRL")]
+        rows += method_rows(kind, seeds, "smirl", args.noise, overrides, sampler, args.sets)
         if args.own_model and own:
-            rows += method_rows(kind, own, args.seeds, "own", args.noise, overrides, sampler, args.sets)
+            rows += method_rows(kind, own, "own", args.noise, overrides, sampler, args.sets)
     table = summary_table(rows, args.methods)
     print(" | ".join(table["columns"]))
     for r in table["rows"]:
@@ -152,7 +154,7 @@ def run_methods(args, sampler) -> None:
         table["note"] = (f"theta* NID {THETA['NID']}, ID {THETA['ID']} on the synthetic roundabout's sample sets; "
                          f"one demonstration per set and seed; GCL through the within-set linear projection of "
                          f"its scores; own model: forward optimum + {args.noise} m noise")
-        path = write_result("known_reward_methods", {"methods": table}, code=CODE, seeds=list(range(args.seeds)),
+        path = write_result("known_reward_methods", {"methods": table}, code=CODE, seeds=list(range(max(seeds.values()))),
                             data=f"embedded synthetic roundabout ({SYNTHETIC_SCENARIO})", out_dir=args.json_dir,
                             extra={"runs": rows})
         print(f"wrote {path}")
@@ -194,7 +196,9 @@ def main() -> None:
     ap.add_argument("--fisher", action="store_true", help="also the angle error the Fisher information predicts")
     ap.add_argument("--knot-interval", type=float, default=None, help="s between the sampler's speed knots")
     ap.add_argument("--methods", default=None, help="e.g. SMIRL,CIOC,Opt-IRL,GCL: every method through the seam")
-    ap.add_argument("--own-model", action="store_true", help="also CIOC / Opt-IRL on forward-optimal demonstrations")
+    ap.add_argument("--max-seeds", default="", metavar="M=N,...", help="fewer seeds for slow methods, e.g. CIOC=5,GCL=2")
+    ap.add_argument("--own-model", type=int, default=0, metavar="SEEDS",
+                    help="also CIOC / Opt-IRL on forward-optimal demonstrations, this many seeds")
     ap.add_argument("--noise", type=float, default=0.05, help="m, position noise of the own-model demonstrations")
     ap.add_argument("--sets", type=int, default=None, help="only the first this many sample sets (--methods)")
     ap.add_argument("--gcl-timesteps", type=int, default=None, help="GCL's budget (default: its config's)")
@@ -207,6 +211,10 @@ def main() -> None:
     sampler = SamplerConfig()
     if args.knot_interval:
         sampler = dataclasses.replace(sampler, speed=dataclasses.replace(sampler.speed, knot_interval=args.knot_interval))
+    try:
+        args.max_seeds = {k.strip(): int(v) for k, v in (x.split("=") for x in args.max_seeds.split(",") if x.strip())}
+    except ValueError:
+        ap.error(f"--max-seeds must be METHOD=N,..., got {args.max_seeds!r}")
     if args.methods:
         args.methods = [m.strip() for m in args.methods.split(",") if m.strip()]
         run_methods(args, sampler)
