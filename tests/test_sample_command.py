@@ -25,9 +25,38 @@ def test_command_reports_quality_figures(report):
     f = r["feasibility"]
     assert f["share_start"] == 1.0 and f["share_collision_free"] == 1.0 and f["share_limits"] > 0.99
     assert r["diversity"]["share_inside"]["a_lat"] > 0 and set(r["diversity"]["features"]) >= {"a_lon", "v_des"}
-    assert 1 <= r["redistribution"]["distinct_of_n_out"]["min"] <= 500
     assert r["throughput"]["trajectories_per_s"] > 0
     assert (out / "f.png").stat().st_size > 50_000
+
+
+def test_distinct_samples_follow_the_bin_quota_rule(report):
+    """The paper's re-distribution gives every occupied bin a quota of floor or ceil(500 / B) draws, without
+    replacement while the bin has members: a bin of n samples keeps min(quota, n) distinct ones. The expected
+    count comes from the bin occupancy alone (cells counted here by hand from the sets' features), not from the
+    re-distribution's draws."""
+    from irl.data.demonstrations import load_demonstrations
+    from irl.learning.redistribution import DEFAULT_BINS
+    from irl.learning.sample_features import set_features
+    from irl.sampler import sample_split
+    from roundabout_env.synthetic import SYNTHETIC_SCENARIO, default_root
+
+    r, _ = report
+    demos = load_demonstrations(default_root(), SYNTHETIC_SCENARIO, "NID", progress=False).split("test")[:2]
+    feats = set_features(demos, sample_split(demos, seed=0, progress=False))
+    bounds = []
+    for d in demos:
+        f = feats[d.key]
+        span = np.where(f.max(0) > f.min(0), f.max(0) - f.min(0), 1.0)
+        cells = np.minimum(np.floor((f - f.min(0)) / span * DEFAULT_BINS), DEFAULT_BINS - 1)
+        counts = np.unique(cells, axis=0, return_counts=True)[1]
+        lo, hi = 500 // len(counts), -(-500 // len(counts))
+        bounds.append((np.minimum(counts, lo).sum(), np.minimum(counts, hi).sum(), len(f)))
+    got = r["redistribution"]["distinct_of_n_out"]
+    # two demonstrations: min and max are their two counts, in some order
+    pairs = [(got["min"], got["max"]), (got["max"], got["min"])]
+    assert any(all(lo <= x <= hi for x, (lo, hi, _) in zip(pair, bounds)) for pair in pairs), (got, bounds)
+    # the sets hold more than 500 samples, yet small bins are drawn with replacement: fewer than 500 distinct
+    assert all(k > 500 for *_, k in bounds) and got["max"] < 500
 
 
 def test_bad_input_is_one_line_error(capsys):
