@@ -51,11 +51,8 @@ def test_study_on_synthetic(nid_set):
     closest = np.array([np.sqrt(((x - xd[None]) ** 2).sum((1, 2))).min() / len(xd)   # the paper's MED
                         for x, xd in zip(res.test.xy_samples, res.test.xy_demo)])
     assert np.isfinite(ev.med).all() and (ev.med >= closest - 1e-9).all()
-    # log-likelihood of the demonstration within {demo} + its samples, recomputed from the rewards
-    from scipy.special import logsumexp
-    rd, rs = ev.rewards_demo, np.where(res.test.mask, ev.rewards_samples, -np.inf)
-    expected = rd - logsumexp(np.c_[rd, rs], axis=1)
-    assert np.allclose(ev.log_likelihood, expected) and (ev.log_likelihood < 0).all()
+    # a log-likelihood within {demo} + its samples (its formula: test_metrics_of_a_hand_computed_case)
+    assert (ev.log_likelihood < 0).all()
     # the learned reward explains the unseen test demonstrations better than no preference (uniform)
     assert ev.log_likelihood.mean() > -np.log(1 + res.test.mask.sum(1)).mean()
     assert set(res.redistribution) == {"with", "without"}
@@ -69,6 +66,23 @@ def test_study_on_synthetic(nid_set):
     d = res.to_dict()
     json.dumps(d, default=str)
     assert d["seen"]["SMIRL"]["summary"]["med"]["mean"] == pytest.approx(float(np.mean(ev.med)))
+
+
+def test_metrics_of_a_hand_computed_case():
+    """Two demonstrations, rewards chosen so that every figure is a small closed form. Demonstration 0 (reward 0)
+    has samples of rewards 0 and log 3: p(demo) = 1 / (1 + 1 + 3), and its argmax is sample 1, 2 m off it at each
+    of 4 steps: the paper's MED sqrt(4 * 2^2) / 4 = 1. Demonstration 1 (reward log 2) has one sample of reward
+    log 2 and a masked slot whose reward (100) must not count: p = 2 / (2 + 2); its only sample is 1 m off at
+    each step: MED sqrt(4) / 4 = 0.5."""
+    from irl.evaluation.metrics import evaluate
+    xy_demo = [np.zeros((4, 2)), np.zeros((4, 2))]
+    off = lambda dy: np.c_[np.zeros(4), np.full(4, dy)]   # noqa: E731
+    xy_samples = [np.stack([off(1.0), off(2.0)]), np.stack([off(1.0), off(5.0)])]
+    ev = evaluate(None, xy_demo=xy_demo, xy_samples=xy_samples, mask=np.array([[True, True], [True, False]]),
+                  rewards_demo=np.array([0.0, np.log(2)]),
+                  rewards_samples=np.array([[0.0, np.log(3)], [np.log(2), 100.0]]), method="hand")
+    assert ev.log_likelihood == pytest.approx([-np.log(5), -np.log(2)])
+    assert ev.med == pytest.approx([1.0, 0.5])
 
 
 def test_cli_errors_are_one_line(tmp_path):
