@@ -305,12 +305,23 @@ def _needs(module: str):
 
 
 def test_make_without_arguments_runs_the_synthetic_roundabout():
-    _needs("roundabout_env.synthetic")
+    """The registered defaults wire the synthetic roundabout's demonstrations: the ego starts in a demonstration's
+    initial state, and driving its logged actions reproduces its drive, with observations inside the space."""
+    from roundabout_env.synthetic import SYNTHETIC_SCENARIO
     register_envs()
     env = gymnasium.make(ENV_ID)
     obs, info = env.reset(seed=0)
-    for _ in range(5):
-        obs, r, term, trunc, info = env.step(env.action_space.sample())
+    demo = env.unwrapped.demonstration
+    assert demo.scenario == SYNTHETIC_SCENARIO and info["demonstration"] == demo.key
+    np.testing.assert_allclose(env.unwrapped.vehicle.position, demo.initial_state["xy"], atol=1e-9)
+    done, steps = False, 0
+    while not done:
+        assert env.observation_space.contains(obs)
+        obs, r, term, trunc, info = env.step(env.unwrapped.log_action())
+        assert np.isfinite(r)
+        done, steps = term or trunc, steps + 1
+    m = info["metrics"]
+    assert m["ade"] < 0.1 and not m["collision"] and not m["offroad"] and steps > 10
     env.close()
 
 
