@@ -111,3 +111,32 @@ def test_gcl_cost_step_ranks_the_demonstrated_style_above_the_background():
     better, worse = reward.score(held_smooth, ctx), reward.score(held_jerky, ctx)
     assert better.min() > worse.max(), (better, worse)
     assert better.mean() - worse.mean() > gap_before + 1.0   # learned, not the initial network's preference
+
+
+# ------------------------------------------------------------------ Opt-IRL: from its own forward optimum
+def test_opt_irl_moves_towards_the_weights_whose_forward_optimum_it_is_shown():
+    """Demonstrations are the forward solver's optimum under theta* (Opt-IRL's model of a demonstrator, no
+    noise), on three short synthetic interactive drives; from its uniform start Opt-IRL's weights turn towards
+    theta*. (Opt-IRL reads no sample set: TrainingData only needs their keys.)"""
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from bench_known_reward import forward_demonstrations
+
+    from baselines.opt_irl import OptIRL, OptIRLConfig
+    from irl.data.demonstrations import load_demonstrations
+    from irl.learning.recovery import cosine_on_scales
+    from irl.learning.sample_features import demo_features
+    from irl.learning.trainer import TrainingData
+    from roundabout_env.features import ID_FEATURES, fit_scales
+    from roundabout_env.synthetic import SYNTHETIC_SCENARIO, default_root
+
+    demos = load_demonstrations(default_root(), SYNTHETIC_SCENARIO, "ID", progress=False).demos[:3]
+    scales = fit_scales(demo_features(demos, ID_FEATURES))
+    theta_star = np.array([1.0, 1.0, 1.0, 8.0, 1.0, 1.0])           # v_des dominates
+    shown = forward_demonstrations(demos, ID_FEATURES, scales, theta_star, noise=0.0, seed=0)
+    reward, history = OptIRL(OptIRLConfig()).fit(TrainingData.of(shown, {d.key: None for d in shown}, ID_FEATURES))
+    start = cosine_on_scales(np.ones(6), scales, scales, theta_star)   # 0.64
+    learned = cosine_on_scales(reward.theta_array, reward.scales_array, scales, theta_star)
+    assert learned > start + 0.15 and learned > 0.8, (start, learned)
+    assert history.info["best_gap"] < history.curves["gap"][0]
