@@ -7,7 +7,6 @@ MED 0.265, a random sample of the same sets 0.348, log-likelihood per demonstrat
 -6.22; FT ID 10 / 6: 0.054, 0.079, -5.81 against -6.22) and leave room for the sampler's last-bit differences
 between machines, not for a change of what the method learns."""
 import numpy as np
-import pytest
 
 from irl.data.demonstrations import load_demonstrations
 
