@@ -72,7 +72,9 @@ def _options(p) -> None:
     _unseen_split(p, "all")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--seeds", default=None, metavar="S,S,...",
-                   help="run the study for each seed; the tables add mean ± std over them (default: --seed)")
+                   help="run the study for each seed: seed k > 0 also draws another train/test split at the paper's sizes "
+                        "(0 is the paper's split); the tables add mean ± std over them and the paired comparison "
+                        "pools them by demonstration (default: --seed)")
     p.add_argument("--out", type=Path, default=Path("results/compare"), help="folder for tables, JSON and figures")
     add_config_options(p, plugins=True)
 
@@ -136,8 +138,11 @@ def compare(args) -> dict:
         inputs, skipped = _paper_inputs(args, ds, scenarios, kinds, seen_for, scenario)
     runs = {}
     for seed in seeds:
+        # seed k > 0 also draws another train/test split (DemonstrationSet.resplit; 0 is the paper's) and seeds
+        # the sampling and every method's fit (TrainingData.seed)
         runs[seed] = [st for kind, seen, dset, unseen, maps in inputs
-                      for st in run_protocols(kind, seen, dset.split("train"), dset.split("test"), unseen,
+                      for split in [dset.resplit(seed)]
+                      for st in run_protocols(kind, seen, split.split("train"), split.split("test"), unseen,
                                               replace(cfg, seed=seed), progress=not args.quiet,
                                               log=(lambda s: None) if args.quiet else print, road_maps=maps)]
         if seed != seeds[0]:   # only the first seed's test samples are drawn (figures); the rest is memory
@@ -166,6 +171,7 @@ def compare(args) -> dict:
             md = tables.all_tables(studies, unseen_split=_split_of(args))
             if len(seeds) > 1:
                 md += "\n\n" + tables.seeds_table(runs)
+            md += "".join("\n\n" + t for t in (tables.lift_table(runs), tables.paired_table(runs)) if t)
         if skipped:
             md += "\n\nNot evaluated: " + "; ".join(f"{k} ({v})" for k, v in skipped.items())
         write_text(out / "tables.md", md + "\n")

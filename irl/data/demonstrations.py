@@ -5,7 +5,7 @@ drives are in :mod:`irl.data.nid`.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import numpy as np
@@ -138,6 +138,20 @@ class DemonstrationSet:
 
     def __len__(self) -> int:
         return len(self.demos)
+
+    def resplit(self, seed: int) -> "DemonstrationSet":
+        """The set under split ``seed``: 0 is its own split (the paper's); k > 0 a seeded random split of its
+        train and test demonstrations at the same sizes (the paper's split is a plain permutation, so this one
+        is not stratified either), with its own validation fold; the reserve stays out. Relabelled copies:
+        this set's demonstrations keep their labels."""
+        if seed == 0:
+            return self
+        if seed < 0:
+            raise ValueError(f"a split seed must be >= 0, got {seed}")
+        pool = [replace(d) for d in self.demos if d.split in ("train", "test")]
+        n_train = sum(d.split == "train" for d in pool)
+        sizes = replace(self.sizes, train=n_train, test=len(pool) - n_train, seed=int(seed))
+        return DemonstrationSet(self.kind, self.scenario, assign_splits(pool, sizes), sizes)
 
 
 def extract_nid(scenario, rules: NIDRules = NIDRules()) -> list[Demonstration]:

@@ -28,6 +28,7 @@ import numpy as np
 
 from irl.executor import ExecutorConfig, one_thread
 from irl.evaluation.metrics import Evaluation, evaluate, trajectory_errors, win_counts
+from irl.evaluation.nulls import null_evaluations
 from irl.learning.sample_features import (RedistributionConfig, SampleFeatures, default_names, remember_features,
                                           sample_features, set_features)
 from irl.learning.trainer import (FitHistory, Reward, TrainingData, available_methods, make_trainer,
@@ -93,6 +94,10 @@ class StudyResult:
     own_predictions: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)  # method -> med/ade/fde (M,)
     protocol: str = "station"     # the sampler's goal protocol of this study (SamplerConfig.goal)
     reused: dict[str, str] = field(default_factory=dict)   # method -> protocol of the study whose fit it reuses
+    # the set-based null rows (Random, Closest: irl.evaluation.nulls) on the test split and on each unseen set
+    nulls: dict[str, Evaluation] = field(default_factory=dict)
+    unseen_nulls: dict[str, dict[str, Evaluation]] = field(default_factory=dict)
+    test_keys: list[str] = field(default_factory=list)   # the test demonstrations' keys (kept for every seed)
 
     @property
     def label(self) -> str:
@@ -106,7 +111,7 @@ class StudyResult:
     def to_dict(self) -> dict:
         out = {
             "kind": self.kind, "protocol": self.protocol, "scenario": self.scenario, "features": list(self.names),
-            "counts": self.counts,
+            "counts": self.counts, "test_keys": list(self.test_keys),
             "rewards": {m: reward_summary(r) for m, r in self.rewards.items()},
             "reward_files": dict(self.reward_files),
             "normalized_weights": {m: r.normalized_weights() for m, r in self.rewards.items()
@@ -116,6 +121,8 @@ class StudyResult:
             "seen_wins": self.wins(self.seen),
             "unseen": {s: {m: e.to_dict() for m, e in d.items()} for s, d in self.unseen.items()},
             "unseen_wins": {s: self.wins(d) for s, d in self.unseen.items() if d},
+            "nulls": {m: e.to_dict() for m, e in self.nulls.items()},
+            "unseen_nulls": {s: {m: e.to_dict() for m, e in d.items()} for s, d in self.unseen_nulls.items()},
             "redistribution": {k: e.to_dict() for k, e in self.redistribution.items()},
             "redistribution_wins": self.wins(self.redistribution) if self.redistribution else None,
             "times_seconds": self.times,
@@ -190,8 +197,11 @@ def _run_study(kind, scenario, train, test, unseen, config, progress, log, road_
     set_features(train, sets["train"], names)   # remembered on the sample sets: the fits below reuse them
     res.test = sample_features(test, sets["test"], names, cfg.redistribution)
     res.test_demos = test
+    res.test_keys = [d.key for d in test]
     unseen_sf = {k: sample_features(v, sets[f"unseen:{k}"], names, cfg.redistribution)
                  for k, v in unseen.items() if v}
+    res.nulls = null_evaluations(res.test)
+    res.unseen_nulls = {k: null_evaluations(sf) for k, sf in unseen_sf.items()}
     data = TrainingData.of(train, sets["train"], names, cfg.redistribution, road_maps, seed=cfg.seed)
     res.times["features_and_redistribution"] = time.perf_counter() - t0
     for method in cfg.methods:

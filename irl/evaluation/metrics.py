@@ -47,6 +47,10 @@ def pad_ragged(arrays: Sequence[np.ndarray], fill: float = np.nan) -> tuple[np.n
     return out, mask
 
 
+def _finite_or_none(x) -> float | None:
+    return float(x) if np.isfinite(x) else None
+
+
 def _mean_std(x: np.ndarray) -> dict[str, float]:
     return {"mean": float(np.mean(x)), "std": float(np.std(x))}
 
@@ -77,8 +81,9 @@ class Evaluation:
             "method": self.method,
             "n_demonstrations": self.n_demonstrations,
             "n_samples_mean": float(self.n_samples.mean()),
-            "log_likelihood": float(self.log_likelihood.sum()),
-            "log_likelihood_mean": float(self.log_likelihood.mean()),
+            # None where the row has no likelihood (the Closest oracle of irl.evaluation.nulls)
+            "log_likelihood": _finite_or_none(self.log_likelihood.sum()),
+            "log_likelihood_mean": _finite_or_none(self.log_likelihood.mean()),
         }
         if self.feature_deviation is not None:
             out["feature_deviation"] = {n: _mean_std(self.feature_deviation[:, j])
@@ -93,7 +98,7 @@ class Evaluation:
         """JSON-ready per-demonstration values (for plots and result files)."""
         out: dict[str, Any] = {
             "pred_index": self.pred_index.tolist(),
-            "log_likelihood": self.log_likelihood.tolist(),
+            "log_likelihood": [_finite_or_none(v) for v in self.log_likelihood],
             "reward_demo": self.rewards_demo.tolist(),
         }
         if self.feature_deviation is not None:
@@ -213,10 +218,7 @@ def evaluate(
         names = tuple(names)
         if len(names) != fd.shape[1]:
             raise ValueError(f"{len(names)} names for {fd.shape[1]} features")
-        f_pred = fs[np.arange(m), pred]
-        typical = np.abs(fd).mean(axis=0)
-        typical = np.where(typical > 0, typical, 1.0)  # a feature 0 on the whole test set: absolute deviation
-        dev = np.abs(fd - f_pred) / np.maximum(np.abs(fd), feature_eps * typical)
+        dev = feature_deviation(fd, fs[np.arange(m), pred], feature_eps)
     else:
         names = tuple(names) if names is not None else None
 
@@ -229,6 +231,36 @@ def evaluate(
     return Evaluation(method=method, rewards_demo=r_demo, rewards_samples=r_samp, n_samples=n_samples,
                       pred_index=pred, log_likelihood=loglik, feature_names=names, feature_deviation=dev,
                       med=med, ade=ade, fde=fde)
+
+
+def feature_deviation(f_demo: np.ndarray, f_pred: np.ndarray, eps: float = 1e-2) -> np.ndarray:
+    """|f_gt - f_pred| / max(|f_gt|, eps * mean_i |f_gt|) for (M, F) demonstrations and predictions of shape
+    (M, F) or (M, K, F) (every sample of a set); the guard is taken over the M demonstrations."""
+    typical = np.abs(f_demo).mean(axis=0)
+    typical = np.where(typical > 0, typical, 1.0)  # a feature 0 on the whole test set: absolute deviation
+    denom = np.maximum(np.abs(f_demo), eps * typical)
+    if f_pred.ndim == 3:
+        return np.abs(f_demo[:, None] - f_pred) / denom[:, None]
+    return np.abs(f_demo - f_pred) / denom
+
+
+def errors_from_distances(dist: np.ndarray, n: np.ndarray | int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(MED, ADE, FDE) from pointwise distances (..., N) whose first ``n`` steps are real (zeros after):
+    MED as the paper writes it, ||xi_gt - xi_pred||_2 / N_i; ADE the mean and FDE the final distance."""
+    n = np.asarray(n)
+    med = np.sqrt((dist ** 2).sum(axis=-1)) / n
+    ade = dist.sum(axis=-1) / n
+    last = np.broadcast_to(n - 1, dist.shape[:-1])[..., None]
+    fde = np.take_along_axis(dist, last, axis=-1)[..., 0]
+    return med, ade, fde
+
+
+def sample_errors(xy_demo: np.ndarray, xy_samples: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(MED, ADE, FDE), each (K,), of every sample (K, N, 2) of one set against its demonstration (N, 2)."""
+    xy_demo, xy_samples = np.asarray(xy_demo, dtype=np.float64), np.asarray(xy_samples, dtype=np.float64)
+    if xy_samples.ndim != 3 or xy_samples.shape[1:] != xy_demo.shape:
+        raise ValueError(f"samples {xy_samples.shape} must be (K, N, 2) with the demonstration's {xy_demo.shape}")
+    return errors_from_distances(np.linalg.norm(xy_samples - xy_demo, axis=-1), xy_demo.shape[0])
 
 
 def _position_errors(xy_demo, xy_samples, pred: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -260,15 +292,10 @@ def trajectory_errors(xy_demo: Sequence[np.ndarray], xy_pred: Sequence[np.ndarra
     for i, (g, p) in enumerate(zip(xy_demo, xy_pred)):
         if np.shape(g) != np.shape(p) or np.ndim(g) != 2 or np.shape(g)[1] != 2:
             raise ValueError(f"demonstration {i}: positions {np.shape(g)} and prediction {np.shape(p)} must both be (N_i, 2)")
-    m = len(xy_demo)
     g_pad, valid = pad_ragged([np.asarray(g, dtype=np.float64) for g in xy_demo], fill=0.0)
     p_pad, _ = pad_ragged([np.asarray(p, dtype=np.float64) for p in xy_pred], fill=0.0)
     dist = np.linalg.norm(g_pad - p_pad, axis=-1) * valid   # (M, Nmax) pointwise distances
-    n = valid.sum(axis=1)
-    med = np.sqrt((dist ** 2).sum(axis=1)) / n               # the paper's ||xi_gt - xi_pred||_2 / N_i
-    ade = dist.sum(axis=1) / n
-    fde = dist[np.arange(m), n - 1]
-    return med, ade, fde
+    return errors_from_distances(dist, valid.sum(axis=1))
 
 
 def win_counts(evaluations: Mapping[str, Evaluation], tol: float = 1e-9) -> dict[str, Any]:

@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 from irl.evaluation import paper
+from irl.evaluation.nulls import LABELS as NULL_LABELS
+from irl.evaluation.significance import paired_comparisons
 from irl.sampler.config import PROTOCOL_LABELS
 from roundabout_env.features import ID_FEATURES
 
@@ -15,6 +17,16 @@ def _pm(d, digits=3) -> str:
     if isinstance(d, dict):
         return f"{d['mean']:.{digits}g} ± {d['std']:.2g}"
     return f"{d[0]:.{digits}g} ± {d[1]:.2g}"
+
+
+def _ll(total) -> str:
+    return "-" if total is None else f"{total:.2f}"
+
+
+NULL_NOTE = ("Null rows: Uniform is θ = 1 on every scaled feature, no learning (a method: its wins count); Random "
+             "(expected) the mean over each set of a uniformly random sample, whose likelihood is that of a "
+             "constant reward, -log(1 + K); Closest (floor) each set's sample nearest the demonstration, an oracle "
+             "with no likelihood.")
 
 
 def _row(cells) -> str:
@@ -38,6 +50,11 @@ def main_table(res) -> str:
         rows.append([f"**{m}** (ours)", *(_pm(fd.get(f)) for f in res.names), _pm(s["med"]), _pm(s["ade"]),
                      _pm(s["fde"]), wins.get(m, "-") if wins.get(m) is not None else "-",
                      f"{s['log_likelihood']:.2f}"])
+    for m, ev in res.nulls.items():
+        s = ev.summary()
+        fd = s.get("feature_deviation") or {}
+        rows.append([NULL_LABELS[m], *(_pm(fd.get(f)) for f in res.names), _pm(s["med"]), _pm(s["ade"]),
+                     _pm(s["fde"]), "-", _ll(s["log_likelihood"])])
     for m, p in ref.items():
         rows.append([f"{m} (paper)", *(_pm(p.get(f)) for f in res.names), _pm(p["med"]), "-", "-",
                      p["wins"], f"{p['log_likelihood']:.2f}"])
@@ -45,8 +62,8 @@ def main_table(res) -> str:
     return (f"**{title}, {PROTOCOL_LABELS[res.protocol]}: {res.scenario}, {res.counts['train']} train / {n} test.** "
             "Prediction = the "
             "highest-reward sample of each test demonstration; feature deviation |f_gt - f_pred| / f_gt; MED as the "
-            "paper writes it, ||P_gt - P_pred||_2 / N (about ADE / sqrt(N)); log-likelihood summed over the test set.\n\n"
-            + _table(header, rows))
+            "paper writes it, ||P_gt - P_pred||_2 / N (about ADE / sqrt(N)); log-likelihood summed over the test set. "
+            + NULL_NOTE + "\n\n" + _table(header, rows))
 
 
 def own_prediction_table(res) -> str:
@@ -107,6 +124,19 @@ def generalization_table(studies, unseen_split: str = "all") -> str:
                              f"{us['log_likelihood']:.2f}",
                              f"{ss['log_likelihood'] / s.counts['test']:.2f} / "
                              f"{us['log_likelihood'] / evs[m].n_demonstrations:.2f}"])
+        for m, ev in s.nulls.items():
+            ss = ev.summary()
+            seen_ll = _ll(ss["log_likelihood"])
+            if not s.unseen:
+                rows.append([NULL_LABELS[m], s.label, s.scenario, _pm(ss["med"]), "(none)", "-", seen_ll, "-", "-"])
+            for u, evs in s.unseen_nulls.items():
+                us = evs[m].summary()
+                per = ("-" if ss["log_likelihood"] is None else
+                       f"{ss['log_likelihood'] / s.counts['test']:.2f} / "
+                       f"{us['log_likelihood'] / evs[m].n_demonstrations:.2f}")
+                rows.append([NULL_LABELS[m], s.label, f"{s.scenario} ({s.counts['test']})", _pm(ss["med"]),
+                             f"{u}{' test' if unseen_split == 'test' else ''} ({evs[m].n_demonstrations})",
+                             _pm(us["med"]), seen_ll, _ll(us["log_likelihood"]), per])
         for m, p in paper.GENERALIZATION.items() if s.protocol == "station" else ():
             v = p[s.kind]
             rows.append([f"{m} (paper)", s.kind, "", v[0], "", v[1], v[2], v[3], "-"])
@@ -174,17 +204,85 @@ def seeds_table(runs: dict[int, list]) -> str:
     rows = []
     for i, first in enumerate(runs[seeds[0]]):
         studies = [runs[s][i] for s in seeds]
-        for m in first.seen:
-            for where, pick in (("seen", lambda st: st.seen[m]),
-                                *((u, lambda st, u=u: st.unseen[u][m]) for u in first.unseen)):
+        for m in (*first.seen, *first.nulls):
+            table = (lambda st: st.seen) if m in first.seen else (lambda st: st.nulls)
+            unseen = (lambda st, u: st.unseen[u]) if m in first.seen else (lambda st, u: st.unseen_nulls[u])
+            for where, pick in (("seen", lambda st: table(st)[m]),
+                                *((u, lambda st, u=u: unseen(st, u)[m]) for u in first.unseen)):
                 sums = [pick(st).summary() for st in studies]
 
                 def over(key):
-                    if any(x.get(key) is None for x in sums):
+                    if any(x.get(key) is None for x in sums):   # also the Closest oracle's likelihood
                         return "-"
                     v = np.array([x[key]["mean"] if isinstance(x[key], dict) else x[key] for x in sums], float)
                     return _pm({"mean": v.mean(), "std": v.std()})
-                rows.append([first.label, m, f"{first.scenario} test" if where == "seen" else where,
+                rows.append([first.label, NULL_LABELS.get(m, m), f"{first.scenario} test" if where == "seen" else where,
                              over("med"), over("ade"), over("log_likelihood")])
     return (f"**Over seeds {', '.join(map(str, seeds))}**: each figure's mean over the demonstrations, then "
-            "mean ± std over the seeds (the tables above are those of the first seed).\n\n" + _table(header, rows))
+            "mean ± std over the seeds (the tables above are those of the first seed). Seed 0 is the paper's "
+            "train/test split; every other seed draws its own split at the same sizes, its own samples and "
+            "seeds every method's fit.\n\n" + _table(header, rows))
+
+
+# --------------------------------------------------------------------------- paired comparisons
+def _per_demo(runs: dict[int, list], i: int, metric: str) -> dict[str, list]:
+    """Study ``i`` of every seed: method (and null row) -> per seed (test keys, per-demonstration ``metric``)."""
+    studies = [runs[seed][i] for seed in runs]
+    names = [m for m in (*studies[0].seen, *studies[0].nulls)
+             if all(m in st.seen or m in st.nulls for st in studies)]
+    return {m: [(st.test_keys, getattr({**st.seen, **st.nulls}[m], metric)) for st in studies] for m in names}
+
+
+def _ci(r, digits: int, sign: float = 1.0) -> str:
+    lo, hi = sorted((sign * r.low, sign * r.high))
+    return f"{sign * r.mean:+.{digits}f} [{lo:+.{digits}f}, {hi:+.{digits}f}]"
+
+
+def _p(r) -> str:
+    return f"{r.p:.2g} ({r.p_holm:.2g})"
+
+
+def _paired_rows(runs, method: str, sign: float) -> list[list]:
+    """Rows of ``method`` against every other method per study (``sign`` -1: the others against it)."""
+    rows = []
+    for i, first in enumerate(runs[next(iter(runs))]):
+        med = _per_demo(runs, i, "med")
+        if method not in med:
+            continue
+        ll = {r.other: r for r in paired_comparisons(method, _per_demo(runs, i, "log_likelihood"), "log_likelihood")}
+        for r in paired_comparisons(method, med, "med"):
+            name = NULL_LABELS.get(r.other, r.other)
+            q = ll.get(r.other)
+            rows.append([first.label, name, r.n_demonstrations, _ci(r, 3, sign), _p(r),
+                         "-" if q is None else _ci(q, 2, sign), "-" if q is None else _p(q)])
+    return rows
+
+
+PAIRED_HEADER = ["study", "{against}", "demonstrations", "ΔMED m, mean [95 % CI]", "p (Holm)",
+                 "Δlog-lik. per demo, mean [95 % CI]", "p (Holm)"]
+PAIRED_NOTE = ("per test demonstration; 95 % percentile-bootstrap interval of the mean (10,000 resamples of the "
+               "demonstrations, seed 0); two-sided Wilcoxon signed-rank p-value, Holm-corrected over the rows of one "
+               "study and figure. Over several seeds each demonstration's differences are averaged over the seeds "
+               "that tested it and the demonstration is the unit.")
+
+
+def paired_table(runs: dict[int, list], method: str = "SMIRL") -> str:
+    """``method`` against every other method and null row, per study (``runs``: seed -> studies)."""
+    rows = _paired_rows(runs, method, 1.0)
+    if not rows:
+        return ""
+    header = [h.format(against="against") for h in PAIRED_HEADER]
+    return (f"**Paired comparison: {method} against every other row** (Δ = {method} - other: ΔMED < 0 and "
+            f"Δlog-lik. > 0 say {method} is better), seeds {', '.join(map(str, runs))}; " + PAIRED_NOTE
+            + "\n\n" + _table(header, rows))
+
+
+def lift_table(runs: dict[int, list], baseline: str = "Uniform") -> str:
+    """Every method's and null row's lift over the no-learning reward ``baseline``, per study."""
+    rows = _paired_rows(runs, baseline, -1.0)
+    if not rows:
+        return ""
+    header = [h.format(against="method") for h in PAIRED_HEADER]
+    return (f"**Lift over {baseline} (no learning)** (Δ = method - {baseline}: ΔMED < 0 and Δlog-lik. > 0 say the "
+            f"method does better than not learning), seeds {', '.join(map(str, runs))}; " + PAIRED_NOTE
+            + "\n\n" + _table(header, rows))
