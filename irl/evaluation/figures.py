@@ -193,7 +193,7 @@ def learning_curves(studies, path: Path) -> Path:
 
 
 def med_per_demo(studies, path: Path) -> Path:
-    digest = _digest([(s.label, s.scenario, {m: ev.med for m, ev in {**s.seen, **s.nulls}.items()},
+    digest = _digest([(s.label, s.scenario, {m: ev.med for m, ev in {**s.seen, **getattr(s, "nulls", {})}.items()},
                        (s.redistribution["without"].method, s.redistribution["without"].med)
                        if "without" in s.redistribution else None) for s in studies])
     if _drawn(path, digest):
@@ -202,7 +202,7 @@ def med_per_demo(studies, path: Path) -> Path:
     for ax, s in zip(axes[0], studies):
         for m, ev in s.seen.items():
             ax.plot(np.sort(ev.med)[::-1], marker=".", lw=1, label=f"{m} (mean {np.mean(ev.med):.3f})")
-        for m, ev in s.nulls.items():   # the set's own spread: what any reward over it is between
+        for m, ev in getattr(s, "nulls", {}).items():   # the set's own spread: what any reward over it is between
             ax.plot(np.sort(ev.med)[::-1], ls=":", lw=1.2, color="0.35" if m == CLOSEST else "0.6",
                     label=f"{NULL_LABELS[m]} (mean {np.mean(ev.med):.3f})")
         if "without" in s.redistribution:

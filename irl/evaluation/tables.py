@@ -266,23 +266,37 @@ PAIRED_NOTE = ("per test demonstration; 95 % percentile-bootstrap interval of th
                "that tested it and the demonstration is the unit.")
 
 
+def _paired_result(runs: dict[int, list], method: str, sign: float, title: str, against: str) -> dict | None:
+    rows = _paired_rows(runs, method, sign)
+    if not rows:
+        return None
+    return {"columns": [h.format(against=against) for h in PAIRED_HEADER], "rows": rows,
+            "note": f"{title}, seeds {', '.join(map(str, runs))}; {PAIRED_NOTE}"}
+
+
+def paired_results(runs: dict[int, list], method: str = "SMIRL", baseline: str = "Uniform") -> dict[str, dict]:
+    """The lift over ``baseline`` and ``method``'s paired comparison as result tables (``irl.results``:
+    columns, rows, note), the ones :func:`lift_table` and :func:`paired_table` print."""
+    out = {"lift_over_uniform": _paired_result(
+               runs, baseline, -1.0, f"Δ = method - {baseline}: ΔMED < 0 and Δlog-lik. > 0 say the method does "
+                                     "better than not learning", "method"),
+           "paired": _paired_result(
+               runs, method, 1.0, f"Δ = {method} - other: ΔMED < 0 and Δlog-lik. > 0 say {method} is better",
+               "against")}
+    return {k: v for k, v in out.items() if v is not None}
+
+
+def titled_table(title: str, table: dict | None) -> str:
+    """A result table (columns, rows, note) as Markdown under its bold title; "" for None."""
+    return "" if table is None else f"**{title}** ({table['note']})\n\n" + _table(table["columns"], table["rows"])
+
+
 def paired_table(runs: dict[int, list], method: str = "SMIRL") -> str:
     """``method`` against every other method and null row, per study (``runs``: seed -> studies)."""
-    rows = _paired_rows(runs, method, 1.0)
-    if not rows:
-        return ""
-    header = [h.format(against="against") for h in PAIRED_HEADER]
-    return (f"**Paired comparison: {method} against every other row** (Δ = {method} - other: ΔMED < 0 and "
-            f"Δlog-lik. > 0 say {method} is better), seeds {', '.join(map(str, runs))}; " + PAIRED_NOTE
-            + "\n\n" + _table(header, rows))
+    return titled_table(f"Paired comparison: {method} against every other row",
+                   paired_results(runs, method).get("paired"))
 
 
 def lift_table(runs: dict[int, list], baseline: str = "Uniform") -> str:
     """Every method's and null row's lift over the no-learning reward ``baseline``, per study."""
-    rows = _paired_rows(runs, baseline, -1.0)
-    if not rows:
-        return ""
-    header = [h.format(against="method") for h in PAIRED_HEADER]
-    return (f"**Lift over {baseline} (no learning)** (Δ = method - {baseline}: ΔMED < 0 and Δlog-lik. > 0 say the "
-            f"method does better than not learning), seeds {', '.join(map(str, runs))}; " + PAIRED_NOTE
-            + "\n\n" + _table(header, rows))
+    return titled_table(f"Lift over {baseline} (no learning)", paired_results(runs, baseline=baseline).get("lift_over_uniform"))

@@ -1,0 +1,66 @@
+"""`smirl compare` with every method, the null rows and two seeds on the embedded data (small): every table
+carries the nulls, the lift over Uniform and the paired comparison; seed 1 tests another split."""
+import json
+
+import pytest
+
+from irl.cli import main
+from roundabout_env.synthetic import default_root
+
+SMALL_GCL = ["GCL.total_timesteps=512", "GCL.n_steps=256", "GCL.batch_size=64", "GCL.bc_steps=0",
+             "GCL.dagger_rounds=0", "GCL.cost_steps=2"]
+METHODS = ("SMIRL", "Uniform", "CIOC", "Opt-IRL", "GCL")
+
+
+@pytest.fixture(scope="module")
+def compared(tmp_path_factory):
+    out = tmp_path_factory.mktemp("compare")
+    sets = ["redistribution.n_samples=100", *SMALL_GCL]
+    code = main(["compare", "--data-root", str(default_root()), "--kinds", "NID", "--protocols", "station",
+                 "--methods", ",".join(METHODS), "--seeds", "0,1", "--quiet", "--out", str(out),
+                 *(a for s in sets for a in ("--set", s))])
+    assert code == 0
+    return (out / "tables.md").read_text(), json.loads((out / "results.json").read_text())
+
+
+def _section(md: str, title: str) -> str:
+    found = [p for p in md.split("\n\n**") if p.lstrip("*").startswith(title)]
+    assert found, f"no table {title!r}"
+    return "\n\n".join(found)
+
+
+def _rows(section: str) -> list[list[str]]:
+    return [[c.strip() for c in line.strip("|").split("|")] for line in section.splitlines()
+            if line.startswith("|") and "---" not in line][1:]
+
+
+def test_tables_carry_the_null_rows_beside_every_method(compared):
+    md, _ = compared
+    for title in ("Table I (NID)", "Tables IV and V"):
+        text = _section(md, title)
+        for row in ("Uniform", "Random (expected)", "Closest (floor)", "CIOC", "Opt-IRL", "GCL"):
+            assert row in text, f"{row} missing from {title}"
+    closest = [r for r in _rows(_section(md, "Table I (NID)")) if r[0] == "Closest (floor)"][0]
+    assert closest[-1] == "-"   # an oracle has no likelihood
+
+
+def test_lift_and_paired_tables_name_every_other_row(compared):
+    md, result = compared
+    lift = _rows(_section(md, "Lift over Uniform"))
+    assert {r[1] for r in lift} == {"SMIRL", "CIOC", "Opt-IRL", "GCL", "Random (expected)", "Closest (floor)"}
+    paired = _rows(_section(md, "Paired comparison: SMIRL"))
+    assert {r[1] for r in paired} == {"Uniform", "CIOC", "Opt-IRL", "GCL", "Random (expected)", "Closest (floor)"}
+    n_test = result["studies"][0]["counts"]["test"]
+    for r in lift + paired:   # pooled over two splits: at least one split's demonstrations, at most all of both
+        assert n_test <= int(r[2]) <= 2 * n_test
+        lo, hi = (float(x) for x in r[3].split("[")[1].rstrip("]").split(","))
+        assert lo <= float(r[3].split(" ")[0]) <= hi
+    closest = [r for r in paired if r[1] == "Closest (floor)"][0]
+    assert float(closest[3].split(" ")[0]) >= 0 and closest[5] == "-"   # nobody beats the floor
+
+
+def test_seed_one_draws_another_split(compared):
+    _, result = compared
+    first, other = result["studies"][0], result["other_seeds"]["1"][0]
+    assert len(first["test_keys"]) == len(other["test_keys"]) and set(first["test_keys"]) != set(other["test_keys"])
+    assert first["nulls"]["Random"]["summary"]["log_likelihood"] < 0
