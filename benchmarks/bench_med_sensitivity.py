@@ -11,7 +11,8 @@ For each kind (NID on SR, ID on FT) and protocol (goal-conditioned "station", th
    t θ_SMIRL at ``--points`` values of t in [0, 1] (drawn as a figure);
 3. metrics that could discriminate more, SMIRL against Uniform paired per demonstration (Δ = SMIRL - Uniform,
    95 % bootstrap interval, Wilcoxon p): MED (paper's), MED over the first ``--horizon`` seconds only (before
-   the goal pins the end), the speed-profile RMS error, and the FDE.
+   the goal pins the end), the speed-profile RMS error, the FDE, and the MED expected under the reward's own
+   Boltzmann distribution over the set (what the likelihood scores, in metres).
 
     PYTHONPATH=$PWD python benchmarks/bench_med_sensitivity.py --data-root ../shared/interaction \
         [--kinds NID,ID] [--points 21] [--horizon 3] [--json-dir results] [--figure docs/figures/med_sensitivity.png]
@@ -86,6 +87,13 @@ def alternative_metrics(sf, pred_index: np.ndarray, horizon_steps: int) -> dict[
     return out
 
 
+def expected_med(ev, med: np.ndarray) -> np.ndarray:
+    """(M,) MED expected under the reward's own Boltzmann distribution over each set (not only its argmax)."""
+    r = ev.rewards_samples                                   # -inf where no sample
+    p = np.exp(r - r.max(axis=1, keepdims=True))
+    return (p * np.nan_to_num(med)).sum(axis=1) / p.sum(axis=1)
+
+
 def study(data_root, scenario, kind, protocol, points, horizon_steps):
     rewards, sf, n_fit = fold_features(data_root, scenario, kind, protocol)
     smirl, uniform = rewards["SMIRL"], rewards["Uniform"]
@@ -104,9 +112,10 @@ def study(data_root, scenario, kind, protocol, points, horizon_steps):
     curve = [(t, ev.med.mean(), ev.log_likelihood.mean())
              for t in ts for ev in [choose((1 - t) * t_u + t * t_s, scales, sf)]]
     keys = list(sf.keys)
-    alt = {m: alternative_metrics(sf, ev.pred_index, horizon_steps) for m, ev in evals.items()}
+    alt = {m: {**alternative_metrics(sf, ev.pred_index, horizon_steps), "med_expected": expected_med(ev, errors["med"])}
+           for m, ev in evals.items()}
     paired = {metric: paired_comparisons("SMIRL", {m: [(keys, alt[m][metric])] for m in alt}, metric)[0]
-              for metric in ("med", "med_h", "speed_rms", "fde")}
+              for metric in ("med", "med_h", "speed_rms", "fde", "med_expected")}
     paired["log_likelihood"] = paired_comparisons(
         "SMIRL", {m: [(keys, ev.log_likelihood)] for m, ev in evals.items()}, "log_likelihood")[0]
     means = {m: {k: float(v.mean()) for k, v in a.items()} for m, a in alt.items()}
@@ -118,10 +127,10 @@ def draw(curves: dict, scenarios: dict, path: Path) -> Path:
     kinds = sorted({k for k, _ in curves}, key=list(SCENARIOS).index)
     fig, axes = figure(2, len(kinds), figsize=(5.2 * len(kinds), 6.5), squeeze=False, sharex=True)
     for col, kind in enumerate(kinds):
-        for j, ((k, protocol), (c, floor, random)) in enumerate(curves.items()):
+        for (k, protocol), (c, floor, random) in curves.items():
             if k != kind:
                 continue
-            c, colour = np.asarray(c), f"C{j % 10}"
+            c, colour = np.asarray(c), f"C{list(GOALS).index(protocol)}"   # one colour per protocol
             axes[0][col].plot(c[:, 0], c[:, 1], marker=".", color=colour, label=f"{protocol}: θ(t)")
             axes[0][col].axhline(random, color=colour, ls="--", lw=1, label=f"{protocol}: Random (expected)")
             axes[0][col].axhline(floor, color=colour, ls=":", lw=1, label=f"{protocol}: Closest (floor)")
@@ -168,6 +177,7 @@ def main() -> None:
         curve_rows += [[kind, protocol, f"{t:.2f}", f"{med:.4f}", f"{ll:.3f}"] for t, med, ll in curve]
         for metric, label in (("med", "MED (paper's) m"), ("med_h", f"MED first {args.horizon:g} s m"),
                               ("speed_rms", "speed RMS error m/s"), ("fde", "FDE m"),
+                              ("med_expected", "MED expected under the reward's distribution m"),
                               ("log_likelihood", "log-lik. per demo")):
             r = paired[metric]
             u, sm = (means["Uniform"].get(metric), means["SMIRL"].get(metric))
