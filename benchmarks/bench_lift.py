@@ -64,7 +64,8 @@ def main() -> None:
         print("wrote", write_result(args.name, tables, code=CODE, seeds=sorted(runs),
                                     data={"root": Path(result["data_root"]).name,
                                           "methods": result["config"]["methods"]},
-                                    out_dir=args.json_dir))
+                                    out_dir=args.json_dir,
+                                    extra={"compare_config": result["config"], "compare_results": str(args.results)}))
 
 
 if __name__ == "__main__":
