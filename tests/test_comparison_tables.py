@@ -1,11 +1,15 @@
 """`smirl compare` with every method, the null rows and two seeds on the embedded data (small): every table
 carries the nulls, the lift over Uniform and the paired comparison; seed 1 tests another split."""
 import json
+import sys
+from pathlib import Path
 
 import pytest
 
 from irl.cli import main
 from roundabout_env.synthetic import default_root
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 SMALL_GCL = ["GCL.total_timesteps=512", "GCL.n_steps=256", "GCL.batch_size=64", "GCL.bc_steps=0",
              "GCL.dagger_rounds=0", "GCL.cost_steps=2"]
@@ -64,3 +68,12 @@ def test_seed_one_draws_another_split(compared):
     first, other = result["studies"][0], result["other_seeds"]["1"][0]
     assert len(first["test_keys"]) == len(other["test_keys"]) and set(first["test_keys"]) != set(other["test_keys"])
     assert first["nulls"]["Random"]["summary"]["log_likelihood"] < 0
+
+
+def test_bench_lift_rebuilds_the_paired_tables_from_results_json(compared):
+    from bench_lift import runs_of
+    from irl.evaluation.tables import paired_results, titled_table
+    md, result = compared
+    tables = paired_results(runs_of(result))
+    assert titled_table("Lift over Uniform (no learning)", tables["lift_over_uniform"]) in md
+    assert titled_table("Paired comparison: SMIRL against every other row", tables["paired"]) in md
