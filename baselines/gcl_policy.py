@@ -26,6 +26,7 @@ from stable_baselines3.common.vec_env import VecEnvWrapper
 from tqdm.auto import tqdm
 
 import roundabout_env  # noqa: F401  (registers SMIRLRoundabout-v0)
+from roundabout_env.env.observation import route_frame
 from baselines.gcl_reward import GCLReward, step_inputs
 
 ENV_ID = "SMIRLRoundabout-v0"
@@ -34,13 +35,16 @@ INPUT_WINDOW = 21   # frames (2 s) of driven history the step inputs are compute
 
 def env_config(interactive: bool, order: str = "random", overrides: dict | None = None) -> dict:
     """Continuous [acceleration, steering] actions; the env's own feature terms are not needed."""
+    # GCL adds its own route inputs (RouteObservation) to the ego-centred rows it was fitted with: the env's
+    # route frame and map-scaled positions would change its inputs and so its tables
     cfg = {"episodes": "ID" if interactive else "NID", "order": order, "action": {"type": "continuous"},
-           "reward": {"features": []}}
+           "reward": {"features": []}, "observation": {"route": False, "map_scaled_positions": False}}
     return {**cfg, **(overrides or {})}
 
 
 class RouteObservation(gymnasium.ObservationWrapper):
-    """The env's Kinematics rows, flattened, followed by where the ego is on its route: lateral offset from
+    """The env's Kinematics rows, flattened, followed by where the ego is on its route (the env's route frame,
+    :func:`~roundabout_env.env.observation.route_frame`, scaled as GCL was fitted): lateral offset from
     the reference path [/ 2 m], heading error [rad], the path's curvature 5 m and 15 m ahead [x 10 m],
     speed / v_des - 1 and the fraction of the route driven (the Kinematics rows alone do not say where the
     road goes, and the policy would leave it within a second)."""
@@ -55,10 +59,8 @@ class RouteObservation(gymnasium.ObservationWrapper):
     def observation(self, observation):
         u = self.env.unwrapped
         ego, ref, demo = u.vehicle, u.demonstration.reference, u.demonstration
-        s, d = (float(x) for x in ref.project(ego.position))
-        _, h = ref.point(s)
-        curv = np.interp([s + 5.0, s + 15.0], ref.s, ref.curvature)
-        route = [np.clip(d / 2.0, -5, 5), (ego.heading - h + np.pi) % (2 * np.pi) - np.pi, *(10.0 * curv),
+        s, d, heading_error, curv = route_frame(ref, ego.position, ego.heading, (5.0, 15.0))
+        route = [np.clip(d / 2.0, -5, 5), heading_error, *(10.0 * curv),
                  ego.speed / max(demo.v_des, 1e-3) - 1.0, s / max(ref.length, 1e-6)]
         return np.r_[np.asarray(observation, np.float32).ravel(), np.asarray(route, np.float32)]
 

@@ -119,7 +119,8 @@ def test_config_merges_recursively_and_rejects_bad_values():
     env = toy_env(config={"agents": {"mode": "log_then_idm"}, "observation": {"vehicles_count": 4}})
     c = env.unwrapped.cfg
     assert c.agents.mode == "log_then_idm" and c.agents.handover_distance == 15.0  # nested default kept
-    assert env.observation_space.shape == (4, len(c.observation.features))
+    route = len(env.unwrapped.observation_type.route_names)   # the route frame after the flattened rows
+    assert env.observation_space.shape == (4 * len(c.observation.features) + route,)
     with pytest.raises(ConfigError, match="unknown key 'mode_x'"):
         toy_env(config={"agents": {"mode_x": "idm"}})
     with pytest.raises(ConfigError, match="agents.mode"):
@@ -287,6 +288,7 @@ def test_rendered_frames_are_not_black():
 def test_observation_is_relative_kinematics_of_nearest_agents():
     env = toy_env(config={"observation": {"normalize": False, "vehicles_count": 3}})
     obs, _ = env.reset(seed=0)
+    obs, _ = env.observation_type.split(obs)   # the rows, without the route frame after them
     ego = env.vehicle
     others = env.road.vehicles[1:]
     d = [np.hypot(*(v.position - ego.position)) for v in others]

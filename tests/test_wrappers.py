@@ -74,7 +74,7 @@ def test_learned_reward_from_trajectory_features(make):
 
 
 def test_reward_net_wrapper():
-    net = torch.nn.Sequential(torch.nn.Flatten(), torch.nn.Linear(8 * 7, 1))
+    net = torch.nn.Sequential(torch.nn.Flatten(), torch.nn.Linear(toy_env().observation_space.shape[0], 1))
 
     class Net(torch.nn.Module):
         def __init__(self):
@@ -101,7 +101,7 @@ def test_vec_env_wrapper_and_ppo_trains():
 
     def reward_fn(obs, act, next_obs, done):
         calls.append(len(obs))
-        assert obs.shape == next_obs.shape == (2, 8, 7) and act.shape == (2, 2) and done.shape == (2,)
+        assert obs.shape == next_obs.shape == (2, 8 * 7 + 8) and act.shape == (2, 2) and done.shape == (2,)
         return -np.abs(act).sum(1)   # a reward the agent can learn: small controls
 
     venv = RewardVecEnvWrapper(venv, reward_fn)
@@ -114,6 +114,6 @@ def test_vec_env_wrapper_and_ppo_trains():
     model.learn(total_timesteps=2048)
     assert sum(calls) >= 2048
     # the net reward function form works on the same vector env
-    net = torch.nn.Sequential(torch.nn.Flatten(), torch.nn.Linear(56, 1))
+    net = torch.nn.Sequential(torch.nn.Flatten(), torch.nn.Linear(8 * 7 + 8, 1))
     fn = reward_net_fn(lambda o, a, n, d: net(n))
     assert fn(obs, acts, obs, np.zeros(2)).shape == (2,)

@@ -21,6 +21,16 @@ __all__ = ["ConfigError", "merge_config", "EnvConfig", "AgentsConfig", "Observat
 
 AGENT_MODES = ("log", "idm", "log_then_idm")
 KINEMATIC_FEATURES = ("presence", "x", "y", "vx", "vy", "heading", "cos_h", "sin_h", "length", "width")
+# observation types that pass Gymnasium's check_env here (tests/test_observation.py); the refused ones and why
+OBSERVATION_TYPES = ("Kinematics", "OccupancyGrid", "LidarObservation")
+REFUSED_OBSERVATION_TYPES = {
+    "TimeToCollision": "highway-env's TimeToCollision grid is indexed by the lanes of a straight highway and "
+                       "the ego's target speeds; on a roundabout use Kinematics (its route frame) and the "
+                       "episode metric min_time_to_collision",
+    "KinematicsGoal": "highway-env's KinematicsGoal is the parking env's goal pose; Kinematics with its route "
+                      "frame carries the remaining distance to this env's goal along the route",
+}
+ROUTE_RANGE_KEYS = ("lateral_offset", "heading_error", "curvature", "speed_limit")
 
 
 @dataclass(frozen=True)
@@ -64,6 +74,18 @@ class ObservationConfig:
     # [min, max] ranges mapped to [-1, 1] when normalising; the defaults fit a 50 m perception radius
     features_range: dict = field(default_factory=lambda: {
         "x": [-50.0, 50.0], "y": [-50.0, 50.0], "vx": [-20.0, 20.0], "vy": [-20.0, 20.0]})
+    # the ego's route frame after the rows (the observation becomes one flat vector); None: on for Kinematics
+    route: bool | None = None
+    route_curvature_ahead: tuple = (5.0, 10.0, 20.0, 40.0)   # m beyond the ego where the curvature is read
+    # [min, max] of the route frame's entries mapped to [-1, 1]; the remaining distance is normalised by the
+    # map's longest route. Curvature 0.2 /m is a 5 m radius, tighter than any roundabout's ring or arm
+    route_range: dict = field(default_factory=lambda: {
+        "lateral_offset": [-5.0, 5.0], "heading_error": [-math.pi, math.pi], "curvature": [-0.2, 0.2],
+        "speed_limit": [-20.0, 20.0]})
+    # the ego row's x, y normalised by the map's extent (+ margin) instead of features_range: INTERACTION
+    # maps reach 64 m (FT), 95 m (SR), 113 m (EP) from their centre (tests/test_observation.py)
+    map_scaled_positions: bool = True
+    map_margin: float = 10.0           # m beyond the outermost lanelet bound still inside [-1, 1]
     options: dict = field(default_factory=dict)  # extra arguments for other highway-env observation types
 
     def __post_init__(self):
@@ -155,6 +177,12 @@ def _numbers(c: Any) -> None:
                    f"{f.name} must be two finite numbers (min, max), got {list(v)}")
 
 
+def _is_range(r) -> bool:
+    return (isinstance(r, (list, tuple)) and len(r) == 2
+            and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in r)
+            and r[1] > r[0])
+
+
 def _validate(c: Any) -> None:
     _numbers(c)
     if isinstance(c, EnvConfig):
@@ -181,6 +209,21 @@ def _validate(c: Any) -> None:
     elif isinstance(c, ObservationConfig):
         _check(c.vehicles_count >= 1, f"observation.vehicles_count must be >= 1, got {c.vehicles_count}")
         _check(c.perception_distance > 0, "observation.perception_distance must be > 0")
+        _check(c.type not in REFUSED_OBSERVATION_TYPES,
+               f"observation.type {c.type!r} is not offered: {REFUSED_OBSERVATION_TYPES.get(c.type)}")
+        _check(c.type in OBSERVATION_TYPES, f"observation.type {c.type!r} is not one of {OBSERVATION_TYPES}")
+        _check(c.route in (None, True, False), f"observation.route must be true, false or null, got {c.route!r}")
+        _check(not (c.route and c.type != "Kinematics"),
+               f"observation.route is only available with type 'Kinematics', not {c.type!r}")
+        _check(len(c.route_curvature_ahead) > 0 and all(
+            isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a) and a >= 0
+            for a in c.route_curvature_ahead),
+            f"observation.route_curvature_ahead must be distances >= 0 m, got {list(c.route_curvature_ahead)}")
+        _check(set(c.route_range) == set(ROUTE_RANGE_KEYS),
+               f"observation.route_range must have the keys {list(ROUTE_RANGE_KEYS)}, got {sorted(c.route_range)}")
+        for k, r in c.route_range.items():
+            _check(_is_range(r), f"observation.route_range[{k!r}] must be [min, max], got {r}")
+        _check(c.map_margin >= 0, f"observation.map_margin must be >= 0 m, got {c.map_margin}")
         if c.type == "Kinematics":
             _check(len(c.features) > 0, f"observation.features is empty; choose from {', '.join(KINEMATIC_FEATURES)}")
             bad = [f for f in c.features if f not in KINEMATIC_FEATURES]
@@ -188,9 +231,7 @@ def _validate(c: Any) -> None:
             bad = [k for k in c.features_range if k not in KINEMATIC_FEATURES]
             _check(not bad, f"observation.features_range: unknown keys {bad}; available: {', '.join(KINEMATIC_FEATURES)}")
             for k, r in c.features_range.items():
-                _check(isinstance(r, (list, tuple)) and len(r) == 2
-                       and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in r)
-                       and r[1] > r[0], f"observation.features_range[{k!r}] must be [min, max], got {r}")
+                _check(_is_range(r), f"observation.features_range[{k!r}] must be [min, max], got {r}")
     elif isinstance(c, ActionConfig):
         _check(c.type in ("continuous", "proposal"), f"action.type {c.type!r} is not 'continuous' or 'proposal'")
         for name in ("acceleration_range", "steering_range"):

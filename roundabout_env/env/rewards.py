@@ -39,8 +39,13 @@ class RewardsAndMetrics:
                      + w.offroad * self._last_rewards["offroad"])
 
     @property
+    def goal_s(self) -> float:
+        """Arc length [m] along the reference path at which the ego has reached its goal."""
+        return self.demonstration.reference.length - self.cfg.goal_tolerance
+
+    @property
     def reached_goal(self) -> bool:
-        return self.s_now >= self.demonstration.reference.length - self.cfg.goal_tolerance
+        return self.s_now >= self.goal_s
 
     def step_features(self) -> dict[str, float] | None:
         """Per-step feature terms at the current frame, from the last ``FEATURE_WINDOW`` frames of the

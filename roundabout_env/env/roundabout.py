@@ -25,7 +25,7 @@ from highway_env.road.road import Road
 from roundabout_env.env.actions import ProposalAction, ProposalRequest, make_action
 from roundabout_env.env.config import ConfigError, EnvConfig, merge_config
 from roundabout_env.env.episodes import DATA_KEYS, EpisodeLoader, episodes_for
-from roundabout_env.env.observation import ProposalObservation, make_observation
+from roundabout_env.env.observation import ProposalObservation, longest_route, make_observation, map_extent
 from roundabout_env.env.planning import ProposalSupport
 from roundabout_env.env.rewards import RewardsAndMetrics
 from roundabout_env.env.road import MapRoadNetwork
@@ -107,7 +107,10 @@ class SMIRLRoundaboutEnv(RewardsAndMetrics, ProposalSupport, AbstractEnv):
             self._networks[key] = MapRoadNetwork(self.road_map)
             lo = np.min([np.min(l.centerline, 0) for l in self.road_map.lanelets.values()], 0)
             hi = np.max([np.max(l.centerline, 0) for l in self.road_map.lanelets.values()], 0)
-            self._networks[key].centre = getattr(self.road_map, "center", (lo + hi) / 2)
+            net = self._networks[key]
+            net.centre = np.asarray(getattr(self.road_map, "center", (lo + hi) / 2), float)
+            net.extent = map_extent(self.road_map, net.centre)          # what the observation scales by
+            net.longest_route = longest_route(self.road_map)
         return self._networks[key]
 
     def define_spaces(self) -> None:
