@@ -1,10 +1,12 @@
 """The per-step side of SMIRLRoundabout-v0: the hand-written reward and its terms, the reward features of
 the driven trajectory (``info["features"]``, :func:`roundabout_env.features.window_step_terms`) and the
-episode's metrics (collision, off-road, progress, log divergence, driven features)."""
+episode's metrics (collision, off-road, progress, log divergence, driven features, and the driving metrics
+of :mod:`roundabout_env.env.metrics`) and the reason an episode ended."""
 from __future__ import annotations
 
 import numpy as np
 
+from roundabout_env.env.metrics import DrivingMonitor
 from roundabout_env.features import INTERACTION_FEATURES, FeatureContext, feature_array, window_step_terms
 
 
@@ -14,6 +16,8 @@ class RewardsAndMetrics:
     def _reset_rewards(self) -> None:
         demo = self.demonstration
         self.crashed = self.offroad = False
+        self.monitor = DrivingMonitor(self.network, demo.v_des, self.cfg.offroad_margin)
+        self.monitor.start(self.vehicle, self.scene)
         self.s_start = self.s_prev = self.s_now = float(demo.reference.project(self.vehicle.position)[0])
         self._last_rewards = {"progress": 0.0, "collision": 0.0, "offroad": 0.0}
         names = tuple(self.cfg.reward.features)
@@ -31,6 +35,8 @@ class RewardsAndMetrics:
         demo = self.demonstration
         self.s_prev, self.s_now = self.s_now, float(demo.reference.project(ego.position)[0])
         self.crashed = self.crashed or bool(ego.crashed)
+        # the step's off-road term and termination keep the centre rule: the maps' bounds are imperfect and
+        # recorded drivers' corners cross them (the footprint rule is the episode metric, DrivingMonitor)
         self.offroad = not bool(self.network.on_road(ego.position, self.cfg.offroad_margin))
         self._last_rewards = {"progress": (self.s_now - self.s_prev) / max(demo.reference.length, 1e-6),
                               "collision": float(ego.crashed), "offroad": float(self.offroad)}
@@ -58,17 +64,31 @@ class RewardsAndMetrics:
         row = window_step_terms(self.ego_xy, self._context, self._feature_names)
         return {n: float(v) for n, v in zip(self._feature_names, row)}
 
+    def termination_reason(self, terminated: bool, truncated: bool) -> str | None:
+        """Why the episode ended: "collision", "offroad", "goal" (terminated, in that order of precedence),
+        "horizon" (truncated); None while it runs."""
+        if terminated:
+            if self.cfg.terminate_on_collision and self.crashed:
+                return "collision"
+            if self.cfg.terminate_on_offroad and self.offroad:
+                return "offroad"
+            return "goal"
+        return "horizon" if truncated else None
+
     def episode_metrics(self) -> dict:
-        """Collision, off-road, progress, log divergence (ADE / FDE against the logged ego), driven features."""
+        """Collision, off-road (ever, by the footprint), progress, log divergence (ADE / FDE against the logged
+        ego), the driving metrics (:meth:`DrivingMonitor.summary`), driven features."""
         demo = self.demonstration
         xy = np.asarray(self.ego_xy)
         m = min(len(xy), demo.n)
         err = np.hypot(*(xy[:m] - demo.xy[:m]).T)
-        out = {"collision": bool(self.crashed), "offroad": bool(self.offroad), "reached_goal": bool(self.reached_goal),
+        out = {"collision": bool(self.crashed), "offroad": bool(self.monitor.ever_offroad),
+               "reached_goal": bool(self.reached_goal),
                "progress_m": self.s_now - self.s_start,
                "progress": (self.s_now - self.s_start) / max(demo.reference.length - self.s_start, 1e-6),
                "ade": float(err[1:].mean()) if m > 1 else 0.0, "fde": float(err[m - 1]),
-               "steps": self.steps // self.frames_per_action, "frames": self.frame}
+               "steps": self.steps // self.frames_per_action, "frames": self.frame,
+               **self.monitor.summary(xy)}
         if self._feature_names and m >= 2:
             f = feature_array(xy[:m], self._context.window(0, m), self._feature_names)
             out["features"] = {n: float(v) for n, v in zip(self._feature_names, f)}

@@ -158,6 +158,17 @@ class MapRoadNetwork(RoadNetwork):
 
     def closest_lanes(self, xy: np.ndarray, heading: np.ndarray | None = None) -> np.ndarray:
         """Index into ``lane_indices`` of the closest lane for each of (P, 2) points (heading-aware)."""
+        return self._seg_lane[self._closest_segments(xy, heading)]
+
+    def lane_headings_near(self, xy: np.ndarray, tolerance: float) -> np.ndarray:
+        """Driving directions [rad] of the centreline segments within ``tolerance`` of the closest one to a
+        point (2,): every lane the point may be on where lanelets merge, split or overlap."""
+        q = np.asarray(xy, float).reshape(1, 2)
+        u = np.clip(((q - self._a) * self._ab).sum(-1) / self._len2, 0.0, 1.0)
+        d = np.sqrt(((self._a + u[:, None] * self._ab - q) ** 2).sum(-1))
+        return self._heading[d <= d.min() + tolerance]
+
+    def _closest_segments(self, xy: np.ndarray, heading: np.ndarray | None) -> np.ndarray:
         p = np.asarray(xy, float).reshape(-1, 2)
         out = np.empty(len(p), int)
         h = None if heading is None else np.asarray(heading, float).reshape(-1)
@@ -168,7 +179,7 @@ class MapRoadNetwork(RoadNetwork):
             if h is not None:
                 dh = np.abs((h[lo:lo + 512, None] - self._heading + np.pi) % (2 * np.pi) - np.pi)
                 d = d + self.HEADING_WEIGHT * dh
-            out[lo:lo + 512] = self._seg_lane[d.argmin(1)]
+            out[lo:lo + 512] = d.argmin(1)
         return out
 
     def get_closest_lane_index(self, position: np.ndarray, heading: float | None = None) -> LaneIndex:

@@ -248,6 +248,7 @@ class SMIRLRoundaboutEnv(RewardsAndMetrics, ProposalSupport, AbstractEnv):
                     a.step(dt)
             self._update_scene()
             self._collisions()
+            self.monitor.update(ego, self.scene)
             self.steps += 1
             self.ego_xy.append(ego.position.copy())
             if k < self.frames_per_action - 1:
@@ -293,13 +294,15 @@ class SMIRLRoundaboutEnv(RewardsAndMetrics, ProposalSupport, AbstractEnv):
     def step(self, action):
         obs, reward, terminated, truncated, info = super().step(action)
         if terminated or truncated:
-            info["metrics"] = self.episode_metrics()
+            info["termination"] = self.termination_reason(terminated, truncated)
+            info["metrics"] = dict(self.episode_metrics(), termination=info["termination"])
         return obs, reward, terminated, truncated, info
 
     def _info(self, obs, action=None) -> dict:
         info = {"speed": float(self.vehicle.speed), "crashed": bool(self.vehicle.crashed),
                 "offroad": bool(self.offroad), "frame": self.frame, "episode_index": self.episode,
-                "demonstration": self.demonstration.key, "rewards": dict(self._last_rewards)}
+                "demonstration": self.demonstration.key, "rewards": dict(self._last_rewards),
+                "horizon": self.horizon}
         feats = self.step_features()
         if feats is not None:
             info["features"] = feats
