@@ -146,6 +146,9 @@ class EnvConfig:
     terminate_on_collision: bool = True
     terminate_on_offroad: bool = True
     offroad_margin: float = 0.5               # m the ego's centre may leave the drivable area
+    # m a corner of the ego's footprint may leave it before the episode metric "offroad" counts it: the
+    # recorded drivers' corners reach 1.36 m outside FT's lanelets (train split, docs/observations-and-metrics.md)
+    offroad_corner_margin: float = 1.5
     goal_tolerance: float = 2.0               # m before the route's end that counts as reaching it
     agents: AgentsConfig = field(default_factory=AgentsConfig)
     observation: ObservationConfig = field(default_factory=ObservationConfig)
@@ -192,6 +195,7 @@ def _validate(c: Any) -> None:
                f"policy_frequency must divide the 10 Hz simulation (1, 2, 5 or 10), got {c.policy_frequency}")
         _check(c.horizon is None or c.horizon >= 1, f"horizon must be >= 1 step or None, got {c.horizon}")
         _check(c.offroad_margin >= 0, f"offroad_margin must be >= 0, got {c.offroad_margin}")
+        _check(c.offroad_corner_margin >= 0, f"offroad_corner_margin must be >= 0, got {c.offroad_corner_margin}")
         _check(c.goal_tolerance >= 0, f"goal_tolerance must be >= 0, got {c.goal_tolerance}")
         needs_pair = [f for f in c.reward.features if f in INTERACTION_FEATURES]
         _check(c.episodes == "ID" or not needs_pair,

@@ -16,7 +16,7 @@ class RewardsAndMetrics:
     def _reset_rewards(self) -> None:
         demo = self.demonstration
         self.crashed = self.offroad = False
-        self.monitor = DrivingMonitor(self.network, demo.v_des, self.cfg.offroad_margin)
+        self.monitor = DrivingMonitor(self.network, demo.v_des, self.cfg.offroad_corner_margin)
         self.monitor.start(self.vehicle, self.scene)
         self.s_start = self.s_prev = self.s_now = float(demo.reference.project(self.vehicle.position)[0])
         self._last_rewards = {"progress": 0.0, "collision": 0.0, "offroad": 0.0}
