@@ -46,7 +46,8 @@ def test_learned_reward_replaces_reward_and_keeps_the_original(make):
     for _ in range(5):
         _, r, term, trunc, info = env.step(action)
         f = _speed_features(env)
-        assert r == pytest.approx(float(reward(f)))
+        assert info["learned_reward"] == pytest.approx(float(reward(f)))   # inside its range: not clipped
+        assert r == pytest.approx(info["learned_reward"] + info["safety_reward"])
         assert "env_reward" in info and np.isfinite(info["env_reward"])
         if term or trunc:
             break
@@ -65,7 +66,7 @@ def test_learned_reward_from_trajectory_features(make):
     for _ in range(12):
         _, r, term, trunc, info = env.step(action)
         xy.append(env.unwrapped.vehicle.position.copy())
-        assert np.isfinite(r) and r <= 0
+        assert np.isfinite(r) and info["learned_reward"] <= 0
         if term or trunc:
             break
     v_des = 8.0 if make is _roundabout_v0 else env.unwrapped.demonstration.v_des
@@ -84,12 +85,14 @@ def test_reward_net_wrapper():
         def forward(self, obs, act, next_obs, done):
             return self.body(next_obs)
 
-    env = RewardNetWrapper(toy_env(), Net())
+    env = RewardNetWrapper(toy_env(), Net(), safety=False)
     obs, _ = env.reset(seed=0)
     obs2, r, _, _, info = env.step(np.zeros(2, np.float32))
     with torch.no_grad():
         assert r == pytest.approx(float(net(torch.as_tensor(obs2[None]))[0, 0]), rel=1e-5)
     assert "env_reward" in info
+    with pytest.raises(ValueError, match="need a bound on the per-step reward of Net: pass reward_range"):
+        RewardNetWrapper(toy_env(), Net())
 
 
 def test_vec_env_wrapper_and_ppo_trains():
@@ -104,7 +107,7 @@ def test_vec_env_wrapper_and_ppo_trains():
         assert obs.shape == next_obs.shape == (2, 8 * 7 + 8) and act.shape == (2, 2) and done.shape == (2,)
         return -np.abs(act).sum(1)   # a reward the agent can learn: small controls
 
-    venv = RewardVecEnvWrapper(venv, reward_fn)
+    venv = RewardVecEnvWrapper(venv, reward_fn, safety=False)
     obs = venv.reset()
     acts = np.zeros((2, 2), np.float32)
     _, rews, _, infos = venv.step(acts)

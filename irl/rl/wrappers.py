@@ -10,7 +10,9 @@
 - :class:`RewardVecEnvWrapper` is the vector-env form for stable-baselines3, in the
   spirit of imitation's: ``reward_fn(obs, act, next_obs, done) -> (n_envs,)``.
 
-All keep the environment's own reward in ``info["env_reward"]``. The per-step
+All keep the environment's own reward in ``info["env_reward"]`` and, by default (``safety=True``), add the
+env's collision, off-road and progress terms (:class:`SafetyTerms`) scaled so that crashing never pays:
+the learned part is ``info["learned_reward"]``, the added part ``info["safety_reward"]``. The per-step
 terms are those of :func:`roundabout_env.features.window_step_terms` (the last 2 s of the
 driven trajectory, causal), the same function the environment reports in ``info["features"]``; their mean over an episode is the trajectory's
 feature vector, so the summed per-step reward is N times R(xi) up to the
@@ -27,6 +29,83 @@ from roundabout_env.features import FEATURE_WINDOW, INTERACTION_FEATURES, Featur
 
 # reward of a batch of transitions: (obs, act, next_obs, done) -> (n,), imitation's interface
 TransitionRewardFn = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+
+
+# Weights of the env's terms in units of one episode's learned-reward range (SafetyTerms.unit). A crash
+# costs 2 units: more than the whole route's progress (1 unit) plus the most the learned reward can differ
+# between any two episodes (1 unit), so ending an episode by a crash scores below finishing it.
+SAFETY_WEIGHTS = {"collision": -2.0, "offroad": -2.0, "progress": 1.0}
+# per-step feature terms are clipped at this many times the largest training value (the LinearReward's
+# scale) when the safety terms are on: it bounds a step's learned reward, which the units are derived from
+FEATURE_CAP = 10.0
+
+
+class SafetyTerms:
+    """The env's collision / off-road / progress terms as a reward, in units of the learned reward.
+
+    With the learned per-step reward clipped into ``reward_range`` = (lo, hi) and an episode of H steps,
+    ``unit = (H + 1) * (hi - lo)`` exceeds the gap between the best and worst learned return of any two
+    episodes. With SAFETY_WEIGHTS a crash at step t <= H collects at most t*hi + unit (all the progress)
+    - 2*unit = t*hi - (H + 1)*(hi - lo) < H*lo, the least that finishing the episode collects (its progress
+    along the route is >= 0: the ego does not reverse). The terms are read from ``info``: SMIRLRoundabout-v0's
+    ``info["rewards"]`` and ``info["horizon"]``, or highway-env's ``crashed`` / ``on_road_reward`` (no
+    progress term) with the horizon given.
+    """
+
+    def __init__(self, reward_range: tuple[float, float], weights: dict | None = None, horizon: int | None = None):
+        lo, hi = (float(x) for x in reward_range)
+        if not (np.isfinite(lo) and np.isfinite(hi) and hi >= lo):
+            raise ValueError(f"reward_range must be finite (lo, hi) with hi >= lo, got {reward_range}")
+        w = dict(SAFETY_WEIGHTS, **(weights or {}))
+        unknown = set(w) - set(SAFETY_WEIGHTS)
+        if unknown:
+            raise ValueError(f"safety weights: unknown terms {sorted(unknown)} (known: {sorted(SAFETY_WEIGHTS)})")
+        for term in ("collision", "offroad"):
+            if -w[term] < max(w["progress"], 0.0) + 1.0:
+                raise ValueError(f"safety weight {term}={w[term]} would let a crash pay: it must be <= "
+                                 f"-(progress weight + 1) = {-(max(w['progress'], 0.0) + 1.0)}")
+        self.range, self.weights, self.horizon = (lo, hi), w, horizon
+
+    def unit(self, horizon: int) -> float:
+        lo, hi = self.range
+        return (horizon + 1) * max(hi - lo, 1e-12)
+
+    def __call__(self, info: dict) -> float:
+        rewards = info.get("rewards") or {}
+        terms = {"collision": rewards.get("collision", float(bool(info.get("crashed", False)))),
+                 "offroad": rewards.get("offroad", 1.0 - rewards["on_road_reward"] if "on_road_reward" in rewards else 0.0),
+                 "progress": rewards.get("progress", 0.0)}
+        horizon = info.get("horizon", self.horizon)
+        if horizon is None:
+            raise ValueError("the safety terms need the episode's horizon: the env reports no info['horizon'] "
+                             "(SMIRLRoundabout-v0 does); pass horizon=<steps per episode> or safety=False")
+        return self.unit(int(horizon)) * sum(self.weights[k] * float(v) for k, v in terms.items())
+
+
+def linear_reward_range(reward, cap: float = FEATURE_CAP) -> tuple[float, float]:
+    """(lo, hi) of a LinearReward ``-theta^T (f / scale)`` on feature terms clipped into [0, cap * scale]."""
+    theta = np.asarray(reward.theta, float)
+    return -cap * float(theta.sum()), 0.0
+
+
+def _horizon_of(env: gym.Env) -> int | None:
+    """Policy steps per episode of a highway-env env (``duration`` s at ``policy_frequency``), else None."""
+    cfg = getattr(env.unwrapped, "config", None)
+    if isinstance(cfg, dict) and "duration" in cfg:
+        return int(cfg["duration"] * cfg.get("policy_frequency", 1))
+    return None
+
+
+def _safety(safety: bool, reward_range, source, env: gym.Env | None, weights, horizon) -> SafetyTerms | None:
+    """The SafetyTerms of a wrapper (None without safety): the range given, else the reward's own."""
+    if not safety:
+        return None
+    if reward_range is None:
+        reward_range = getattr(source, "reward_range", None)
+    if reward_range is None:
+        raise ValueError(f"the safety terms need a bound on the per-step reward of {type(source).__name__}: pass "
+                         "reward_range=(lo, hi) (the reward is clipped into it) or safety=False")
+    return SafetyTerms(reward_range, weights, horizon if horizon is not None or env is None else _horizon_of(env))
 
 
 def _ego(env: gym.Env):
@@ -76,13 +155,24 @@ class LearnedRewardWrapper(gym.Wrapper):
     (SMIRLRoundabout-v0), otherwise from ``features_fn(env) -> (F,)`` (default: the ego's trajectory
     through :mod:`roundabout_env.features`). ``info["env_reward"]`` keeps the original, ``info["learned_features"]``
     the vector used.
+
+    ``safety`` (default) adds :class:`SafetyTerms`; the learned reward's range is that of a LinearReward on
+    features clipped at ``feature_cap`` times its scales (:func:`linear_reward_range`), or ``reward_range``
+    for another reward. ``horizon`` is needed only on envs that report no ``info["horizon"]`` and have no
+    highway-env ``duration``.
     """
 
     def __init__(self, env: gym.Env, reward, features_fn: Callable[[gym.Env], np.ndarray] | None = None,
-                 v_des: float | None = None):
+                 v_des: float | None = None, *, safety: bool = True, reward_range: tuple | None = None,
+                 feature_cap: float = FEATURE_CAP, safety_weights: dict | None = None, horizon: int | None = None):
         super().__init__(env)
         self.reward = reward
         self.names = tuple(reward.names)
+        self._cap = None
+        if safety and reward_range is None and hasattr(reward, "theta") and hasattr(reward, "scales"):
+            reward_range = linear_reward_range(reward, feature_cap)
+            self._cap = feature_cap * np.asarray(reward.scales, float)
+        self.safety = _safety(safety, reward_range, reward, env, safety_weights, horizon)
         self._own = features_fn is None
         self._pair = np.array([n in INTERACTION_FEATURES for n in self.names])
         if self._own and self._pair.any():
@@ -117,7 +207,13 @@ class LearnedRewardWrapper(gym.Wrapper):
         obs, env_reward, terminated, truncated, info = self.env.step(action)
         f = self._features(info)
         info = dict(info, env_reward=env_reward, learned_features=f)
-        return obs, float(np.asarray(self.reward(f)).reshape(())), terminated, truncated, info
+        if self.safety is None:
+            return obs, float(np.asarray(self.reward(f)).reshape(())), terminated, truncated, info
+        if self._cap is not None:
+            f = np.clip(f, 0.0, self._cap)
+        learned = float(np.clip(np.asarray(self.reward(f)).reshape(()), *self.safety.range))
+        info["learned_reward"], info["safety_reward"] = learned, self.safety(info)
+        return obs, learned + info["safety_reward"], terminated, truncated, info
 
 
 def _check_interaction_env(env: gym.Env, names: tuple[str, ...]) -> None:
@@ -137,11 +233,17 @@ def _check_interaction_env(env: gym.Env, names: tuple[str, ...]) -> None:
 
 
 class RewardNetWrapper(gym.Wrapper):
-    """Replace the reward by a torch reward net ``net(obs, act, next_obs, done) -> (1,)`` (batched inputs)."""
+    """Replace the reward by a torch reward net ``net(obs, act, next_obs, done) -> (1,)`` (batched inputs).
 
-    def __init__(self, env: gym.Env, net, device: str = "cpu"):
+    ``safety`` (default) clips the net's reward into ``reward_range`` (or ``net.reward_range``) and adds
+    :class:`SafetyTerms`; a net's output has no bound of its own, so one of them is needed.
+    """
+
+    def __init__(self, env: gym.Env, net, device: str = "cpu", *, safety: bool = True,
+                 reward_range: tuple | None = None, safety_weights: dict | None = None, horizon: int | None = None):
         super().__init__(env)
         self.fn = reward_net_fn(net, device)
+        self.safety = _safety(safety, reward_range, net, env, safety_weights, horizon)
         self._obs = None
 
     def reset(self, **kwargs):
@@ -154,7 +256,12 @@ class RewardNetWrapper(gym.Wrapper):
         r = self.fn(np.asarray(self._obs)[None], np.asarray(action)[None], np.asarray(obs)[None],
                     np.array([terminated or truncated]))
         self._obs = obs
-        return obs, float(r[0]), terminated, truncated, dict(info, env_reward=env_reward)
+        info = dict(info, env_reward=env_reward)
+        if self.safety is None:
+            return obs, float(r[0]), terminated, truncated, info
+        info["learned_reward"] = float(np.clip(r[0], *self.safety.range))
+        info["safety_reward"] = self.safety(info)
+        return obs, info["learned_reward"] + info["safety_reward"], terminated, truncated, info
 
 
 def reward_net_fn(net, device: str = "cpu") -> TransitionRewardFn:
@@ -176,11 +283,14 @@ def _vec_env_wrapper_base():
 class RewardVecEnvWrapper(_vec_env_wrapper_base()):
     """stable-baselines3 VecEnv whose rewards are ``reward_fn(obs, act, next_obs, done)`` (imitation's
     interface). ``next_obs`` of an env that just finished is its terminal observation (SB3 already reset it);
-    the original rewards are in ``info["env_reward"]``."""
+    the original rewards are in ``info["env_reward"]``. ``safety`` (default) clips the rewards into
+    ``reward_range`` (or ``reward_fn.reward_range``) and adds :class:`SafetyTerms` from each env's info."""
 
-    def __init__(self, venv, reward_fn: TransitionRewardFn):
+    def __init__(self, venv, reward_fn: TransitionRewardFn, *, safety: bool = True, reward_range: tuple | None = None,
+                 safety_weights: dict | None = None, horizon: int | None = None):
         super().__init__(venv)
         self.reward_fn = reward_fn
+        self.safety = _safety(safety, reward_range, reward_fn, None, safety_weights, horizon)
         self._obs = None
         self._actions = None
 
@@ -203,5 +313,10 @@ class RewardVecEnvWrapper(_vec_env_wrapper_base()):
             raise ValueError(f"reward_fn returned shape {new.shape}, expected {rews.shape}")
         for i, r in enumerate(rews):
             infos[i]["env_reward"] = float(r)
+        if self.safety is not None:
+            new = np.clip(new, *self.safety.range).astype(np.float32)
+            for i, info in enumerate(infos):
+                info["learned_reward"], info["safety_reward"] = float(new[i]), self.safety(info)
+            new = new + np.array([i["safety_reward"] for i in infos], np.float32)
         self._obs = obs
         return obs, new, dones, infos
