@@ -116,7 +116,9 @@ def agent_env_fn(name, reward, demos, road_map, interactive, order="random", ren
         return make_env_fn(demos, road_map, interactive, order, render_mode=render_mode)
     from irl.rl.wrappers import LearnedRewardWrapper
     base = make_env_fn(demos, road_map, interactive, order, {"reward": {"features": list(reward.names)}}, render_mode)
-    return lambda: LearnedRewardWrapper(base(), reward)
+    # the learned reward alone, as GCL's agent gets from NetRewardVecEnv (penalty 0): only the reward differs
+    # between the two agents (the wrapper's safety terms would need a bound on GCL's network too)
+    return lambda: LearnedRewardWrapper(base(), reward, safety=False)
 
 
 def rollouts(model, test, road_map, interactive, rewards, args) -> tuple[dict, list]:

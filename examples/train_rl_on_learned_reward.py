@@ -8,8 +8,9 @@
 2. PPO (stable-baselines3) on SMIRLRoundabout-v0 whose reward is the learned one (LearnedRewardWrapper),
    several environments in a SubprocVecEnv. Default action space: ``proposal``, Discrete(K) choices among
    the SMIRL sampler's feasible trajectories from the current state every second, with their features in
-   the observation; ``--action continuous`` learns acceleration and steering instead (with a penalty on
-   collisions and leaving the road, which the learned reward does not know about).
+   the observation; ``--action continuous`` learns acceleration and steering instead. The wrapper adds
+   the env's collision / off-road / progress terms, scaled so that crashing never pays (the learned reward
+   does not know about crashes; ``--no-safety`` drops them).
 3. Evaluation on the test demonstrations against the logged drivers: collision and off-road rates, ADE /
    FDE to the human trajectory, the driven features and the learned return, for the trained policy and
    the baselines (the log-replaying ego, an untrained policy: uniform random choices / actions).
@@ -51,8 +52,9 @@ def parse_args(argv=None):
     ap.add_argument("--n-envs", type=int, default=2)
     ap.add_argument("--max-demos", type=int, default=None, help="use at most this many training demonstrations")
     ap.add_argument("--eval-episodes", type=int, default=None, help="test episodes per policy (default: all)")
-    ap.add_argument("--penalty", type=float, default=5.0,
-                    help="reward subtracted on a collision or leaving the road (continuous actions)")
+    ap.add_argument("--no-safety", action="store_true",
+                    help="train on the learned reward alone, without the wrapper's collision / off-road / progress "
+                         "terms (irl.rl.wrappers.SafetyTerms)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="runs/train_rl_on_learned_reward")
     return ap.parse_args(argv)
@@ -66,19 +68,6 @@ def env_config(args, split: str) -> dict:
     return cfg
 
 
-class SafetyPenalty(gymnasium.Wrapper):
-    """Adds ``-penalty`` when the env reports a collision or leaving the road (info["rewards"])."""
-
-    def __init__(self, env, penalty: float):
-        super().__init__(env)
-        self.penalty = penalty
-
-    def step(self, action):
-        obs, r, term, trunc, info = self.env.step(action)
-        hit = info.get("rewards", {})
-        return obs, r - self.penalty * (hit.get("collision", 0.0) + hit.get("offroad", 0.0)), term, trunc, info
-
-
 def make_env_fn(args, reward, split: str, data, render_mode=None):
     """A factory of the wrapped env on the demonstrations of ``split`` (loaded once here, not per worker)."""
     from irl.rl.wrappers import LearnedRewardWrapper
@@ -87,10 +76,7 @@ def make_env_fn(args, reward, split: str, data, render_mode=None):
     def make():
         env = gymnasium.make(ENV_ID, config=env_config(args, split), render_mode=render_mode,
                              demonstrations=demos, road_map=road_map)
-        env = LearnedRewardWrapper(env, reward)
-        if args.action == "continuous" and args.penalty:
-            env = SafetyPenalty(env, args.penalty)
-        return env
+        return LearnedRewardWrapper(env, reward, safety=not args.no_safety)
     return make
 
 
@@ -136,7 +122,7 @@ def evaluate(env, policy, n_episodes: int, reward, seed: int) -> dict:
         ret, done = 0.0, False
         while not done:
             obs, r, term, trunc, info = env.step(policy(env, obs))
-            ret += r
+            ret += info.get("learned_reward", r)   # the learned reward alone, without the safety terms
             done = term or trunc
         m = info["metrics"]
         demo = u.demonstration
@@ -144,7 +130,7 @@ def evaluate(env, policy, n_episodes: int, reward, seed: int) -> dict:
         human = feature_array(demo.xy, FeatureContext.of(demo), names) if names else np.zeros(0)
         rows.append({"episode": ep, "demonstration": demo.key, "learned_return": ret,
                      "learned_per_step": ret / max(m["steps"], 1), **{k: m[k] for k in (
-            "collision", "offroad", "reached_goal", "progress", "ade", "fde", "steps")},
+            "collision", "offroad", "reached_goal", "progress", "ade", "fde", "steps", "termination")},
             "features": m.get("features", {}), "human_features": dict(zip(m.get("features", {}), human.tolist()))})
     agg = {k: float(np.mean([r[k] for r in rows])) for k in ("collision", "offroad", "reached_goal", "progress",
                                                              "ade", "fde", "learned_return", "learned_per_step")}
