@@ -384,6 +384,6 @@ def test_an_id_reward_wraps_an_id_episode_env():
     env.reset(seed=0)
     for _ in range(int(env.unwrapped.demonstration.n) + 5):   # past the log's end too
         obs, r, terminated, truncated, info = env.step(np.zeros(2))
-        assert math.isfinite(r) and r <= 0 and _obs_finite(obs)
+        assert math.isfinite(r) and info["learned_reward"] <= 0 and _obs_finite(obs)   # r adds the safety terms
         if terminated or truncated:
             break
