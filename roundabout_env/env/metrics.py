@@ -36,12 +36,16 @@ LANE_TOLERANCE = 1.5         # m: centrelines this much farther than the closest
 OVERSPEED_SCALE = 2.23       # m/s: mean excess over the limit that scores speed_limit_compliance 0 (nuPlan's)
 
 
+_LON = np.array([0.5, 0.5, -0.5, -0.5])   # corners front-left, front-right, rear-right, rear-left
+_LAT = np.array([0.5, -0.5, -0.5, 0.5])
+
+
 def footprint(xy, heading, length, width) -> np.ndarray:
     """Corners (..., 4, 2) of oriented rectangles with centres (..., 2), headings, lengths and widths (...)."""
     xy, h = np.asarray(xy, float), np.asarray(heading, float)
     c, s = np.cos(h)[..., None], np.sin(h)[..., None]
-    lon = np.array([1.0, 1.0, -1.0, -1.0]) * np.asarray(length, float)[..., None] / 2
-    lat = np.array([1.0, -1.0, -1.0, 1.0]) * np.asarray(width, float)[..., None] / 2
+    lon = _LON * np.asarray(length, float)[..., None]
+    lat = _LAT * np.asarray(width, float)[..., None]
     return xy[..., None, :] + np.stack([lon * c - lat * s, lon * s + lat * c], -1)
 
 
@@ -61,13 +65,16 @@ def time_to_collision(xy, heading, speed, length, width, others: dict, horizon: 
     near = np.flatnonzero(np.hypot(*rel0.T) <= reach + closing)   # others cannot meet the ego in time
     if len(near) == 0:
         return np.inf
-    T, A = len(t), len(near)
     ego_at = xy + t[:, None] * v_ego                                          # (T, 2)
     oth_at = others["xy"][near][None] + t[:, None, None] * v_oth[near][None]  # (T, A, 2)
-    hit = rectangles_overlap(np.repeat(ego_at, A, 0), heading, length, width, oth_at.reshape(-1, 2),
-                             np.tile(others["heading"][near], T), np.tile(others["length"][near], T),
-                             np.tile(others["width"][near], T)).reshape(T, A).any(1)
-    return float(t[np.argmax(hit)]) if hit.any() else np.inf
+    # only the (time, vehicle) pairs whose circumcircles touch go to the exact rectangle test
+    ti, ai = np.nonzero(np.hypot(*(oth_at - ego_at[:, None]).transpose(2, 0, 1)) <= reach[near])
+    if len(ti) == 0:
+        return np.inf
+    k = near[ai]
+    hit = rectangles_overlap(ego_at[ti], heading, length, width, oth_at[ti, ai], others["heading"][k],
+                             others["length"][k], others["width"][k])
+    return float(t[ti[hit]].min()) if hit.any() else np.inf
 
 
 class DrivingMonitor:
@@ -106,9 +113,15 @@ class DrivingMonitor:
         self._last_xy = xy.copy()
         self.excess.append(max(0.0, float(ego.speed) - self.speed_limit))
         if len(scene["xy"]):
-            ego_poly = shapely.Polygon(footprint(xy, ego.heading, ego.LENGTH, ego.WIDTH))
-            polys = shapely.polygons(footprint(scene["xy"], scene["heading"], scene["length"], scene["width"]))
-            self.min_gap = min(self.min_gap, float(shapely.distance(ego_poly, polys).min()))
+            # only vehicles that may be closer than the least gap so far are measured exactly
+            lower = np.hypot(*(scene["xy"] - xy).T) - np.hypot(scene["length"], scene["width"]) / 2 \
+                - np.hypot(ego.LENGTH, ego.WIDTH) / 2
+            k = np.flatnonzero(lower < self.min_gap)
+            if len(k):
+                ego_poly = shapely.Polygon(footprint(xy, ego.heading, ego.LENGTH, ego.WIDTH))
+                polys = shapely.polygons(footprint(scene["xy"][k], scene["heading"][k], scene["length"][k],
+                                                   scene["width"][k]))
+                self.min_gap = min(self.min_gap, float(shapely.distance(ego_poly, polys).min()))
             self.min_ttc = min(self.min_ttc, time_to_collision(xy, ego.heading, ego.speed, ego.LENGTH, ego.WIDTH,
                                                                scene))
         return off

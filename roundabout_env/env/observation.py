@@ -187,10 +187,13 @@ class FastKinematics(KinematicObservation):
         values = np.concatenate(([d, dh], curv, [env.goal_s - s, env.demonstration.v_des]))
         if not self.normalize:
             return values
-        rr = self.route_range
-        lo_hi = np.array([rr["lateral_offset"], rr["heading_error"], *[rr["curvature"]] * len(curv),
-                          [0.0, max(env.network.longest_route, ref.length)], rr["speed_limit"]], float)
-        values = -1.0 + 2.0 * (values - lo_hi[:, 0]) / (lo_hi[:, 1] - lo_hi[:, 0])
+        if getattr(self, "_route_norm", (None,))[0] is not ref:   # the ranges of this episode's route
+            rr = self.route_range
+            lo_hi = np.array([rr["lateral_offset"], rr["heading_error"], *[rr["curvature"]] * len(curv),
+                              [0.0, max(env.network.longest_route, ref.length)], rr["speed_limit"]], float)
+            self._route_norm = (ref, lo_hi[:, 0], 2.0 / (lo_hi[:, 1] - lo_hi[:, 0]))
+        _, lo, inv_half = self._route_norm
+        values = -1.0 + (values - lo) * inv_half
         return np.clip(values, -1, 1) if self.clip else values
 
 
