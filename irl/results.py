@@ -75,7 +75,7 @@ def _this_command() -> str:
     argv0 = Path(sys.argv[0]).resolve()
     try:
         head = str(argv0.relative_to(REPO_ROOT))
-        head = f"python {head}" if head.endswith(".py") else head
+        head = "smirl" if head == "irl/cli.py" else f"python {head}" if head.endswith(".py") else head
     except ValueError:
         head = argv0.name
     return " ".join([head, *sys.argv[1:]])

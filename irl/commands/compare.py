@@ -28,6 +28,7 @@ def register(sub) -> None:
     d.add_argument("--quiet", action="store_true")
     d.add_argument("--out", type=Path, default=Path("results/demo"), help="folder for tables, JSON and figures")
     d.add_argument("--seed", type=int, default=0)
+    add_result_file_options(d)
     # the unseen roundabouts' test split: 23 of their 72 demonstrations; all 72 were half the demo's sampling
     # (26.9 of 54 CPU-s, 9.8 now; bench_pipeline --study demo). Its generalization table says so; "all" scores
     # on every one of them, as compare does
@@ -74,6 +75,7 @@ def _options(p) -> None:
     p.add_argument("--seeds", default=None, metavar="S,S,...",
                    help="run the study for each seed; the tables add mean ± std over them (default: --seed)")
     p.add_argument("--out", type=Path, default=Path("results/compare"), help="folder for tables, JSON and figures")
+    add_result_file_options(p)
     add_config_options(p, plugins=True)
 
 
@@ -179,6 +181,7 @@ def compare(args) -> dict:
               "plan": plan.to_dict() if plan else None,
               "figures": [str(f) for f in figs], "seconds": time.perf_counter() - t_start}
     write_text(out / "results.json", json.dumps(result, indent=2, default=json_default))
+    result["result_file"] = str(write_result_file(args, ds, studies, seeds, md))
     print(md)
     print(f"\nwrote {out}/tables.md, results.json, rewards and figures ({time.perf_counter() - t_start:.0f} s)")
     return result
@@ -250,3 +253,81 @@ def demo(args) -> dict:
           "  smirl compare --data-root /path/to/INTERACTION --out results/paper\n"
           "(or set INTERACTION_ROOT); `smirl data summary --data-root ...` lists its scenarios and demonstrations.")
     return result
+
+
+# --- the result file (irl.results) the docs' tables are generated from (`smirl report`) -----------------------
+
+# the code the compare's figures depend on: a change here makes its tables stale (`smirl report --check`)
+COMPARE_CODE = ("baselines", "roundabout_env", "irl/data", "irl/evaluation", "irl/learning", "irl/model",
+                "irl/sampler", "irl/executor.py", "irl/commands/compare.py")
+
+
+def add_result_file_options(p) -> None:
+    p.add_argument("--result-name", default=None, metavar="NAME",
+                   help="name of the result file the docs are generated from (default: the --out folder's name)")
+    p.add_argument("--json-dir", type=Path, default=None, metavar="DIR",
+                   help="folder of that result file, NAME.json (default: the --out folder's parent)")
+
+
+def headline_table(studies) -> dict:
+    """Ours against the paper (Tables I, II; IV, V for the unseen roundabouts): each method's MED, wins and
+    log-likelihood on the seen roundabout's test split, on the paper's protocol (or the first one run)."""
+    from irl.evaluation import paper
+    protocols = [s.protocol for s in studies]
+    chosen = "station" if "station" in protocols else protocols[0]
+    rows = []
+    for s in (s for s in studies if s.protocol == chosen):
+        ref = paper.NID_TABLE if s.kind == "NID" else paper.ID_TABLE
+        wins = s.wins(s.seen)["wins"]
+        for m, ev in s.seen.items():
+            sm, p = ev.summary(), ref.get(m, {})
+            unseen = [evs[m].summary()["med"]["mean"] for evs in s.unseen.values() if m in evs]
+            rows.append([m, s.kind, f"{s.scenario} ({s.counts['train']} / {s.counts['test']})",
+                         f"{sm['med']['mean']:.3g} ± {sm['med']['std']:.2g}",
+                         f"{p['med'][0]:.3g} ± {p['med'][1]:.2g}" if "med" in p else "-",
+                         "-" if wins.get(m) is None else f"{wins[m]} / {s.counts['test']}",
+                         f"{p['wins']}" if "wins" in p else "-",
+                         f"{sm['log_likelihood']:.2f}", f"{p['log_likelihood']:.2f}" if p else "-",
+                         f"{sum(unseen) / len(unseen):.3g}" if unseen else "-",
+                         f"{paper.GENERALIZATION[m][s.kind][1]:.3g}" if m in paper.GENERALIZATION else "-"])
+    return {"columns": ["method", "kind", "seen roundabout (train / test)", "MED ours", "MED paper", "wins ours",
+                        "wins paper", "log-lik. ours", "log-lik. paper", "MED unseen ours (mean over roundabouts)",
+                        "MED unseen paper"],
+            "rows": rows,
+            "note": f"{chosen} protocol; MED in m as the paper writes it (||P_gt - P_pred||_2 / N), mean ± std over "
+                    "the test demonstrations; wins: test demonstrations where the method's MED is the lowest; "
+                    "log-likelihood summed over the test split"}
+
+
+def markdown_tables(md: str) -> dict:
+    """The compare's Markdown tables (tables.md) as result tables, each named by its bold title's slug."""
+    import re
+    out, title = {}, ""
+    for block in md.split("\n\n"):
+        lines = block.strip().splitlines()
+        if lines and lines[0].startswith("**"):
+            title = block.strip()
+        if len(lines) < 2 or not lines[-1].startswith("| "):
+            continue
+        table = [ln for ln in lines if ln.startswith("| ")]
+        cells = [[c.strip() for c in ln.strip()[1:-1].split(" | ")] for ln in table]
+        head = re.match(r"\*\*(.+?)[.:*]", title)
+        slug = re.sub(r"[^a-z0-9]+", "-", (head.group(1) if head else "table").lower()).strip("-")
+        name, i = slug, 2
+        while name in out:
+            name, i = f"{slug}-{i}", i + 1
+        out[name] = {"columns": cells[0], "rows": [r for r in cells[2:] if len(r) == len(cells[0])],
+                     "note": re.sub(r"\s+", " ", title.replace("**", ""))}
+    return out
+
+
+def write_result_file(args, ds, studies, seeds, md: str) -> Path:
+    """``<--json-dir>/<--result-name>.json``: the headline table and every table of tables.md."""
+    from irl.results import write_result
+    out = Path(args.out)
+    scenarios = sorted({s.scenario for s in studies} | {u for s in studies for u in s.unseen})
+    return write_result(args.result_name or out.resolve().name,
+                        {"headline": headline_table(studies), **markdown_tables(md)},
+                        code=list(COMPARE_CODE), seeds=seeds,
+                        data={"root": Path(ds.root).name, "scenarios": scenarios},
+                        out_dir=args.json_dir or out.resolve().parent)
