@@ -156,30 +156,40 @@ def done_when(study: str, rerun: bool, st: Stages, wall: float) -> None:
               f"{SPLIT_TARGET:g} s: {'met' if per <= SPLIT_TARGET else 'NOT met'}")
 
 
-def report(title: str, st: Stages, wall: float, cpu: float, kinds: list[str]) -> None:
+def report(title: str, st: Stages, wall: float, cpu: float, kinds: list[str]) -> dict:
+    """Print the stage table and the whole command's figures; return the stage table (a result table)."""
     from irl.evaluation.paper import MINUTES
     order = ["load + match", "extract", "sample train", "sample test", "sample unseen", "features",
              "re-distribution", "fit", "evaluate", "tables + figures", "other"]
     protocols = sorted({p for _, p in st.wall}, key=lambda p: (p == SHARED, p))
-    print(f"\n## {title}\n")
-    print("| stage | " + " | ".join(f"{p} wall s / CPU s" for p in protocols) + " |")
-    print("| --- |" + " --- |" * len(protocols))
+    columns = ["stage", *(f"{p} wall s / CPU s" for p in protocols)]
+    rows = []
     for name in order:
         cells = [f"{st.wall[name, p]:.2f} / {st.cpu[name, p]:.2f}" if (name, p) in st.wall else "" for p in protocols]
         if any(cells):
-            print(f"| {name} | " + " | ".join(cells) + " |")
-    totals = [f"{sum(v for (n, q), v in st.wall.items() if q == p):.2f} / "
-              f"{sum(v for (n, q), v in st.cpu.items() if q == p):.2f}" for p in protocols]
-    print("| **total** | " + " | ".join(totals) + " |")
+            rows.append([name, *cells])
+    rows.append(["**total**", *(f"{sum(v for (n, q), v in st.wall.items() if q == p):.2f} / "
+                                f"{sum(v for (n, q), v in st.cpu.items() if q == p):.2f}" for p in protocols)])
+    print(f"\n## {title}\n")
+    print("| " + " | ".join(columns) + " |")
+    print("| --- |" + " --- |" * len(protocols))
+    for r in rows:
+        print("| " + " | ".join(r) + " |")
     me = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
     paper = sum(MINUTES[k]["SMIRL"] for k in kinds) * 60
-    print(f"\nwhole command: **{wall:.1f} s wall, {cpu:.1f} s CPU** (user + system, with workers); peak RSS "
-          f"{me:.0f} MB (this process), {kids:.0f} MB (largest worker); load average {os.getloadavg()[0]:.1f}")
+    whole = (f"whole command: {wall:.1f} s wall, {cpu:.1f} s CPU (user + system, with workers); peak RSS "
+             f"{me:.0f} MB (this process), {kids:.0f} MB (largest worker); load average {os.getloadavg()[0]:.1f}")
+    print(f"\n{whole}")
     if paper:
         minutes = ", ".join(f"{k} {MINUTES[k]['SMIRL']} min" for k in kinds)
-        print(f"paper's SMIRL ({minutes}, one protocol): "
-              f"{paper / wall:.1f}x faster in wall time ({paper / wall * 2:.1f}x per protocol: both ran)")
+        speed = (f"paper's SMIRL ({minutes}, one protocol): {paper / wall:.1f}x faster in wall time "
+                 f"({paper / wall * 2:.1f}x per protocol: both ran)")
+        print(speed)
+        whole += "; " + speed
+    rows.append(["**whole command** wall s / CPU s", *(f"{wall:.1f} / {cpu:.1f}" if p == protocols[0] else ""
+                                                       for p in protocols)])
+    return {"columns": columns, "rows": rows, "note": f"{title}. {whole}"}
 
 
 def machine_reference() -> float:
@@ -205,6 +215,8 @@ def main(argv=None) -> None:
     p.add_argument("--data-root", default="../shared/interaction", help="the INTERACTION root (not for demo)")
     p.add_argument("--cache", default=None, help="use this $SMIRL_CACHE (default: a new empty one)")
     p.add_argument("--rerun", action="store_true", help="then run the same command again on the filled cache")
+    p.add_argument("--json-dir", type=Path, default=None, metavar="DIR",
+                   help="also write the tables as DIR/pipeline_<study>.json (irl.results; the docs' tables)")
     args = p.parse_args(argv)
     cmd = list(STUDIES[args.study]) + ["--methods", "SMIRL", "--quiet"]
     if args.study != "demo":
@@ -214,8 +226,10 @@ def main(argv=None) -> None:
         os.environ["SMIRL_CACHE"] = args.cache or str(Path(tmp) / "cache")
         cmd += ["--out", str(Path(tmp) / "out")]
         print("command: smirl " + " ".join(cmd) + f"\n$SMIRL_CACHE={os.environ['SMIRL_CACHE']}")
-        print(f"machine reference workload: {machine_reference():.3f} s (best of 3; compare times only beside it); "
-              f"load average {os.getloadavg()[0]:.1f}")
+        reference = (f"machine reference workload: {machine_reference():.3f} s (best of 3; compare times only "
+                     f"beside it); load average {os.getloadavg()[0]:.1f}")
+        print(reference)
+        tables = {}
         import io
         from contextlib import redirect_stdout
         for attempt in ("empty cache" if not args.cache else "given cache", *(["cached rerun"] if args.rerun else [])):
@@ -223,8 +237,16 @@ def main(argv=None) -> None:
                 st, wall, cpu, rc = run(cmd)
             if rc:
                 sys.exit(f"the command failed (exit {rc})")
-            report(f"{args.study}: {attempt}", st, wall, cpu, kinds)
+            table = report(f"{args.study}: {attempt}", st, wall, cpu, kinds)
+            table["note"] += f"; {reference}"
+            tables[attempt.replace(" ", "_")] = table
             done_when(args.study, attempt == "cached rerun", st, wall)
+    if args.json_dir:
+        from irl.results import write_result
+        path = write_result(f"pipeline_{args.study}", tables, out_dir=args.json_dir, seeds=[0],
+                            code=["benchmarks/bench_pipeline.py", "irl", "roundabout_env"],
+                            data="embedded synthetic roundabouts" if args.study == "demo" else Path(args.data_root).name)
+        print(f"wrote {path}")
 
 
 if __name__ == "__main__":

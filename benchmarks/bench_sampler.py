@@ -53,8 +53,14 @@ def coverage(demo, ss) -> tuple[float, float]:
     return closest_sample(demo, ss)[1:]
 
 
-def report(name: str, demos: list, cfg: SamplerConfig, workers: int) -> None:
-    """The figures of ``smirl sample`` for one split, sampled uncached in a pool of ``workers``."""
+THROUGHPUT = ["split", "demos", "pool", "wall s (uncached)", "trajectories/s", "samples/demo min / median / max",
+              "coverage MED mean / p90", "coverage ADE m mean / p90", "feasible (limits and collision-free) %",
+              "demo inside its samples' feature range %", "distinct after re-distribution to 500, min / median"]
+
+
+def report(name: str, demos: list, cfg: SamplerConfig, workers: int) -> list:
+    """The figures of ``smirl sample`` for one split, sampled uncached in a pool of ``workers``: printed, and
+    returned as a row of the THROUGHPUT table."""
     from irl.commands.sample import coverage_figures, diversity_figures
     from irl.sampler.feasibility import feasibility_figures
     from irl.learning.redistribution import DEFAULT_BINS, redistribute_sets
@@ -81,9 +87,13 @@ def report(name: str, demos: list, cfg: SamplerConfig, workers: int) -> None:
           + ", ".join(f"{n} {100 * v:.0f} %" for n, v in div["share_inside"].items()))
     print(f"  re-distribution to 500 ({DEFAULT_BINS} bins/feature): distinct min {kept.min()} median "
           f"{int(np.median(kept))} max {kept.max()}")
+    return [name, len(demos), workers, f"{wall:.1f}", f"{K.sum() / wall:,.0f}",
+            f"{K.min()} / {int(np.median(K))} / {K.max()}", f"{cov['med']['mean']:.3f} / {cov['med']['p90']:.3f}",
+            f"{cov['ade_m']['mean']:.2f} / {cov['ade_m']['p90']:.2f}", f"{100 * feas['share_all']:.2f}",
+            f"{100 * div['share_inside_all']:.0f}", f"{kept.min()} / {int(np.median(kept))}"]
 
 
-def cpu_per_set(name: str, demos: list) -> None:
+def cpu_per_set(name: str, demos: list) -> list:
     """User and system CPU seconds per set in this process, uncached, with the pool workers' malloc settings
     (:func:`irl.executor.retain_freed_memory`): each protocol sampled alone; both protocols of each
     demonstration at once (``sample_protocols``); and a ``smirl compare`` worker's whole task (both protocols
@@ -115,6 +125,11 @@ def cpu_per_set(name: str, demos: list) -> None:
     cells = "; ".join(f"{what} {ms(u, per):.0f} + {ms(s, per):.0f}" for what, per, (u, s) in rows)
     print(f"{name}: {len(demos)} demos, CPU ms per set (user + system): {cells}; peak RSS "
           f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB; load {os.getloadavg()[0]:.1f}")
+    return [name, len(demos), *(f"{ms(u, per):.0f} + {ms(s, per):.0f}" for _, per, (u, s) in rows)]
+
+
+CPU_COLUMNS = ["split", "demos", "station alone ms (user + system)", "free alone ms", "both at once ms per set",
+               "worker task ms per set"]
 
 
 def main() -> None:
@@ -125,20 +140,30 @@ def main() -> None:
     ap.add_argument("--cpu", action="store_true", help="user and system CPU per set, one process: each protocol "
                     "alone, both at once, and a worker's whole task (with features and cache writes)")
     ap.add_argument("--max-demos", type=int, default=None, help="at most this many demonstrations per split")
+    ap.add_argument("--json-dir", type=Path, default=None, metavar="DIR",
+                    help="also write the table as DIR/sampler_<what>.json (irl.results; the docs' tables)")
     args = ap.parse_args()
     cfg = SamplerConfig()
     if args.real is None:
-        report("hand-built", hand_built(), cfg, args.workers)
-        return
-    if not Path(args.real).is_dir():
+        rows = [report("hand-built", hand_built(), cfg, args.workers)]
+    elif not Path(args.real).is_dir():
         print(f"skipped: dataset root {args.real} not found")
         return
-    for name, demos in real_splits(args.real).items():
-        demos = demos[:args.max_demos]
-        if args.cpu:
-            cpu_per_set(name, demos)
-        else:
-            report(name, demos, cfg, args.workers)
+    else:
+        rows = []
+        for name, demos in real_splits(args.real).items():
+            demos = demos[:args.max_demos]
+            rows.append(cpu_per_set(name, demos) if args.cpu else report(name, demos, cfg, args.workers))
+    if args.json_dir:
+        from irl.results import write_result
+        what = "hand_built" if args.real is None else "real_cpu" if args.cpu else "real"
+        load = f"load average {os.getloadavg()[0]:.1f} at the end (a shared machine: compare times only beside it)"
+        table = ({"columns": CPU_COLUMNS, "rows": rows, "note": f"CPU per set, one process; {load}"} if args.cpu else
+                 {"columns": THROUGHPUT, "rows": rows, "note": f"uncached, default SamplerConfig, seed 0; {load}"})
+        path = write_result(f"sampler_{what}", {"sampler": table}, out_dir=args.json_dir, seeds=[0],
+                            code=["benchmarks/bench_sampler.py", "irl/sampler", "irl/learning", "roundabout_env"],
+                            data="hand-built demonstrations" if args.real is None else Path(args.real).name)
+        print(f"wrote {path}")
 
 
 if __name__ == "__main__":
