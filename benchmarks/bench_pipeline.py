@@ -242,9 +242,10 @@ def main(argv=None) -> None:
             tables[attempt.replace(" ", "_")] = table
             done_when(args.study, attempt == "cached rerun", st, wall)
     if args.json_dir:
+        from irl.commands.compare import COMPARE_CODE   # what the timed command runs
         from irl.results import write_result
         path = write_result(f"pipeline_{args.study}", tables, out_dir=args.json_dir, seeds=[0],
-                            code=["benchmarks/bench_pipeline.py", "irl", "roundabout_env"],
+                            code=["benchmarks/bench_pipeline.py", *COMPARE_CODE],
                             data="embedded synthetic roundabouts" if args.study == "demo" else Path(args.data_root).name)
         print(f"wrote {path}")
 
