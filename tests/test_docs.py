@@ -1,0 +1,145 @@
+"""The docs follow the data: README.md and docs/ are what `smirl report` makes of the committed results, their
+relative links resolve, the README's quickstart is examples/quickstart.py and runs."""
+from __future__ import annotations
+
+import json
+import re
+import runpy
+import shutil
+from pathlib import Path
+
+import pytest
+
+from irl.cli import main
+from irl.report import MarkerError, Results, pages, render, render_all
+from irl.results import write_result
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+DOCS = ROOT / "docs"
+RESULTS = ROOT / "results"
+# the pages other branches add (issue 25's parallel work): links to them are allowed to dangle until the lead
+# merges those branches; then this set must be emptied
+PENDING_PAGES = {"docs/bit-identity.md", "docs/traffic.md", "docs/observations-and-metrics.md", "docs/episodes.md",
+                 "docs/comparison.md", "docs/baseline-fits.md", "docs/known-reward.md"}
+LINK = re.compile(r"(?<!!)\[[^\]]*\]\(([^)\s]+)\)|!\[[^\]]*\]\(([^)\s]+)\)")
+
+
+def out_of_date(results_dir: Path, files) -> list[str]:
+    return [str(f) for f, text in render_all(results_dir, files).items() if text != f.read_text()]
+
+
+def test_docs_are_generated_from_the_committed_results():
+    stale = out_of_date(RESULTS, pages(DOCS, README))
+    assert not stale, f"{stale} differ from what `smirl report` makes of results/: run `smirl report` (a table " \
+                      f"edited by hand, a result file changed, or the code behind a table changed: it is now stale)"
+
+
+def test_a_hand_edited_table_is_caught(tmp_path):
+    page = next(f for f in pages(DOCS, README) if "<!-- table: " in f.read_text() and "| " in f.read_text())
+    copy = tmp_path / page.name
+    text = page.read_text()
+    start = text.index("<!-- table: ")
+    row = text.index("\n| ", text.index("|---", start)) + 1   # the first row of the first generated table
+    end = text.index(" |", row + 2)
+    copy.write_text(text[:row] + "| 9.99" + text[end:])
+    assert out_of_date(RESULTS, [copy]) == [str(copy)]
+    assert out_of_date(RESULTS, [page]) == []
+
+
+def _result(tmp_path, name="r", code=("irl/results.py",)):
+    return write_result(name, {"t": {"columns": ["method", "MED"], "rows": [["SMIRL", "0.2"], ["CIOC", "0.3"]]}},
+                        command="smirl demo", code=list(code), seeds=[0], data="synthetic", out_dir=tmp_path)
+
+
+def test_markers_are_filled_stamped_and_marked_stale(tmp_path):
+    path = _result(tmp_path)
+    text = "a\n<!-- table: r/t -->\nold\n<!-- end table -->\nMED <!-- value: r/t | CIOC | MED --><!-- end value -->\n"
+    out = render(text, Results(tmp_path), "page.md")
+    assert "| SMIRL | 0.2 |" in out and "old" not in out and "MED <!-- value: r/t | CIOC | MED -->0.3<" in out
+    assert "`smirl demo`" in out and "seeds: 0" in out and "Stale" not in out
+    assert render(out, Results(tmp_path), "page.md") == out            # filling is idempotent
+    doc = json.loads(path.read_text())
+    doc["code_digest"] = "0" * 16                                       # the code changed since it was made
+    path.write_text(json.dumps(doc))
+    stale = render(text, Results(tmp_path), "page.md")
+    assert "**Stale:**" in stale and "0.3 (stale)" in stale
+
+
+@pytest.mark.parametrize("marker, message", [
+    ("<!-- table: nope/t -->\n<!-- end table -->", "no result file"),
+    ("<!-- table: r/nope -->\n<!-- end table -->", "has no table 'nope'"),
+    ("x <!-- value: r/t | GCL | MED --><!-- end value -->", "no row starting"),
+    ("x <!-- value: r/t | SMIRL | ADE --><!-- end value -->", "no column 'ADE'"),
+    ("<!-- table: config/NoSuchConfig -->\n<!-- end table -->", "no config 'NoSuchConfig'"),
+])
+def test_a_marker_naming_nothing_is_an_error_naming_file_and_marker(tmp_path, marker, message):
+    _result(tmp_path)
+    with pytest.raises(MarkerError, match=message) as e:
+        render(marker + "\n", Results(tmp_path), "docs/page.md")
+    assert "docs/page.md: marker '" in str(e.value)
+
+
+def test_report_command_fills_checks_and_fails_in_one_line(tmp_path, capsys):
+    _result(tmp_path / "results")
+    docs = tmp_path / "docs"
+    docs.mkdir()
+    (docs / "p.md").write_text("<!-- table: r/t -->\n<!-- end table -->\n")
+    args = [str(tmp_path / "results"), "--docs", str(docs), "--readme", str(tmp_path / "none.md")]
+    assert main(["report", *args, "--check"]) == 0
+    assert "out of date: " in capsys.readouterr().out
+    assert main(["report", *args]) == 0 and "| SMIRL | 0.2 |" in (docs / "p.md").read_text()
+    assert main(["report", *args, "--check"]) == 0
+    assert "1 pages up to date; no stale table" in capsys.readouterr().out
+    (docs / "p.md").write_text("<!-- table: r/missing -->\n<!-- end table -->\n")
+    assert main(["report", *args]) == 2
+    assert capsys.readouterr().err.count("\n") == 1
+
+
+def test_config_tables_follow_the_code(tmp_path):
+    from roundabout_env.env.config import EnvConfig
+    out = render("<!-- table: config/EnvConfig -->\n<!-- end table -->\n", Results(tmp_path), "p.md")
+    assert f"| `goal_tolerance` | `float` | `{EnvConfig().goal_tolerance!r}` |" in out
+    assert f"| `agents.mode` |" in out                                 # nested configs flattened
+
+
+def _links(path: Path):
+    text = re.sub(r"```.*?```", "", path.read_text(), flags=re.S)      # code blocks hold no links
+    for m in LINK.finditer(text):
+        target = (m.group(1) or m.group(2)).split("#", 1)[0]
+        if target and not re.match(r"[a-z]+:", target):
+            yield target
+
+
+def test_relative_links_resolve():
+    broken = []
+    for page in pages(DOCS, README):
+        for target in _links(page):
+            resolved = (page.parent / target).resolve()
+            rel = resolved.relative_to(ROOT).as_posix() if resolved.is_relative_to(ROOT) else str(resolved)
+            if not resolved.exists() and rel not in PENDING_PAGES:
+                broken.append(f"{page.relative_to(ROOT)} -> {target}")
+    assert not broken, f"broken links: {broken}"
+
+
+def test_every_docs_page_is_reached_from_the_index():
+    index = (DOCS / "index.md").read_text()
+    missing = [p.name for p in DOCS.glob("*.md") if p.name != "index.md" and f"({p.name})" not in index]
+    assert not missing, f"docs/index.md does not link {missing}"
+
+
+def test_readme_is_short_and_shows_the_quickstart():
+    text = README.read_text()
+    assert len(text.splitlines()) <= 200
+    quickstart = (ROOT / "examples" / "quickstart.py").read_text()
+    assert f"```python\n{quickstart}```" in text, "README's quickstart differs from examples/quickstart.py"
+    assert len(quickstart.splitlines()) <= 10
+
+
+def test_quickstart_runs(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    shutil.copy(ROOT / "examples" / "quickstart.py", tmp_path)
+    scope = runpy.run_path(str(tmp_path / "quickstart.py"))
+    assert scope["reward"].normalized_weights()["a_lon"] == 1.0 or max(scope["reward"].normalized_weights().values()) == 1.0
+    assert "env_reward" in scope["info"]
+    scope["env"].close()
