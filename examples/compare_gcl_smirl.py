@@ -56,6 +56,8 @@ def parse_args(argv=None):
     ap.add_argument("--eval-episodes", type=int, default=None, help="test episodes per agent (default: all)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="runs/compare_gcl_smirl")
+    ap.add_argument("--json-dir", type=Path, default=None, metavar="DIR",
+                    help="also write the comparison table as DIR/gcl_smirl.json (irl.results; the docs' tables)")
     return ap.parse_args(argv)
 
 
@@ -159,7 +161,7 @@ def sp_color(name: str) -> str:
 
 def figure(paths: dict, test, road_map, path: Path, n: int = 4) -> None:
     from roundabout_env.kinematics import kinematics
-    from roundabout_env.plotting import draw_map, figure as subplots, zoom_to
+    from roundabout_env.plotting import draw_map, figure as subplots, save_figure, zoom_to
     fig, axes = subplots(2, len(paths), figsize=(6 * len(paths), 8), gridspec_kw={"height_ratios": [3, 1.3]})
     for ax, sp, (name, xys) in zip(axes[0], axes[1], paths.items()):
         draw_map(ax, road_map, labels=False)
@@ -176,8 +178,8 @@ def figure(paths: dict, test, road_map, path: Path, n: int = 4) -> None:
         sp.set_xlabel("t [s]")
         sp.set_ylabel("speed [m/s]")
         sp.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    # the map panels keep an equal aspect, which leaves blank bands above and below them: cut to the drawing
+    save_figure(fig, path, tight=True, bbox_inches="tight")
 
 
 def markdown(res: dict) -> str:
@@ -255,11 +257,25 @@ def main(argv=None) -> dict:
     table = markdown(res)
     (out / "comparison.md").write_text(table + "\n")
     print(table)
+    if args.json_dir:
+        write_result_file(table, res, args)
     print("stages (wall s / CPU s): " + ", ".join(f"{k} {v:.0f}/{sec['cpu_' + k]:.0f}" for k, v in sec.items()
                                                    if not k.startswith("cpu_") and "cpu_" + k in sec))
     print(f"wall time {sec['total']:.0f} s, CPU {sec['cpu_total']:.0f} s (load average {os.getloadavg()[0]:.1f}); {out}/comparison.md, "
           f"comparison.json, trajectories.png, episode_SMIRL.gif, episode_GCL.gif")
     return res
+
+
+def write_result_file(table: str, res: dict, args) -> None:
+    from irl.results import write_result
+    rows = [[c.strip() for c in ln.strip()[1:-1].split(" | ")] for ln in table.splitlines() if ln.startswith("| ")]
+    note = table.split("\n\n")[-1]
+    path = write_result("gcl_smirl", {"comparison": {"columns": rows[0], "rows": rows[2:], "note": note}},
+                        code=["examples/compare_gcl_smirl.py", "examples/train_rl_on_learned_reward.py", "baselines",
+                              "irl/data", "irl/evaluation", "irl/learning", "irl/model", "irl/rl", "irl/sampler",
+                              "roundabout_env"], seeds=[args.seed], out_dir=args.json_dir,
+                        data={"scenario": res["scenario"], "train": res["n_train"], "test": res["n_test"]})
+    print(f"wrote {path}")
 
 
 if __name__ == "__main__":
