@@ -38,6 +38,8 @@ CONFIGS = {
     "SamplerConfig": ("irl.sampler", "SamplerConfig"),
     "RedistributionConfig": ("irl.learning.sample_features", "RedistributionConfig"),
     "ExecutorConfig": ("irl.executor", "ExecutorConfig"),
+    "NIDRules": ("irl.data.nid", "NIDRules"),
+    "IDRules": ("irl.data.demonstrations", "IDRules"),
 }
 
 
