@@ -30,7 +30,9 @@ from pathlib import Path
 from irl.results import is_stale, read_result
 
 TABLE_MARKER = re.compile(r"^<!-- table: (?P<ref>[^ ]+?) -->\n(?P<body>.*?)^<!-- end table -->$", re.M | re.S)
-VALUE_MARKER = re.compile(r"<!-- value: (?P<ref>.+?) -->(?P<body>.*?)<!-- end value -->", re.S)
+VALUE_MARKER = re.compile(r"(?<!`)<!-- value: (?P<ref>.+?) -->(?P<body>.*?)<!-- end value -->", re.S)
+# fenced code blocks show markers (as examples) and are left as they are
+FENCE = re.compile(r"^```.*?^```[^\n]*$", re.M | re.S)
 
 # the config classes a ``config/NAME`` marker may name: module and class
 CONFIGS = {
@@ -188,7 +190,14 @@ def render(text: str, results: Results, source: str = "<text>") -> str:
         doc = results.get(ref.split("/", 1)[0], where)
         return f"<!-- value: {ref} -->{v}{' (stale)' if is_stale(doc) else ''}<!-- end value -->"
 
-    return VALUE_MARKER.sub(value, TABLE_MARKER.sub(table, text))
+    def fill(prose: str) -> str:
+        return VALUE_MARKER.sub(value, TABLE_MARKER.sub(table, prose))
+
+    out, end = [], 0
+    for m in FENCE.finditer(text):
+        out += [fill(text[end:m.start()]), m.group(0)]
+        end = m.end()
+    return "".join(out + [fill(text[end:])])
 
 
 def pages(docs: Path | None, readme: Path | None) -> list[Path]:
@@ -201,6 +210,7 @@ def pages(docs: Path | None, readme: Path | None) -> list[Path]:
 
 def referenced(text: str) -> set[str]:
     """The result names a page's markers use (``config`` excluded)."""
+    text = FENCE.sub("", text)
     refs = [m.group("ref") for m in TABLE_MARKER.finditer(text)] + [m.group("ref").split("|")[0].strip()
                                                                      for m in VALUE_MARKER.finditer(text)]
     return {r.split("/", 1)[0] for r in refs if not r.startswith("config/")}
