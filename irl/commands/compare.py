@@ -270,8 +270,9 @@ def add_result_file_options(p) -> None:
 
 
 def headline_table(studies) -> dict:
-    """Ours against the paper (Tables I, II; IV, V for the unseen roundabouts): each method's MED, wins and
-    log-likelihood on the seen roundabout's test split, on the paper's protocol (or the first one run)."""
+    """Ours against the paper (Tables I, II; IV for the unseen roundabouts): each method's MED, wins and
+    log-likelihood on the seen roundabout's test split, on the paper's protocol (or the first one run). Every
+    method of the paper's tables has its rows; ours are "not run" for a method the run left out."""
     from irl.evaluation import paper
     protocols = [s.protocol for s in studies]
     chosen = "station" if "station" in protocols else protocols[0]
@@ -279,24 +280,29 @@ def headline_table(studies) -> dict:
     for s in (s for s in studies if s.protocol == chosen):
         ref = paper.NID_TABLE if s.kind == "NID" else paper.ID_TABLE
         wins = s.wins(s.seen)["wins"]
-        for m, ev in s.seen.items():
-            sm, p = ev.summary(), ref.get(m, {})
+        seen = f"{s.scenario} ({s.counts['train']} / {s.counts['test']})"
+        for m in [*s.seen, *(m for m in ref if m not in s.seen)]:
+            p = ref.get(m, {})
+            theirs = [f"{p['med'][0]:.3g} ± {p['med'][1]:.2g}" if "med" in p else "-",
+                      str(p["wins"]) if "wins" in p else "-", f"{p['log_likelihood']:.2f}" if p else "-",
+                      f"{paper.GENERALIZATION[m][s.kind][1]:.3g}" if m in paper.GENERALIZATION else "-"]
+            if m not in s.seen:
+                rows.append([m, s.kind, seen, "not run", theirs[0], "not run", theirs[1], "not run", theirs[2],
+                             "not run", theirs[3]])
+                continue
+            sm = s.seen[m].summary()
             unseen = [evs[m].summary()["med"]["mean"] for evs in s.unseen.values() if m in evs]
-            rows.append([m, s.kind, f"{s.scenario} ({s.counts['train']} / {s.counts['test']})",
-                         f"{sm['med']['mean']:.3g} ± {sm['med']['std']:.2g}",
-                         f"{p['med'][0]:.3g} ± {p['med'][1]:.2g}" if "med" in p else "-",
-                         "-" if wins.get(m) is None else f"{wins[m]} / {s.counts['test']}",
-                         f"{p['wins']}" if "wins" in p else "-",
-                         f"{sm['log_likelihood']:.2f}", f"{p['log_likelihood']:.2f}" if p else "-",
-                         f"{sum(unseen) / len(unseen):.3g}" if unseen else "-",
-                         f"{paper.GENERALIZATION[m][s.kind][1]:.3g}" if m in paper.GENERALIZATION else "-"])
+            rows.append([m, s.kind, seen, f"{sm['med']['mean']:.3g} ± {sm['med']['std']:.2g}", theirs[0],
+                         "-" if wins.get(m) is None else f"{wins[m]} / {s.counts['test']}", theirs[1],
+                         f"{sm['log_likelihood']:.2f}", theirs[2],
+                         f"{sum(unseen) / len(unseen):.3g}" if unseen else "-", theirs[3]])
     return {"columns": ["method", "kind", "seen roundabout (train / test)", "MED ours", "MED paper", "wins ours",
                         "wins paper", "log-lik. ours", "log-lik. paper", "MED unseen ours (mean over roundabouts)",
                         "MED unseen paper"],
             "rows": rows,
             "note": f"{chosen} protocol; MED in m as the paper writes it (||P_gt - P_pred||_2 / N), mean ± std over "
-                    "the test demonstrations; wins: test demonstrations where the method's MED is the lowest; "
-                    "log-likelihood summed over the test split"}
+                    "the test demonstrations; wins: test demonstrations where the method's likelihood of the human's "
+                    "trajectory is the highest among the methods run; log-likelihood summed over the test split"}
 
 
 def markdown_tables(md: str) -> dict:
@@ -311,8 +317,11 @@ def markdown_tables(md: str) -> dict:
             continue
         table = [ln for ln in lines if ln.startswith("| ")]
         cells = [[c.strip() for c in ln.strip()[1:-1].split(" | ")] for ln in table]
-        head = re.match(r"\*\*(.+?)[.:*]", title)
-        slug = re.sub(r"[^a-z0-9]+", "-", (head.group(1) if head else "table").lower()).strip("-")
+        bold = re.match(r"\*\*(.+?)\*\*", title)
+        head = re.match(r"[^.:]+", bold.group(1)).group(0) if bold else "table"
+        if head in ("NID", "ID") and bold:   # "NID: each method's own prediction": the kind alone says too little
+            head = bold.group(1)
+        slug = re.sub(r"[^a-z0-9]+", "-", head.lower()).strip("-")
         name, i = slug, 2
         while name in out:
             name, i = f"{slug}-{i}", i + 1
