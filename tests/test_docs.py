@@ -143,3 +143,18 @@ def test_quickstart_runs(tmp_path, monkeypatch, capsys):
     assert scope["reward"].normalized_weights()["a_lon"] == 1.0 or max(scope["reward"].normalized_weights().values()) == 1.0
     assert "env_reward" in scope["info"]
     scope["env"].close()
+
+
+def test_compare_tables_become_result_tables_named_by_their_titles():
+    from irl.commands.compare import markdown_tables
+    from irl.evaluation.tables import _table
+    md = "\n\n".join([
+        "**Table I (NID), paper protocol: goal-conditioned sample sets: SR, 80 train / 33 test.** Prediction ...",
+        _table(["method", "MED"], [["SMIRL", "0.2"], ["CIOC", "0.3"]]),
+        "**NID: each method's own prediction** (from ...)", _table(["method", "MED own"], [["CIOC", "0.4"]]),
+        "**NID: each method's own prediction** (free end)", _table(["method", "MED own"], [["CIOC", "0.5"]])])
+    tables = markdown_tables(md)
+    assert list(tables) == ["table-i-nid-paper-protocol", "nid-each-method-s-own-prediction",
+                            "nid-each-method-s-own-prediction-2"]
+    assert tables["table-i-nid-paper-protocol"]["rows"] == [["SMIRL", "0.2"], ["CIOC", "0.3"]]
+    assert tables["nid-each-method-s-own-prediction-2"]["note"].startswith("NID: each method's own prediction")
