@@ -99,21 +99,27 @@ def stamp(doc: dict, stale: bool) -> str:
 
 
 def _field_comments(cls) -> dict[str, str]:
-    """The comment beside each field in the class's source (or a short one just above it)."""
+    """The comment beside each field in the class's source, with the comment lines aligned under it that
+    continue it; or, for a field without one, a short comment (two lines at most) just above it."""
     try:
         lines = inspect.getsource(cls).splitlines()
     except (OSError, TypeError):
         return {}
-    out, above = {}, []
+    out, above, last, column = {}, [], None, -1
     for line in lines:
         s = line.strip()
         if s.startswith("#"):
-            above.append(s.lstrip("# "))
+            if last is not None and line.index("#") >= column - 1:   # continues the comment beside `last`
+                out[last] = f"{out[last]} {s.lstrip('# ')}"
+            else:
+                above.append(s.lstrip("# "))
             continue
         m = re.match(r"(\w+)\s*:[^=#]+(=[^#]*)?(#\s*(?P<c>.*))?$", s)
-        if m and not s.startswith(("def ", "return ")):
-            note = m.group("c") or (" ".join(above) if 0 < len(above) <= 2 else "")
-            out.setdefault(m.group(1), note.strip())
+        last = None
+        if m and not s.startswith(("def ", "return ")) and m.group(1) not in out:
+            out[m.group(1)] = (m.group("c") or (" ".join(above) if 0 < len(above) <= 2 else "")).strip()
+            if m.group("c"):
+                last, column = m.group(1), line.index("#")
         above = []
     return out
 
