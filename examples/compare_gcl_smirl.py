@@ -56,7 +56,7 @@ def parse_args(argv=None):
     ap.add_argument("--eval-episodes", type=int, default=None, help="test episodes per agent (default: all)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="runs/compare_gcl_smirl")
-    ap.add_argument("--json-dir", type=Path, default=None, metavar="DIR",
+    ap.add_argument("--json-dir", default=None, metavar="DIR",   # a str: the args go into comparison.json
                     help="also write the comparison table as DIR/gcl_smirl.json (irl.results; the docs' tables)")
     return ap.parse_args(argv)
 
