@@ -37,8 +37,9 @@ class ConflictLines:
     @staticmethod
     def of(road_map) -> "ConflictLines":
         merge, xy, lines, s_conf = [], [], [], []
-        ring = road_map.ring_lanelets
-        for m, mg in enumerate(road_map.merges):
+        merges = getattr(road_map, "merges", ())   # a minimal map (successors only) has none
+        ring = road_map.ring_lanelets if merges else frozenset()
+        for m, mg in enumerate(merges):
             for lanelet, point in mg.conflicts:
                 line, s = _ring_line(road_map, ring, lanelet, np.asarray(point, float))
                 merge.append(m)
@@ -47,7 +48,7 @@ class ConflictLines:
                 s_conf.append(s)
         heads = tuple(np.arctan2(*np.diff(ln, axis=0)[:, ::-1].T) for ln in lines)
         return ConflictLines(np.array(merge, int), np.array(xy, float).reshape(-1, 2), tuple(lines), heads,
-                             np.array(s_conf, float), np.array([mg.xy for mg in road_map.merges], float).reshape(-1, 2))
+                             np.array(s_conf, float), np.array([mg.xy for mg in merges], float).reshape(-1, 2))
 
     def __len__(self) -> int:
         return len(self.merge)

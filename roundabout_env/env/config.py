@@ -43,6 +43,22 @@ class AgentsConfig:
     # over this many seconds of driving; only where the road network has lanes side by side
     idm_lane_change: bool = True
     idm_lane_change_time: float = 3.0  # s
+    # each IDM agent's desired speed: this quantile of its own logged speed (not the map's limit); agents
+    # never faster than idm_min_desired_speed in their log (waiting ones) take the episode's median
+    idm_desired_speed_quantile: float = 0.9
+    idm_min_desired_speed: float = 3.0  # m/s
+    idm_prediction_horizon: float = 3.0  # s over which other vehicles are predicted onto an agent's path
+    # gap acceptance at the merges (docs/traffic.md): the recorded drivers' Troutbeck maximum-likelihood mean
+    # critical gap and mean follow-up time, FT and SR pooled, without test data, measured by
+    # `python benchmarks/bench_gap_acceptance.py --json-dir results` (results/gap_acceptance.json)
+    critical_gap: float = 5.6          # s
+    follow_up_time: float = 2.8        # s
+    yield_line_offset: float = 3.0     # m from the ring lane's centre to a yielding agent's front
+    # a reactive agent appears only where it overlaps nobody (footprint grown by spawn_clearance) and nobody on
+    # its path must brake harder than spawn_max_decel for it; it waits up to spawn_patience, then is dropped
+    spawn_clearance: float = 0.5       # m
+    spawn_max_decel: float = 4.0       # m/s^2
+    spawn_patience: float = 5.0        # s
 
     def __post_init__(self):
         _validate(self)
@@ -176,8 +192,13 @@ def _validate(c: Any) -> None:
         for name in ("idm_time_headway", "idm_comfort_acc", "idm_comfort_dec", "idm_delta", "idm_look_ahead",
                      "idm_lane_change_time"):
             _check(getattr(c, name) > 0, f"agents.{name} must be > 0, got {getattr(c, name)}")
-        for name in ("idm_min_gap", "idm_lateral_margin"):
+        for name in ("idm_min_gap", "idm_lateral_margin", "idm_prediction_horizon", "critical_gap", "follow_up_time",
+                     "yield_line_offset", "spawn_clearance", "spawn_patience"):
             _check(getattr(c, name) >= 0, f"agents.{name} must be >= 0, got {getattr(c, name)}")
+        for name in ("idm_min_desired_speed", "spawn_max_decel"):
+            _check(getattr(c, name) > 0, f"agents.{name} must be > 0, got {getattr(c, name)}")
+        _check(0 < c.idm_desired_speed_quantile <= 1,
+               f"agents.idm_desired_speed_quantile must be in (0, 1], got {c.idm_desired_speed_quantile}")
     elif isinstance(c, ObservationConfig):
         _check(c.vehicles_count >= 1, f"observation.vehicles_count must be >= 1, got {c.vehicles_count}")
         _check(c.perception_distance > 0, "observation.perception_distance must be > 0")

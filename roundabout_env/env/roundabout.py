@@ -32,9 +32,12 @@ from roundabout_env.env.road import MapRoadNetwork
 from roundabout_env.episode import Episode
 from roundabout_env.geometry import rectangles_overlap
 from roundabout_env.env.vehicles import EgoVehicle, IDMParams, RecordedAgent, route_path, tracking_action
+from roundabout_env.env.contacts import TrafficContacts
+from roundabout_env.env.traffic import desired_speeds
+from roundabout_env.gaps import ConflictLines
 
 
-class SMIRLRoundaboutEnv(RewardsAndMetrics, ProposalSupport, AbstractEnv):
+class SMIRLRoundaboutEnv(TrafficContacts, RewardsAndMetrics, ProposalSupport, AbstractEnv):
     """Gymnasium env ``SMIRLRoundabout-v0``; see :class:`~roundabout_env.env.config.EnvConfig` for options.
 
     ``demonstrations`` / ``road_map`` inject the episodes (any :class:`~roundabout_env.episode.Episode` and
@@ -108,6 +111,7 @@ class SMIRLRoundaboutEnv(RewardsAndMetrics, ProposalSupport, AbstractEnv):
             lo = np.min([np.min(l.centerline, 0) for l in self.road_map.lanelets.values()], 0)
             hi = np.max([np.max(l.centerline, 0) for l in self.road_map.lanelets.values()], 0)
             self._networks[key].centre = getattr(self.road_map, "center", (lo + hi) / 2)
+            self._networks[key].conflicts = ConflictLines.of(self.road_map)
         return self._networks[key]
 
     def define_spaces(self) -> None:
@@ -180,7 +184,8 @@ class SMIRLRoundaboutEnv(RewardsAndMetrics, ProposalSupport, AbstractEnv):
         valid = np.asarray(ag.valid, bool)
         heading = np.nan_to_num(np.asarray(ag.heading, float))
         xy = np.asarray(ag.xy, float)
-        params = IDMParams(c, demo.v_des)
+        speed = np.nan_to_num(np.asarray(ag.speed, float))
+        v0 = desired_speeds(speed, valid, c.idm_desired_speed_quantile, c.idm_min_desired_speed)
         out = []
         for i, tid in enumerate(ag.ids):
             if not valid[i].any():
@@ -189,9 +194,9 @@ class SMIRLRoundaboutEnv(RewardsAndMetrics, ProposalSupport, AbstractEnv):
             path = path_lanes = None
             if mode != "log":
                 path, path_lanes = route_path(self.road_map, net, xy[i], valid[i])
-            out.append(RecordedAgent(self.road, int(tid), xy[i], heading[i], np.nan_to_num(ag.speed[i]),
+            out.append(RecordedAgent(self.road, int(tid), xy[i], heading[i], speed[i],
                                      valid[i], float(ag.length[i]), float(ag.width[i]), mode,
-                                     c.handover_distance, params, path, path_lanes))
+                                     c.handover_distance, IDMParams(c, v0[i]), path, path_lanes))
         return out
 
     # ------------------------------------------------------------------ simulation
@@ -206,7 +211,9 @@ class SMIRLRoundaboutEnv(RewardsAndMetrics, ProposalSupport, AbstractEnv):
         self._ag_length = np.array([a.LENGTH for a in ag], float)
         self._ag_width = np.array([a.WIDTH for a in ag], float)
         self._idm = [(i, a) for i, a in enumerate(ag) if a.mode != "log"]
+        self._attach_traffic()
         self._update_scene()
+        self._spawn()
 
     def _update_scene(self) -> None:
         """Who is on the road at this frame and their states as arrays (replayed agents in one gather)."""
@@ -227,6 +234,7 @@ class SMIRLRoundaboutEnv(RewardsAndMetrics, ProposalSupport, AbstractEnv):
 
     def _simulate(self, action=None) -> None:
         dt = 1.0 / self.cfg.simulation_frequency
+        self._step_contacts = []
         for k in range(self.frames_per_action):
             if k == 0 and action is not None:
                 self.action_type.act(action)
@@ -234,6 +242,8 @@ class SMIRLRoundaboutEnv(RewardsAndMetrics, ProposalSupport, AbstractEnv):
             for _, a in self._idm:
                 a.hand_over(ego.position)
             ego.act()
+            if self._idm:
+                self._observe_traffic()
             for _, a in self._idm:
                 if a.present(self.frame):
                     a.act()
@@ -244,6 +254,7 @@ class SMIRLRoundaboutEnv(RewardsAndMetrics, ProposalSupport, AbstractEnv):
                 if not a.finished:
                     a.step(dt)
             self._update_scene()
+            self._spawn()
             self._collisions()
             self.steps += 1
             self.ego_xy.append(ego.position.copy())
@@ -252,32 +263,6 @@ class SMIRLRoundaboutEnv(RewardsAndMetrics, ProposalSupport, AbstractEnv):
         self.enable_auto_render = False
         if isinstance(self.action_type, ProposalAction):
             self.action_type.after_step()
-
-    def _collisions(self) -> None:
-        """Ego against every present agent and IDM-driven agents against the others, on the scene arrays;
-        replayed agents against each other are skipped (the log is what it is)."""
-        sc = self.scene
-        if len(sc["index"]) == 0:
-            return
-        ego = self.vehicle
-        # np.concatenate, not np.r_: this runs every step and np.r_ parses its index expression each call
-        pos = np.concatenate((ego.position[None], sc["xy"]))
-        hd = np.concatenate(((ego.heading,), sc["heading"]))
-        ln = np.concatenate(((ego.LENGTH,), sc["length"]))
-        wd = np.concatenate(((ego.WIDTH,), sc["width"]))
-        vs = self.road.vehicles
-        r = np.hypot(ln, wd) / 2   # circumcircle radii
-        for i in [0, *(sc["driven"] + 1)]:
-            # disk prefilter: only rectangles whose circumcircles touch go to the exact test
-            near = np.flatnonzero(np.hypot(*(pos - pos[i]).T) <= r + r[i])
-            near = near[near != i]
-            if len(near) == 0:
-                continue
-            hit = near[rectangles_overlap(pos[i], hd[i], ln[i], wd[i], pos[near], hd[near], ln[near], wd[near])]
-            if len(hit):
-                vs[i].crashed = True
-                for j in hit:
-                    vs[j].crashed = True
 
     # ------------------------------------------------------------------ termination
     def _is_terminated(self) -> bool:
@@ -290,13 +275,14 @@ class SMIRLRoundaboutEnv(RewardsAndMetrics, ProposalSupport, AbstractEnv):
     def step(self, action):
         obs, reward, terminated, truncated, info = super().step(action)
         if terminated or truncated:
-            info["metrics"] = self.episode_metrics()
+            info["metrics"] = {**self.episode_metrics(), **self.traffic_metrics()}
         return obs, reward, terminated, truncated, info
 
     def _info(self, obs, action=None) -> dict:
         info = {"speed": float(self.vehicle.speed), "crashed": bool(self.vehicle.crashed),
                 "offroad": bool(self.offroad), "frame": self.frame, "episode_index": self.episode,
-                "demonstration": self.demonstration.key, "rewards": dict(self._last_rewards)}
+                "demonstration": self.demonstration.key, "rewards": dict(self._last_rewards),
+                "contacts": list(self._step_contacts), "traffic": self.traffic_counts()}
         feats = self.step_features()
         if feats is not None:
             info["features"] = feats

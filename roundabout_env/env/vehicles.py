@@ -229,6 +229,14 @@ class RecordedAgent(_LazyLane, IDMVehicle):
         if self.driving:
             self.s = float(path.project(self.position)[0]) if path is not None else 0.0
         self.idm_acc = 0.0
+        # traffic rules (roundabout_env.env.traffic), attached by the env: without them the agent follows the
+        # nearest vehicle on its path only
+        self.traffic = None
+        self.spawned = not self.driving         # an IDM agent appears once there is space (see spawn)
+        self.dropped = False                    # it never found space within the patience
+        self.merge_plan: list[tuple[int, float, float]] = []   # (merge, stop arc length, conflict arc length)
+        self.committed: set[int] = set()        # merges whose gap it accepted
+        self.stop_s: float | None = None        # arc length it is stopping at for the ring, while it yields
 
     # replayed: the log at the road's frame; driven: own state
     def _t(self) -> int:
@@ -261,7 +269,25 @@ class RecordedAgent(_LazyLane, IDMVehicle):
     def present(self, frame: int) -> bool:
         if self.finished or frame < self.first_frame:
             return False
-        return self.driving or bool(self.valid[min(frame, len(self.valid) - 1)])
+        if self.driving:
+            return self.spawned
+        return bool(self.valid[min(frame, len(self.valid) - 1)])
+
+    def try_spawn(self, frame: int, patience_frames: int) -> bool:
+        """Appear at the logged entry state if the traffic rules find space for it; drop the agent after
+        ``patience_frames`` of waiting. True when it appeared."""
+        if self.spawned or self.finished or frame < self.first_frame:
+            return False
+        f = self.first_frame
+        xy, h, v = self.log_xy[f], float(self.log_heading[f]), float(self.log_speed[f])
+        if self.traffic is None or self.traffic.space_for(self, xy, h, v):
+            self._xy, self._heading, self._speed = xy.copy(), h, v
+            self.s = float(self.path.project(xy)[0]) if self.path is not None else 0.0
+            self.spawned = True
+            return True
+        if frame - f >= patience_frames:
+            self.finished = self.dropped = True
+        return False
 
     # ---------------------------------------------------------------- control
     def hand_over(self, ego_xy: np.ndarray) -> None:
@@ -273,6 +299,8 @@ class RecordedAgent(_LazyLane, IDMVehicle):
                 self._speed = float(self.log_speed[t])
                 self.driving = True
                 self.s = float(self.path.project(self.position)[0])
+                # not on the road yet: it appears through the spawn check, like an IDM agent
+                self.spawned = self.road is None or self.road.frame >= self.first_frame
 
     def act(self, action=None) -> None:
         if not self.driving or self.path is None:
@@ -280,7 +308,15 @@ class RecordedAgent(_LazyLane, IDMVehicle):
         p = self.params
         v = max(self.speed, 0.0)
         acc = p.a * (1.0 - (v / p.v0) ** p.delta)
-        leader = self._leader()
+        if self.traffic is None:
+            leader = self._leader()
+        else:
+            leader = self.traffic.leader(self)
+            self.stop_s = self.traffic.yield_stop(self)
+            if self.stop_s is not None:   # the yield line as a stopped leader
+                stop_gap = self.stop_s - self.s
+                if leader is None or stop_gap < leader[0]:
+                    leader = (stop_gap, 0.0)
         if leader is not None:
             gap, v_lead = leader
             s_star = p.s0 + max(0.0, v * p.T + v * (v - v_lead) / (2.0 * np.sqrt(p.a * p.b)))
@@ -335,7 +371,7 @@ class RecordedAgent(_LazyLane, IDMVehicle):
         """Advance to the road's current frame (``road.frame``, set by the env before stepping)."""
         prev, self.frame = self.frame, self.road.frame
         if self.driving and self.path is not None:
-            if prev < self.first_frame:   # appears this frame, at its logged state
+            if prev < self.first_frame or not self.spawned:   # appears (or waits) at its logged state
                 return
             self.s += max(self.speed, 0.0) * dt
             self.speed = max(self.speed + self.action["acceleration"] * dt, 0.0)

@@ -1,0 +1,114 @@
+"""The traffic side of SMIRLRoundabout-v0's step loop: attaching the traffic rules to the agents, spawning,
+contacts (ego contacts classified by :mod:`.attribution`, agent-against-agent contacts among every vehicle,
+replayed pairs included), and the counts ``info`` and the episode metrics report."""
+from __future__ import annotations
+
+import numpy as np
+
+from roundabout_env.env.attribution import AT_FAULT, classify, overlapping_pairs, party
+from roundabout_env.env.traffic import Traffic, merge_plan, passes_conflicts
+
+
+class TrafficContacts:
+    """Methods of :class:`~roundabout_env.env.roundabout.SMIRLRoundaboutEnv` for traffic and contacts."""
+
+    def _attach_traffic(self) -> None:
+        """The episode's traffic rules, given to every reactive agent (call after changing ``agents``)."""
+        net, c = self.network, self.cfg.agents
+        lines = net.conflicts
+        passes = passes_conflicts(lines, self._ag_xy, self._ag_valid)
+        self.traffic = Traffic(c, lines, {id(a): passes[i] for i, a in enumerate(self.agents)},
+                               1.0 / self.cfg.simulation_frequency)
+        for _, a in self._idm:
+            a.traffic = self.traffic
+            a.merge_plan = merge_plan(lines, self.road_map, net, a.path, a.path_lanes, a.LENGTH,
+                                      c.yield_line_offset, a.params.s0)
+        self._ego_contacts: list[dict] = getattr(self, "_ego_contacts", []) if self.frame > 0 else []
+        self._step_contacts: list[dict] = []
+        self._touching: set = set()          # pairs (track ids; -1 the ego) in contact at the previous frame
+        self._agent_pairs: set = set()       # every pair of agents that touched this episode
+        self._divergence = np.zeros((len(self.agents), 2))   # per agent: summed distance to its log, frames
+
+    def _observe_traffic(self) -> None:
+        """The frame's vehicles as arrays for the agents' leader search and yield decisions."""
+        sc, ego = self.scene, self.vehicle
+        self.traffic.observe(self.frame, self.road.vehicles,
+                             np.concatenate((ego.position[None], sc["xy"])),
+                             np.concatenate(((ego.heading,), sc["heading"])),
+                             np.concatenate(((ego.speed,), sc["speed"])),
+                             np.concatenate(((ego.LENGTH,), sc["length"])),
+                             np.concatenate(((ego.WIDTH,), sc["width"])), sc["driven"] + 1)
+
+    def _spawn(self) -> None:
+        """Reactive agents due to appear do so where there is space (else they wait, then are dropped)."""
+        due = [a for _, a in self._idm if a.driving and not a.spawned and not a.finished
+               and self.frame >= a.first_frame]
+        if not due:
+            return
+        patience = int(round(self.cfg.agents.spawn_patience * self.cfg.simulation_frequency))
+        for a in due:
+            self._observe_traffic()
+            if a.try_spawn(self.frame, patience):
+                self._update_scene()
+
+    def _collisions(self) -> None:
+        """Every pair of vehicles on the road whose footprints overlap: the ego's new contacts are classified,
+        agent pairs counted once per episode; crashed flags as highway-env keeps them."""
+        sc, ego = self.scene, self.vehicle
+        self._track_divergence()
+        if len(sc["index"]) == 0:
+            self._touching = set()
+            return
+        xy = np.concatenate((ego.position[None], sc["xy"]))
+        hd = np.concatenate(((ego.heading,), sc["heading"]))
+        ln = np.concatenate(((ego.LENGTH,), sc["length"]))
+        wd = np.concatenate(((ego.WIDTH,), sc["width"]))
+        vs = self.road.vehicles
+        ids = [-1] + [self.agents[i].track_id for i in sc["index"]]
+        touching = set()
+        for i, j in overlapping_pairs(xy, hd, ln, wd):
+            vs[i].crashed = vs[j].crashed = True
+            key = (ids[i], ids[j])
+            touching.add(key)
+            if i == 0 and key not in self._touching:
+                self._classify_ego_contact(j, ids[j])
+            elif i > 0:
+                self._agent_pairs.add(key)
+        self._touching = touching
+
+    def _classify_ego_contact(self, k: int, track_id: int) -> None:
+        sc, ego, net = self.scene, self.vehicle, self.network
+        ring = getattr(self.road_map, "ring_lanelets", frozenset())   # a minimal map has no ring
+        e = party(net, ring, ego.position, ego.heading, ego.speed, ego.LENGTH, ego.WIDTH)
+        o = party(net, ring, sc["xy"][k - 1], sc["heading"][k - 1], sc["speed"][k - 1], sc["length"][k - 1],
+                  sc["width"][k - 1])
+        kind = classify(e, o)
+        contact = {"agent": int(track_id), "frame": int(self.frame), "kind": kind, "at_fault": AT_FAULT[kind]}
+        self._ego_contacts.append(contact)
+        self._step_contacts.append(contact)
+
+    def _track_divergence(self) -> None:
+        """Accumulate each reactive agent's distance to its own log at frames where the log has it."""
+        f = self.frame
+        if f >= self.demonstration.n:
+            return
+        for i, a in self._idm:
+            if a.driving and a.spawned and not a.finished and self._ag_valid[i, f]:
+                self._divergence[i] += (float(np.hypot(*(a.position - self._ag_xy[i, f]))), 1.0)
+
+    def traffic_counts(self) -> dict:
+        at = sum(c["at_fault"] for c in self._ego_contacts)
+        return {"ego_at_fault": int(at), "ego_not_at_fault": int(len(self._ego_contacts) - at),
+                "agent_agent": len(self._agent_pairs), "dropped": sum(a.dropped for a in self.agents)}
+
+    def traffic_metrics(self) -> dict:
+        """Episode metrics of the traffic: attributed ego contacts, agent contacts, dropped agents, the
+        reactive agents' mean distance to their logs (ADE, m; NaN without reactive agents)."""
+        n = self.traffic_counts()
+        in_contact = {t for pair in self._agent_pairs for t in pair}
+        d = self._divergence
+        driven = d[:, 1] > 0
+        return {"collision_at_fault": n["ego_at_fault"] > 0, "collision_not_at_fault": n["ego_not_at_fault"] > 0,
+                "ego_contacts": list(self._ego_contacts), "agent_contacts": n["agent_agent"],
+                "agents_in_contact": len(in_contact), "agents_dropped": n["dropped"], "agents": len(self.agents),
+                "agents_ade": float(d[driven, 0].sum() / d[driven, 1].sum()) if driven.any() else float("nan")}

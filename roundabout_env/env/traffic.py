@@ -1,0 +1,196 @@
+"""The rules reactive agents drive by, on the arrays of one frame: who leads whom, who yields at a merge, who
+may appear where (docs/traffic.md states them for users).
+
+Once per simulated frame :meth:`Traffic.observe` gathers every vehicle on the road (the ego first, then the
+present agents, the env's scene order) into arrays and predicts each over the next seconds; every IDM agent's
+leader search and yield decision then reads those arrays (one projection onto its path of all predicted
+positions, not a loop over the other vehicles).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from roundabout_env.gaps import ConflictLines
+from roundabout_env.geometry import rectangles_overlap
+
+PREDICTION_STEP = 0.5    # s between predicted positions
+PASSES_WITHIN = 2.5      # m: a recorded drive this close to a conflict point passes it
+OCCUPY_CLEARANCE = 1.0   # m beyond a vehicle's half length in which it still occupies a conflict point
+APPROACH = 40.0          # m before its yield line within which an agent starts looking at the ring
+
+
+def desired_speeds(speed: np.ndarray, valid: np.ndarray, quantile: float, floor: float) -> np.ndarray:
+    """(A,) free-flow speed of each agent: a high quantile of its own logged speed; agents that never drive
+    faster than ``floor`` in their log (they only wait) take the median of the others' (``floor`` if none)."""
+    sp = np.where(valid, np.nan_to_num(speed), np.nan)
+    with np.errstate(all="ignore"):
+        q = np.nanquantile(np.where(valid.any(1)[:, None], sp, 0.0), quantile, axis=1) if len(sp) else np.zeros(0)
+    fast = q > floor
+    fallback = float(np.median(q[fast])) if fast.any() else floor
+    return np.where(fast, q, fallback)
+
+
+def passes_conflicts(lines: ConflictLines, xy: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """(A, M) whether each agent's recorded drive passes a conflict point of merge m (turn-signal stand-in)."""
+    n_merges = len(lines.merge_xy)
+    out = np.zeros((len(xy), n_merges), bool)
+    if len(lines) == 0 or len(xy) == 0:
+        return out
+    d = np.hypot(*(xy[:, :, None, :] - lines.xy[None, None]).transpose(3, 0, 1, 2))   # (A, N, C)
+    near = (np.where(valid[..., None], d, np.inf) <= PASSES_WITHIN).any(1)           # (A, C)
+    for m in range(n_merges):
+        out[:, m] = near[:, lines.merge == m].any(1)
+    return out
+
+
+def merge_plan(lines: ConflictLines, road_map, network, path, path_lanes, length: float, offset: float,
+               min_gap: float) -> list[tuple[int, float, float]]:
+    """(merge, s_stop, s_conflict) of each merge an agent's path enters through, in path order: s_stop is the
+    arc length at which IDM's stop (``min_gap`` before it) puts the agent's front ``offset`` before the
+    conflict point."""
+    if path is None or len(lines) == 0:
+        return []
+    lanelet = np.array([network.get_lane(network.lane_indices[k]).lanelet_id for k in path_lanes])
+    plan = []
+    for m, mg in enumerate(road_map.merges):
+        on_entry = np.flatnonzero(lanelet == mg.entry_lanelet)
+        if len(on_entry) == 0 or on_entry[-1] + 1 >= len(lanelet):
+            continue
+        if lanelet[on_entry[-1] + 1] not in road_map.ring_lanelets:
+            continue
+        s_conf = float(path.project(np.asarray(mg.xy, float))[0])
+        plan.append((m, s_conf - offset - length / 2 + min_gap, s_conf))
+    return sorted(plan, key=lambda p: p[2])
+
+
+class Traffic:
+    """Per-episode state of the traffic rules: conflict geometry, who passes which merge, the last entry
+    through each merge, and the current frame's vehicles as arrays."""
+
+    def __init__(self, cfg, lines: ConflictLines, passes: dict[int, np.ndarray], dt: float):
+        self.cfg, self.lines, self.dt = cfg, lines, dt
+        self.passes = passes                  # id(vehicle) -> (M,) bool
+        self.last_entry = np.full(len(lines.merge_xy), -np.inf)   # s: when an agent last committed per merge
+        self.times = np.arange(0.0, cfg.idm_prediction_horizon + 1e-9, PREDICTION_STEP)
+        self.frame = 0
+        self._along = self._passes = None
+
+    # ------------------------------------------------------------------ the frame
+    def observe(self, frame: int, vehicles: list, xy, heading, speed, length, width, driven: np.ndarray) -> None:
+        """The frame's vehicles (ego first) and their states; ``driven`` indexes the reactive ones."""
+        self.frame, self.vehicles = frame, vehicles
+        self.xy, self.heading, self.speed = np.asarray(xy, float), np.asarray(heading, float), np.asarray(speed, float)
+        self.length, self.width = np.asarray(length, float), np.asarray(width, float)
+        self.index = {id(v): k for k, v in enumerate(vehicles)}
+        u = np.stack([np.cos(self.heading), np.sin(self.heading)], -1)
+        self.pred = self.xy[:, None] + self.speed[:, None, None] * self.times[None, :, None] * u[:, None]
+        for k in driven:
+            a = vehicles[k]
+            if a.path is None:
+                continue
+            s = a.s + a.speed * self.times
+            if a.stop_s is not None:
+                s = np.minimum(s, max(a.stop_s, a.s))
+            self.pred[k] = a.path.point(s)[0]
+        self._along = self._passes = None
+
+    @property
+    def t(self) -> float:
+        return self.frame * self.dt
+
+    def along(self) -> np.ndarray:
+        """(V, C) distance of each vehicle to each conflict point along the ring (NaN: not on that lane)."""
+        if self._along is None:
+            self._along = self.lines.along(self.xy, self.heading)
+        return self._along
+
+    # ------------------------------------------------------------------ leader search
+    def leader(self, agent) -> tuple[float, float] | None:
+        """(bumper gap [m], speed along the path) of the nearest vehicle whose predicted footprint lies on the
+        agent's path within the look-ahead ahead of where the agent will be, or None."""
+        k = self.index.get(id(agent))
+        p = agent.params
+        reach = p.look_ahead + 5.0 + self.speed * self.times[-1]
+        near = np.hypot(*(self.xy - agent.position).T) <= reach
+        if k is not None:
+            near[k] = False
+        idx = np.flatnonzero(near)
+        if len(idx) == 0:
+            return None
+        s, d = agent.path.project(self.pred[idx])                      # (n, T)
+        v = max(agent.speed, 0.0)
+        s_self = agent.s + v * self.times                               # where the agent will be
+        half = (self.width[idx] + agent.WIDTH) / 2 + p.margin
+        ahead = np.where(self.times == 0.0, s > agent.s, s > s_self)
+        on = (np.abs(d) <= half[:, None]) & ahead & (s - agent.s <= p.look_ahead)
+        if not on.any():
+            return None
+        gap = np.where(on, s - agent.s - (self.length[idx, None] + agent.LENGTH) / 2, np.inf)
+        i, t = np.unravel_index(int(np.argmin(gap)), gap.shape)
+        o = idx[i]
+        _, h_path = agent.path.point(s[i, t])
+        return float(gap[i, t]), float(self.speed[o] * np.cos(self.heading[o] - h_path))
+
+    # ------------------------------------------------------------------ gap acceptance
+    def arrival(self, m: int, exclude: int | None) -> float:
+        """Seconds until the first circulating vehicle that passes merge ``m`` reaches one of its conflict
+        points (0: one is on it; inf: none coming)."""
+        cols = self.lines.merge == m
+        d = self.along()[:, cols]                                     # (V, Cm)
+        half = self.length[:, None] / 2 + OCCUPY_CLEARANCE
+        t = np.where(np.abs(d) <= half, 0.0, np.where(d > half, (d - half) / np.maximum(self.speed, 0.5)[:, None],
+                                                      np.inf))
+        t = np.where(np.isfinite(d), t, np.inf).min(1)
+        if self._passes is None:   # (V, M); the ego's intention is unknown: it passes every merge
+            every = np.ones(len(self.lines.merge_xy), bool)
+            self._passes = np.array([self.passes.get(id(v), every) for v in self.vehicles]).reshape(len(self.vehicles), -1)
+        t = np.where(self._passes[:, m], t, np.inf)
+        if exclude is not None:
+            t[exclude] = np.inf
+        return float(t.min()) if len(t) else np.inf
+
+    def yield_stop(self, agent) -> float | None:
+        """The arc length at which the agent must stop for the ring (its next merge's stop point), or None."""
+        cfg = self.cfg
+        v = max(agent.speed, 0.0)
+        for m, s_stop, s_conf in agent.merge_plan:
+            if m in agent.committed or agent.s > s_stop + 0.5:
+                continue
+            if s_stop - agent.s > APPROACH:
+                return None
+            to_line = max(s_stop - agent.s, 0.0)
+            lag = self.arrival(m, self.index.get(id(agent))) - to_line / max(v, 1.0)
+            follow_ok = self.t - self.last_entry[m] >= cfg.follow_up_time
+            if lag >= cfg.critical_gap and follow_ok:
+                if to_line <= v * v / (2 * agent.params.b) + 2.0:   # close enough that it goes now
+                    agent.committed.add(m)
+                    self.last_entry[m] = self.t
+                return None
+            return s_stop
+        return None
+
+    # ------------------------------------------------------------------ spawning
+    def space_for(self, agent, xy: np.ndarray, heading: float, speed: float) -> bool:
+        """Whether the agent may appear at this state: no overlap (grown by the clearance) with any vehicle on
+        the road, and no vehicle ahead or behind on its path that would need to brake harder than
+        ``spawn_max_decel`` (or come closer than the minimum gap)."""
+        cfg = self.cfg
+        if len(self.xy) == 0:
+            return True
+        c = cfg.spawn_clearance
+        if rectangles_overlap(xy, heading, agent.LENGTH + 2 * c, agent.WIDTH + 2 * c, self.xy, self.heading,
+                              self.length, self.width).any():
+            return False
+        if agent.path is None:
+            return True
+        s_a = float(agent.path.project(xy)[0])
+        s, d = agent.path.project(self.xy)
+        h_path = agent.path.point(s)[1]
+        v_along = self.speed * np.cos(self.heading - h_path)
+        on = np.abs(d) <= (self.width + agent.WIDTH) / 2 + agent.params.margin
+        gap = np.abs(s - s_a) - (self.length + agent.LENGTH) / 2
+        closing = np.where(s > s_a, speed - v_along, v_along - speed)
+        need = np.where(closing > 0, closing ** 2 / (2 * np.maximum(gap - agent.params.s0, 0.1)), 0.0)
+        blocked = on & (np.abs(s - s_a) <= agent.params.look_ahead) & ((gap < agent.params.s0)
+                                                                       | (need > cfg.spawn_max_decel))
+        return not blocked.any()
