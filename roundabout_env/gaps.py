@@ -158,11 +158,19 @@ def entering(lines: ConflictLines, t: np.ndarray, xy: np.ndarray, heading: np.nd
 
 def gap_events(circulating: dict[int, list[float]], entries: list[tuple[int, float, float]], t_end: float
                ) -> list[EnteringDriver]:
-    """Each entering driver's rejected gaps and accepted gap from the circulating passing times of its merge."""
+    """Each entering driver's rejected gaps and accepted gap from the circulating passing times of its merge,
+    counted from when it was first in line (arrived, and the driver entering ahead of it through the same
+    merge had gone)."""
     out = []
+    entered = {}
+    for m, _, passes in entries:
+        entered.setdefault(m, []).append(passes)
     for m, arrive, passes in entries:
         p = np.sort(np.asarray(circulating.get(m, []), float))
         p = p[np.abs(p - passes) > 0.05]    # its own passage, if it was ever counted as circulating
+        # a queued driver is offered gaps only once the one ahead of it has entered (it is first in line)
+        ahead = [q for q in entered[m] if arrive < q < passes]
+        arrive = max([arrive, *ahead])
         starts = np.r_[arrive, p[p > arrive]]
         ends = np.r_[p[p > arrive], np.inf]
         rejected = tuple(float(e - s) for s, e in zip(starts, ends) if e <= passes)

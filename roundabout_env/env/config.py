@@ -53,7 +53,7 @@ class AgentsConfig:
     # `python benchmarks/bench_gap_acceptance.py --json-dir results` (results/gap_acceptance.json)
     critical_gap: float = 5.6          # s
     follow_up_time: float = 2.8        # s
-    yield_line_offset: float = 3.0     # m from the ring lane's centre to a yielding agent's front
+    yield_line_offset: float = 3.5     # m from the ring lanes' centrelines to a yielding agent's front
     # a reactive agent appears only where it overlaps nobody (footprint grown by spawn_clearance) and nobody on
     # its path must brake harder than spawn_max_decel for it; it waits up to spawn_patience, then is dropped
     spawn_clearance: float = 0.5       # m

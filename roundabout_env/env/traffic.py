@@ -10,13 +10,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from roundabout_env.gaps import ConflictLines
-from roundabout_env.geometry import rectangles_overlap
+from roundabout_env.gaps import REACH, ConflictLines
+from roundabout_env.geometry import distance_to_polyline, rectangles_overlap
 
 PREDICTION_STEP = 0.5    # s between predicted positions
 PASSES_WITHIN = 2.5      # m: a recorded drive this close to a conflict point passes it
 OCCUPY_CLEARANCE = 1.0   # m beyond a vehicle's half length in which it still occupies a conflict point
 APPROACH = 40.0          # m before its yield line within which an agent starts looking at the ring
+CLEAR_BEFORE = 1.0       # s: an accepted gap lets the agent reach the conflict point this long before the next
 
 
 def desired_speeds(speed: np.ndarray, valid: np.ndarray, quantile: float, floor: float) -> np.ndarray:
@@ -46,8 +47,8 @@ def passes_conflicts(lines: ConflictLines, xy: np.ndarray, valid: np.ndarray) ->
 def merge_plan(lines: ConflictLines, road_map, network, path, path_lanes, length: float, offset: float,
                min_gap: float) -> list[tuple[int, float, float]]:
     """(merge, s_stop, s_conflict) of each merge an agent's path enters through, in path order: s_stop is the
-    arc length at which IDM's stop (``min_gap`` before it) puts the agent's front ``offset`` before the
-    conflict point."""
+    arc length at which IDM's stop (``min_gap`` before it) leaves the agent's front ``offset`` metres from every
+    ring lane's centreline at that merge (the yield line, whatever angle the entry meets the ring at)."""
     if path is None or len(lines) == 0:
         return []
     lanelet = np.array([network.get_lane(network.lane_indices[k]).lanelet_id for k in path_lanes])
@@ -59,7 +60,11 @@ def merge_plan(lines: ConflictLines, road_map, network, path, path_lanes, length
         if lanelet[on_entry[-1] + 1] not in road_map.ring_lanelets:
             continue
         s_conf = float(path.project(np.asarray(mg.xy, float))[0])
-        plan.append((m, s_conf - offset - length / 2 + min_gap, s_conf))
+        before = path.s < s_conf
+        ring_d = np.min([distance_to_polyline(path.xy, lines.lines[c]) for c in np.flatnonzero(lines.merge == m)], 0)
+        clear = np.flatnonzero(before & (ring_d >= offset))
+        s_front = float(path.s[clear[-1]]) if len(clear) else 0.0
+        plan.append((m, s_front - length / 2 + min_gap, s_conf))
     return sorted(plan, key=lambda p: p[2])
 
 
@@ -71,6 +76,8 @@ class Traffic:
         self.cfg, self.lines, self.dt = cfg, lines, dt
         self.passes = passes                  # id(vehicle) -> (M,) bool
         self.last_entry = np.full(len(lines.merge_xy), -np.inf)   # s: when an agent last committed per merge
+        self.last_pass = np.full(len(lines.merge_xy), -np.inf)    # s: when a circulating vehicle last passed
+        self._prev: dict[int, np.ndarray] = {}                     # id(vehicle) -> its along() row last frame
         self.times = np.arange(0.0, cfg.idm_prediction_horizon + 1e-9, PREDICTION_STEP)
         self.frame = 0
         self._along = self._passes = None
@@ -93,6 +100,17 @@ class Traffic:
                 s = np.minimum(s, max(a.stop_s, a.s))
             self.pred[k] = a.path.point(s)[0]
         self._along = self._passes = None
+        if len(self.lines):
+            self._passings()
+
+    def _passings(self) -> None:
+        """Note when circulating vehicles pass each merge's conflict points (between the last frame and this)."""
+        now = self.along()
+        prev = np.array([self._prev.get(id(v), np.full(len(self.lines), np.nan)) for v in self.vehicles])
+        crossed = (prev > 0) & (now <= 0)     # NaN compares False: only vehicles on the lane both frames
+        for c in np.flatnonzero(crossed.any(0)):
+            self.last_pass[self.lines.merge[c]] = self.t
+        self._prev = {id(v): now[k] for k, v in enumerate(self.vehicles)}
 
     @property
     def t(self) -> float:
@@ -150,19 +168,31 @@ class Traffic:
         return float(t.min()) if len(t) else np.inf
 
     def yield_stop(self, agent) -> float | None:
-        """The arc length at which the agent must stop for the ring (its next merge's stop point), or None."""
+        """The arc length at which the agent must stop for the ring (its next merge's stop point), or None.
+
+        The gap it is offered is measured as the recorded drivers' are (:func:`roundabout_env.gaps.gap_events`):
+        from when it was first in line within reach of the merge (or the last circulating vehicle passed) to the
+        next circulating arrival; it goes when that gap is at least the critical gap, the next arrival leaves it
+        time to reach the conflict point, and the follow-up time since the last entry through the merge is over.
+        """
         cfg = self.cfg
-        v = max(agent.speed, 0.0)
+        v = max(agent.speed, 1.0)
         for m, s_stop, s_conf in agent.merge_plan:
             if m in agent.committed or agent.s > s_stop + 0.5:
                 continue
             if s_stop - agent.s > APPROACH:
                 return None
-            to_line = max(s_stop - agent.s, 0.0)
-            lag = self.arrival(m, self.index.get(id(agent))) - to_line / max(v, 1.0)
+            to_reach = max(s_conf - REACH - agent.s, 0.0) / v
+            if to_reach == 0.0:
+                agent.reach_t.setdefault(m, self.t)
+            start = max(agent.reach_t.get(m, self.t + to_reach), self.last_pass[m], self.last_entry[m])
+            t_next = self.arrival(m, self.index.get(id(agent)))
+            gap = self.t + t_next - start
+            reach_in_time = t_next >= (s_conf - agent.s) / v + CLEAR_BEFORE
             follow_ok = self.t - self.last_entry[m] >= cfg.follow_up_time
-            if lag >= cfg.critical_gap and follow_ok:
-                if to_line <= v * v / (2 * agent.params.b) + 2.0:   # close enough that it goes now
+            if gap >= cfg.critical_gap and reach_in_time and follow_ok:
+                to_line = max(s_stop - agent.s, 0.0)
+                if to_line <= agent.speed ** 2 / (2 * agent.params.b) + 2.0:   # close enough that it goes now
                     agent.committed.add(m)
                     self.last_entry[m] = self.t
                 return None

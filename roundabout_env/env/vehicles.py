@@ -236,6 +236,7 @@ class RecordedAgent(_LazyLane, IDMVehicle):
         self.dropped = False                    # it never found space within the patience
         self.merge_plan: list[tuple[int, float, float]] = []   # (merge, stop arc length, conflict arc length)
         self.committed: set[int] = set()        # merges whose gap it accepted
+        self.reach_t: dict[int, float] = {}     # per merge, when it came within reach (gaps count from then)
         self.stop_s: float | None = None        # arc length it is stopping at for the ring, while it yields
 
     # replayed: the log at the road's frame; driven: own state
