@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from roundabout_env.geometry import project_to_polyline
-from roundabout_env.reference import arc_length
+from roundabout_env.reference import ReferencePath, arc_length
 
 UPSTREAM = 60.0        # m of ring before a conflict point on which circulating vehicles are followed
 DOWNSTREAM = 8.0       # m after it (a vehicle still on the conflict point occupies it)
@@ -30,7 +30,7 @@ class ConflictLines:
     merge: np.ndarray              # (C,) index into road_map.merges
     xy: np.ndarray                 # (C, 2) conflict points
     lines: tuple[np.ndarray, ...]  # C polylines
-    headings: tuple[np.ndarray, ...]  # per polyline, its segments' headings
+    paths: tuple[ReferencePath, ...]  # the same as paths (compiled projection)
     s_conf: np.ndarray             # (C,)
     merge_xy: np.ndarray           # (M, 2) merge points
 
@@ -46,8 +46,8 @@ class ConflictLines:
                 xy.append(point)
                 lines.append(line)
                 s_conf.append(s)
-        heads = tuple(np.arctan2(*np.diff(ln, axis=0)[:, ::-1].T) for ln in lines)
-        return ConflictLines(np.array(merge, int), np.array(xy, float).reshape(-1, 2), tuple(lines), heads,
+        paths = tuple(ReferencePath(ln, np.full(len(ln), LATERAL), np.full(len(ln), LATERAL)) for ln in lines)
+        return ConflictLines(np.array(merge, int), np.array(xy, float).reshape(-1, 2), tuple(lines), paths,
                              np.array(s_conf, float), np.array([mg.xy for mg in merges], float).reshape(-1, 2))
 
     def __len__(self) -> int:
@@ -59,16 +59,12 @@ class ConflictLines:
         p = np.asarray(xy, float).reshape(-1, 2)
         h = np.asarray(heading, float).reshape(-1)
         out = np.full((len(p), len(self)), np.nan)
-        for c, (line, heads) in enumerate(zip(self.lines, self.headings)):
-            dist, s, j, _ = project_to_polyline(p, line)
-            dh = np.abs((h - heads[j] + np.pi) % (2 * np.pi) - np.pi)
-            ok = (dist <= LATERAL) & (dh <= ALIGNED) & (s > 0.0) & (s < line_len(line))
+        for c, path in enumerate(self.paths):
+            s, d = path.project(p)
+            dh = np.abs((h - np.interp(s, path.s, path.heading) + np.pi) % (2 * np.pi) - np.pi)
+            ok = (np.abs(d) <= LATERAL) & (dh <= ALIGNED) & (s > 0.0) & (s < path.length)
             out[ok, c] = self.s_conf[c] - s[ok]
         return out
-
-
-def line_len(line: np.ndarray) -> float:
-    return float(arc_length(line)[-1])
 
 
 def _ring_line(road_map, ring, lanelet: int, point: np.ndarray) -> tuple[np.ndarray, float]:

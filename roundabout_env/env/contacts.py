@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from roundabout_env.env.attribution import AT_FAULT, classify, overlapping_pairs, party
-from roundabout_env.env.traffic import Traffic, merge_plan, passes_conflicts
+from roundabout_env.env.traffic import Traffic, circulating_merges, merge_plan
 
 
 class TrafficContacts:
@@ -16,9 +16,12 @@ class TrafficContacts:
         """The episode's traffic rules, given to every reactive agent (call after changing ``agents``)."""
         net, c = self.network, self.cfg.agents
         lines = net.conflicts
-        passes = passes_conflicts(lines, self._ag_xy, self._ag_valid)
-        self.traffic = Traffic(c, lines, {id(a): passes[i] for i, a in enumerate(self.agents)},
-                               1.0 / self.cfg.simulation_frequency)
+        passes = circulating_merges(lines, self._ag_xy, np.nan_to_num(self._ag_heading), self._ag_valid)
+        # the ego's intention: the route it is given (its whole reference, beyond the episode's window)
+        ref = self.demonstration.reference
+        ego = circulating_merges(lines, ref.xy[None], ref.heading[None], np.ones((1, len(ref.xy)), bool))[0]
+        self.traffic = Traffic(c, lines, {id(a): passes[i] for i, a in enumerate(self.agents)}
+                               | {id(self.vehicle): ego}, 1.0 / self.cfg.simulation_frequency)
         for _, a in self._idm:
             a.traffic = self.traffic
             a.merge_plan = merge_plan(lines, self.road_map, net, a.path, a.path_lanes, a.LENGTH,

@@ -10,11 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from roundabout_env.gaps import REACH, ConflictLines
+from roundabout_env.gaps import REACH, ConflictLines, passings
 from roundabout_env.geometry import distance_to_polyline, rectangles_overlap
 
 PREDICTION_STEP = 0.5    # s between predicted positions
-PASSES_WITHIN = 2.5      # m: a recorded drive this close to a conflict point passes it
 OCCUPY_CLEARANCE = 1.0   # m beyond a vehicle's half length in which it still occupies a conflict point
 APPROACH = 40.0          # m before its yield line within which an agent starts looking at the ring
 CLEAR_BEFORE = 1.0       # s: an accepted gap lets the agent reach the conflict point this long before the next
@@ -31,16 +30,18 @@ def desired_speeds(speed: np.ndarray, valid: np.ndarray, quantile: float, floor:
     return np.where(fast, q, fallback)
 
 
-def passes_conflicts(lines: ConflictLines, xy: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """(A, M) whether each agent's recorded drive passes a conflict point of merge m (turn-signal stand-in)."""
-    n_merges = len(lines.merge_xy)
-    out = np.zeros((len(xy), n_merges), bool)
-    if len(lines) == 0 or len(xy) == 0:
+def circulating_merges(lines: ConflictLines, xy: np.ndarray, heading: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """(A, M) whether each of A drives (``xy`` (A, N, 2) where ``valid``) passes merge m's conflict points
+    circulating, not entering there: the stand-in for a turn signal, from its recorded drive or route."""
+    out = np.zeros((len(xy), len(lines.merge_xy)), bool)
+    if len(lines) == 0:
         return out
-    d = np.hypot(*(xy[:, :, None, :] - lines.xy[None, None]).transpose(3, 0, 1, 2))   # (A, N, C)
-    near = (np.where(valid[..., None], d, np.inf) <= PASSES_WITHIN).any(1)           # (A, C)
-    for m in range(n_merges):
-        out[:, m] = near[:, lines.merge == m].any(1)
+    for i in range(len(xy)):
+        ok = valid[i]
+        if ok.sum() < 2:
+            continue
+        for m in passings(lines, np.flatnonzero(ok) * 0.1, xy[i][ok], heading[i][ok]):
+            out[i, m] = True
     return out
 
 
@@ -74,7 +75,7 @@ class Traffic:
 
     def __init__(self, cfg, lines: ConflictLines, passes: dict[int, np.ndarray], dt: float):
         self.cfg, self.lines, self.dt = cfg, lines, dt
-        self.passes = passes                  # id(vehicle) -> (M,) bool
+        self.passes = passes                  # id(vehicle) -> (M,) bool: it passes merge m circulating
         self.last_entry = np.full(len(lines.merge_xy), -np.inf)   # s: when an agent last committed per merge
         self.last_pass = np.full(len(lines.merge_xy), -np.inf)    # s: when a circulating vehicle last passed
         self._prev: dict[int, np.ndarray] = {}                     # id(vehicle) -> its along() row last frame
@@ -159,7 +160,7 @@ class Traffic:
         t = np.where(np.abs(d) <= half, 0.0, np.where(d > half, (d - half) / np.maximum(self.speed, 0.5)[:, None],
                                                       np.inf))
         t = np.where(np.isfinite(d), t, np.inf).min(1)
-        if self._passes is None:   # (V, M); the ego's intention is unknown: it passes every merge
+        if self._passes is None:   # (V, M)
             every = np.ones(len(self.lines.merge_xy), bool)
             self._passes = np.array([self.passes.get(id(v), every) for v in self.vehicles]).reshape(len(self.vehicles), -1)
         t = np.where(self._passes[:, m], t, np.inf)
