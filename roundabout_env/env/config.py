@@ -51,7 +51,7 @@ class AgentsConfig:
     # gap acceptance at the merges (docs/traffic.md): the recorded drivers' Troutbeck maximum-likelihood mean
     # critical gap and mean follow-up time, FT and SR pooled, without test data, measured by
     # `python benchmarks/bench_gap_acceptance.py --json-dir results` (results/gap_acceptance.json)
-    critical_gap: float = 5.6          # s
+    critical_gap: float = 5.4          # s
     follow_up_time: float = 2.8        # s
     yield_line_offset: float = 3.5     # m from the ring lanes' centrelines to a yielding agent's front
     # a reactive agent appears only where it overlaps nobody (footprint grown by spawn_clearance) and nobody on
