@@ -40,7 +40,30 @@ class TrafficContacts:
                              np.concatenate(((ego.heading,), sc["heading"])),
                              np.concatenate(((ego.speed,), sc["speed"])),
                              np.concatenate(((ego.LENGTH,), sc["length"])),
-                             np.concatenate(((ego.WIDTH,), sc["width"])), sc["driven"] + 1)
+                             np.concatenate(((ego.WIDTH,), sc["width"])), sc["driven"] + 1,
+                             self._predictions())
+
+    def _predictions(self) -> np.ndarray:
+        """(V, T, 2) predicted positions, ego first: the ego at its current turn rate (highway-env's bicycle
+        under its last steering), replayed agents along their logs (what they will do); reactive agents'
+        rows are filled by the traffic rules from their paths."""
+        sc, ego = self.scene, self.vehicle
+        times = self.traffic.times
+        steer = float((ego.action or {}).get("steering", 0.0))
+        beta = np.arctan(0.5 * np.tan(steer))
+        yaw = ego.speed * np.sin(beta) / (ego.LENGTH / 2)
+        h = ego.heading + beta + yaw * times
+        step = times[1] - times[0] if len(times) > 1 else 1.0
+        # exact integration of constant speed and turn rate, on the prediction grid
+        dxy = ego.speed * step * np.stack([np.cos(h[:-1]), np.sin(h[:-1])], -1)
+        ego_pred = ego.position + np.concatenate([np.zeros((1, 2)), np.cumsum(dxy, 0)])
+        n = self.demonstration.n
+        frames = np.minimum(self.frame + np.round(times / 0.1).astype(int), n - 1)
+        idx = sc["index"]
+        log = self._ag_xy[idx][:, frames]                                  # (A, T, 2)
+        ok = self._ag_valid[idx][:, frames]
+        log = np.where(ok[..., None], log, sc["xy"][:, None])             # where the log ends: stays
+        return np.concatenate([ego_pred[None], log])
 
     def _spawn(self) -> None:
         """Reactive agents due to appear do so where there is space (else they wait, then are dropped)."""

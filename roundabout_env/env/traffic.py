@@ -84,14 +84,20 @@ class Traffic:
         self._along = self._passes = None
 
     # ------------------------------------------------------------------ the frame
-    def observe(self, frame: int, vehicles: list, xy, heading, speed, length, width, driven: np.ndarray) -> None:
-        """The frame's vehicles (ego first) and their states; ``driven`` indexes the reactive ones."""
+    def observe(self, frame: int, vehicles: list, xy, heading, speed, length, width, driven: np.ndarray,
+                pred: np.ndarray | None = None) -> None:
+        """The frame's vehicles (ego first) and their states; ``driven`` indexes the reactive ones, whose
+        predictions follow their paths; the others' are ``pred`` (V, T, 2) when given (a replayed agent's log,
+        the ego's turn rate: constant velocity on a ring cuts straight across the entries), else constant
+        velocity."""
         self.frame, self.vehicles = frame, vehicles
         self.xy, self.heading, self.speed = np.asarray(xy, float), np.asarray(heading, float), np.asarray(speed, float)
         self.length, self.width = np.asarray(length, float), np.asarray(width, float)
         self.index = {id(v): k for k, v in enumerate(vehicles)}
-        u = np.stack([np.cos(self.heading), np.sin(self.heading)], -1)
-        self.pred = self.xy[:, None] + self.speed[:, None, None] * self.times[None, :, None] * u[:, None]
+        if pred is None:
+            u = np.stack([np.cos(self.heading), np.sin(self.heading)], -1)
+            pred = self.xy[:, None] + self.speed[:, None, None] * self.times[None, :, None] * u[:, None]
+        self.pred = np.array(pred, float)
         for k in driven:
             a = vehicles[k]
             if a.path is None:
