@@ -51,8 +51,8 @@ class AgentsConfig:
     # gap acceptance at the merges (docs/traffic.md): the recorded drivers' Troutbeck maximum-likelihood mean
     # critical gap and mean follow-up time, FT and SR pooled, without test data, measured by
     # `python benchmarks/bench_gap_acceptance.py --json-dir results` (results/gap_acceptance.json)
-    critical_gap: float = 5.4          # s
-    follow_up_time: float = 2.8        # s
+    critical_gap: float = 5.45         # s
+    follow_up_time: float = 2.78       # s
     yield_line_offset: float = 3.5     # m from the ring lanes' centrelines to a yielding agent's front
     # a reactive agent appears only where it overlaps nobody (footprint grown by spawn_clearance) and nobody on
     # its path must brake harder than spawn_max_decel for it; it waits up to spawn_patience, then is dropped
