@@ -2,11 +2,14 @@
 highway-env's roundabout-v0, both at 10 Hz simulation and policy frequency, and their ratio, in one run.
 
     PYTHONPATH=. python benchmarks/bench_env.py [--data-root ../shared/interaction] [--steps 2000] [--files 5]
+        [--json-dir results]
 
 SMIRLRoundabout-v0 is measured twice: on the FT ID demonstrations (every agent recorded near the pair,
 about 9 on the road), and on episodes built here from the first ``--files`` FT track files overlaid on
 one clock (ego = one track, agents = every other track recorded meanwhile; 5 files give about 33 agents
-on the road), the density of the 30-agent target. The ego follows its log (``log_action``).
+on the road), the density of the 30-agent target; and on the busiest single FT recording (the most vehicles
+recorded at once) with its agents replayed and with every agent reactive (``idm``: gap acceptance, leader
+search, spawn checks). The ego follows its log (``log_action``).
 """
 from __future__ import annotations
 
@@ -27,7 +30,19 @@ from roundabout_env.registration import ENV_ID, register_envs
 SCENARIO = "DR_USA_Roundabout_FT"
 
 
-def raw_episodes(root: Path, files: int = 1, min_frames: int = 100, max_episodes: int = 20):
+def busiest_file(root: Path) -> tuple[int, float]:
+    """(index, mean vehicles on the road) of the FT track file with the most vehicles recorded at once."""
+    from roundabout_env.dataset import InteractionDataset, read_tracks
+    best = (-1, -1.0)
+    for tf in InteractionDataset(root).track_files(SCENARIO):
+        tracks = read_tracks(tf.path)
+        span = max(t.last_frame for t in tracks) - min(t.first_frame for t in tracks) + 1
+        best = max(best, (tf.index, sum(len(t) for t in tracks) / span), key=lambda b: b[1])
+    return best
+
+
+def raw_episodes(root: Path, files: int = 1, min_frames: int = 100, max_episodes: int = 20,
+                 indices: list[int] | None = None):
     """Demonstration-like episodes straight from FT track files: every agent recorded meanwhile is replayed.
     ``files`` > 1 overlays the first files on one clock (frames counted from each file's start) to reach
     the density of the 30-agent target (overlapping agents are replayed all the same)."""
@@ -40,7 +55,8 @@ def raw_episodes(root: Path, files: int = 1, min_frames: int = 100, max_episodes
     ds = InteractionDataset(root)
     road_map = ds.load_map(SCENARIO)
     tracks = []
-    for tf in ds.track_files(SCENARIO)[:files]:
+    chosen = [ds.track_file(SCENARIO, i) for i in indices] if indices is not None else ds.track_files(SCENARIO)[:files]
+    for tf in chosen:
         part = read_tracks(tf.path)
         f0 = min(t.first_frame for t in part)
         tracks += [dataclasses.replace(t, track_id=t.track_id + 10000 * tf.index, frames=t.frames - f0)
@@ -73,8 +89,13 @@ def raw_episodes(root: Path, files: int = 1, min_frames: int = 100, max_episodes
     return road_map, demos
 
 
-def make_smirl(root: Path, files: int):
+def make_smirl(root: Path, files: int, mode: str = "log", busiest: int | None = None):
     register_envs()
+    if busiest is not None:
+        road_map, demos = raw_episodes(root, indices=[busiest])
+        return gymnasium.make(ENV_ID, demonstrations=demos, road_map=road_map,
+                              config={"terminate_on_collision": False, "agents": {"mode": mode}}), \
+            f"FT file {busiest:03d} (the busiest), every agent {mode}"
     if files > 0:
         road_map, demos = raw_episodes(root, files)
         # overlaid files put agents on top of each other: keep driving through contacts instead of resetting
@@ -106,6 +127,7 @@ def main() -> None:
     ap.add_argument("--data-root", default=str(Path(__file__).resolve().parents[1] / ".." / "shared" / "interaction"))
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--files", type=int, default=5, help="overlay this many FT track files (density)")
+    ap.add_argument("--json-dir", default=None, help="write env_throughput.json here")
     args = ap.parse_args()
     root = Path(args.data_root)
     if not (root / "maps").is_dir():
@@ -113,8 +135,10 @@ def main() -> None:
     hw = gymnasium.make("roundabout-v0", config={"simulation_frequency": 10, "policy_frequency": 10})
     r_hw, n_hw = rate(hw, args.steps, lambda e: 1)
     rows = []
-    for files in (0, args.files):
-        env, source = make_smirl(root, files)
+    busiest, density = busiest_file(root)
+    print(f"busiest FT recording: vehicle_tracks_{busiest:03d}.csv, {density:.1f} vehicles recorded at once on average")
+    for files, mode, b in ((0, "log", None), (args.files, "log", None), (0, "log", busiest), (0, "idm", busiest)):
+        env, source = make_smirl(root, files, mode, b)
         rows.append((source, *rate(env, args.steps, lambda e: e.unwrapped.log_action())))
         env.close()
     r_hw2, _ = rate(hw, args.steps, lambda e: 1)   # again after: the machine's load drifts
@@ -123,6 +147,14 @@ def main() -> None:
     for source, r, n in rows:
         print(f"SMIRLRoundabout-v0 ({source}, {n:.1f} agents on the road on average): {r:8.1f} steps/s, "
               f"ratio {r / r_hw:.2f}x")
+    if args.json_dir:
+        from irl.results import write_result
+        table = {"columns": ["environment", "agents on the road (mean)", "steps/s", "ratio to roundabout-v0"],
+                 "rows": [["highway-env roundabout-v0", round(n_hw, 1), round(r_hw, 1), 1.0]]
+                 + [[f"SMIRLRoundabout-v0, {src}", round(n, 1), round(r, 1), round(r / r_hw, 2)] for src, r, n in rows]}
+        path = write_result("env_throughput", {"steps": table}, code=["roundabout_env/env", "benchmarks/bench_env.py"],
+                            data=[SCENARIO], seeds=[0], out_dir=args.json_dir)
+        print(f"wrote {path}")
 
 
 if __name__ == "__main__":
