@@ -201,7 +201,7 @@ class RecordedAgent(_LazyLane, IDMVehicle):
         self.last_frame = int(len(valid) - 1 - np.argmax(valid[::-1]))
         self.driving = mode == "idm"            # under IDM control now
         self.road = None
-        self._xy, self._heading, self._speed = xy[first].copy(), float(heading[first]), float(speed[first])
+        self._position, self._heading, self._speed = xy[first].copy(), float(heading[first]), float(speed[first])
         # Vehicle.__init__ without a road: no lane search (lanes are looked up lazily)
         Vehicle.__init__(self, None, xy[first], float(heading[first]), float(speed[first]))
         self.road = road
@@ -282,7 +282,7 @@ class RecordedAgent(_LazyLane, IDMVehicle):
         f = self.first_frame
         xy, h, v = self.log_xy[f], float(self.log_heading[f]), float(self.log_speed[f])
         if self.traffic is None or self.traffic.space_for(self, xy, h, v):
-            self._xy, self._heading, self._speed = xy.copy(), h, v
+            self.position, self.heading, self.speed = xy.copy(), h, v
             self.s = float(self.path.project(xy)[0]) if self.path is not None else 0.0
             self.spawned = True
             return True
@@ -296,8 +296,9 @@ class RecordedAgent(_LazyLane, IDMVehicle):
         if self.mode == "log_then_idm" and not self.driving and self.path is not None:
             if np.hypot(*(self.position - ego_xy)) <= self.handover_distance:
                 t = self._t()
-                self._xy, self._heading = self.log_xy[t].copy(), float(self.log_heading[t])
-                self._speed = float(self.log_speed[t])
+                # through the descriptors (own values ``_position``...): the log's state at the hand-over
+                self.position, self.heading = self.log_xy[t].copy(), float(self.log_heading[t])
+                self.speed = float(self.log_speed[t])
                 self.driving = True
                 self.s = float(self.path.project(self.position)[0])
                 # not on the road yet: it appears through the spawn check, like an IDM agent
