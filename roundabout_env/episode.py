@@ -70,6 +70,13 @@ class Episode(Protocol):
     def initial_state(self) -> dict: ...     # xy, heading, speed, a_lon at frame 0
 
 
+def goal_station(episode: Episode) -> float:
+    """The episode's goal: the station (arc length along its route's reference) where the human's recorded
+    drive ends. Not the route's end: the recorded area (and a demonstration's window) stops short of it, so
+    a goal there is one the human never reaches (on SR's NID test episodes the drives end 18-19 m before)."""
+    return float(episode.reference.project(np.asarray(episode.xy, float)[-1])[0])
+
+
 def obstacles(episode: Episode) -> Agents:
     """Everything the ego must not hit: the episode's recorded agents and, for an ID pair, the other vehicle
     when it is not among them (heading and speed from its smoothed kinematics). Frames where an agent is

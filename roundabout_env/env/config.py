@@ -124,7 +124,9 @@ class EnvConfig:
     terminate_on_collision: bool = True
     terminate_on_offroad: bool = True
     offroad_margin: float = 0.5               # m the ego's centre may leave the drivable area
-    goal_tolerance: float = 2.0               # m before the route's end that counts as reaching it
+    # m short of the goal (the station where the human's drive ends, roundabout_env.episode.goal_station) that
+    # counts as reaching it: covers the ego's tracking error when it replays the log (ADE < 0.1 m) with room
+    goal_tolerance: float = 2.0
     agents: AgentsConfig = field(default_factory=AgentsConfig)
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     action: ActionConfig = field(default_factory=ActionConfig)

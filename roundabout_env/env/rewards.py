@@ -40,7 +40,7 @@ class RewardsAndMetrics:
 
     @property
     def reached_goal(self) -> bool:
-        return self.s_now >= self.demonstration.reference.length - self.cfg.goal_tolerance
+        return self.s_now >= self.goal_s - self.cfg.goal_tolerance   # goal_s: set by the env's reset
 
     def step_features(self) -> dict[str, float] | None:
         """Per-step feature terms at the current frame, from the last ``FEATURE_WINDOW`` frames of the

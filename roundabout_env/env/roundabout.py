@@ -29,7 +29,7 @@ from roundabout_env.env.observation import ProposalObservation, make_observation
 from roundabout_env.env.planning import ProposalSupport
 from roundabout_env.env.rewards import RewardsAndMetrics
 from roundabout_env.env.road import MapRoadNetwork
-from roundabout_env.episode import Episode
+from roundabout_env.episode import Episode, goal_station
 from roundabout_env.geometry import rectangles_overlap
 from roundabout_env.env.vehicles import EgoVehicle, IDMParams, RecordedAgent, route_path, tracking_action
 
@@ -165,6 +165,7 @@ class SMIRLRoundaboutEnv(RewardsAndMetrics, ProposalSupport, AbstractEnv):
         self.agents = self._make_agents(demo, net)
         self.index_agents()
         self.ego_xy = [ego.position.copy()]
+        self.goal_s = goal_station(demo)
         self._reset_rewards()
         n_frames = demo.n - 1
         h = self.cfg.horizon if self.cfg.horizon is not None else n_frames // self.frames_per_action
