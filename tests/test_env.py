@@ -265,8 +265,9 @@ def test_deterministic_for_a_seed_and_random_order():
     assert runs[0][0] == runs[1][0]
     np.testing.assert_array_equal(runs[0][1], runs[1][1])
     seq = toy_env()
-    eps = [seq.reset(seed=0)[1]["episode_index"]] + [seq.reset()[1]["episode_index"] for _ in range(3)]
-    assert eps == [0, 1, 2, 0]
+    eps = [seq.reset(seed=0)[1]["episode_index"]] + [seq.reset()[1]["episode_index"] for _ in range(2)]
+    assert sorted(eps) == [0, 1, 2]   # sequential: each episode once per pass, in a seeded permutation
+    assert [seq.reset(seed=0)[1]["episode_index"]] + [seq.reset()[1]["episode_index"] for _ in range(2)] == eps
 
 
 def test_check_env_passes():

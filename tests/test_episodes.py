@@ -65,3 +65,101 @@ def test_log_replayed_human_reaches_the_goal_on_ft_id_test_episodes(real_root):
     env = make_env(config={"data_root": str(real_root), "scenario": "DR_USA_Roundabout_FT", "episodes": "ID",
                            "split": "test"})
     assert_human_reaches_every_goal(env, followed_within=0.5)
+
+
+# ---------------------------------------------------------------------------------------------- order
+def sequence(env, seed: int, n: int) -> list[str]:
+    keys = [env.reset(seed=seed)[1]["demonstration"]]
+    return keys + [env.reset()[1]["demonstration"] for _ in range(n - 1)]
+
+
+def test_sequential_order_is_a_seeded_permutation_per_pass():
+    env = make_env()
+    n = len(env.demonstrations)
+    first = sequence(env, 0, 2 * n)
+    assert sorted(first[:n]) == sorted(d.key for d in env.demonstrations)       # each once per pass
+    assert sorted(first[n:]) == sorted(first[:n]) and first[n:] != first[:n]    # the next pass: another order
+    assert sequence(env, 0, 2 * n) == first                                     # same seed, same episodes
+    assert sequence(env, 1, n) != first[:n]
+    ranked = make_env(config={"rank": 1})
+    assert sequence(ranked, 0, n) != first[:n]                                  # same seed, another rank
+    unseeded = make_env()
+    assert [unseeded.reset()[1]["episode_index"] for _ in range(3)] == [0, 1, 2]
+
+
+def test_vector_envs_with_seeds_0_to_3_play_four_different_sequences():
+    import gymnasium
+    from roundabout_env.registration import ENV_ID, register_envs
+    register_envs()
+    venv = gymnasium.vector.SyncVectorEnv([lambda: gymnasium.make(ENV_ID) for _ in range(4)])
+    _, info = venv.reset(seed=[0, 1, 2, 3])
+    firsts = [list(info["episode_index"])]
+    for _ in range(5):   # a reset per worker, as an autoreset does at the end of an episode
+        firsts.append([e.unwrapped.reset()[1]["episode_index"] for e in venv.envs])
+    per_worker = [tuple(col) for col in zip(*firsts)]
+    assert len(set(per_worker)) == 4, per_worker
+    venv.close()
+
+
+def test_sb3_make_vec_env_workers_play_different_sequences():
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.env_util import make_vec_env
+    from roundabout_env.registration import ENV_ID, register_envs
+    register_envs()
+    venv = make_vec_env(ENV_ID, n_envs=4, seed=0)   # SB3 seeds worker i with 0 + i
+    venv.reset()
+    firsts = [[e.unwrapped.episode for e in venv.envs]]
+    for _ in range(5):
+        firsts.append([e.unwrapped.reset()[1]["episode_index"] for e in venv.envs])
+    assert len({tuple(col) for col in zip(*firsts)}) == 4
+    venv.close()
+
+
+# ---------------------------------------------------------------------------------------------- selection
+def test_reset_selects_an_episode_by_its_key():
+    from roundabout_env.env import ConfigError
+    env = make_env()
+    key = env.demonstrations[7].key
+    _, info = env.reset(seed=0, options={"episode": key})
+    assert info["demonstration"] == key and info["episode_index"] == 7
+    with pytest.raises(ConfigError, match=r"episode='SMIRL_Synthetic_Roundabout/999/1': no episode has this key;"
+                                          r" 25 episodes, e\.g\. 'SMIRL_Synthetic_Roundabout/000/"):
+        env.reset(options={"episode": "SMIRL_Synthetic_Roundabout/999/1"})
+    with pytest.raises(ConfigError, match="outside 0..24"):
+        env.reset(options={"episode": 25})
+
+
+def test_episodes_of_several_scenarios_drive_on_their_own_maps():
+    from types import SimpleNamespace
+    base = make_env()
+    other_map = SimpleNamespace(**vars(base.road_map)) if hasattr(base.road_map, "__dict__") else None
+    if other_map is None:
+        pytest.skip("the road map cannot be copied")
+    demos = base.demonstrations[:2]
+    env = make_env(episode_loader=lambda config: ([base.road_map, other_map], demos))
+    env.reset(seed=0, options={"episode": 1})
+    assert env.road_map is other_map
+    env.reset(seed=0, options={"episode": 0})
+    assert env.road_map is base.road_map
+
+
+def test_scenario_list_and_all_on_the_real_root(real_root):
+    from roundabout_env.env import ConfigError
+    from irl.rl.environment import scenarios_of
+    from roundabout_env.dataset import InteractionDataset
+    from roundabout_env.env.config import EnvConfig
+    ds = InteractionDataset(real_root)
+    names = scenarios_of(EnvConfig(data_root=str(real_root), scenario="all"), ds)
+    assert "DR_USA_Roundabout_SR" in names and all("Roundabout" in s and not s.startswith(".") for s in names)
+    assert scenarios_of(EnvConfig(data_root=str(real_root), scenario=("DR_USA_Roundabout_SR",)), ds) == \
+        ["DR_USA_Roundabout_SR"]
+    with pytest.raises(ConfigError, match=r"scenario: unknown \['DR_XXX'\].*available: DR_USA_Roundabout_EP"):
+        scenarios_of(EnvConfig(data_root=str(real_root), scenario=["DR_XXX"]), ds)
+    env = make_env(config={"data_root": str(real_root), "scenario": ["DR_USA_Roundabout_SR", "DR_USA_Roundabout_EP"],
+                           "episodes": "ID", "split": "test"})   # EP has no NID drives
+    scen = {d.scenario for d in env.demonstrations}
+    assert scen == {"DR_USA_Roundabout_SR", "DR_USA_Roundabout_EP"}
+    ep = next(i for i, d in enumerate(env.demonstrations) if d.scenario == "DR_USA_Roundabout_EP")
+    env.reset(seed=0, options={"episode": ep})
+    assert env.road_map is not env._episode_maps[0]
+    env.step(env.log_action())

@@ -16,25 +16,48 @@ import multiprocessing
 from irl.data.demonstrations import load_demonstrations
 from irl.rl.proposals import SamplerProposer
 from roundabout_env.dataset import InteractionDataset
-from roundabout_env.env.config import EnvConfig
+from roundabout_env.env.config import ConfigError, EnvConfig
 from roundabout_env.env.roundabout import SMIRLRoundaboutEnv
 from roundabout_env.scenario import load_scenario
 
+ROUNDABOUT_MARK = "Roundabout"   # INTERACTION names its roundabout scenarios DR_<country>_Roundabout_<site>
+
+
+def scenarios_of(config: EnvConfig, ds: InteractionDataset) -> list[str]:
+    """The scenarios ``config.scenario`` names: one, a list, or "all" (every roundabout scenario of the root,
+    hidden folders left out); an unknown name is an error naming the available ones."""
+    available = [s for s in ds.scenarios if ROUNDABOUT_MARK in s and not s.startswith(".")]
+    if config.scenario == "all":
+        if not available:
+            raise ConfigError(f"scenario 'all': no roundabout scenarios (names with {ROUNDABOUT_MARK!r}) "
+                              f"under {ds.root}")
+        return available
+    names = [config.scenario] if isinstance(config.scenario, str) else list(config.scenario)
+    unknown = [s for s in names if s not in ds.scenarios]
+    if unknown:
+        raise ConfigError(f"scenario: unknown {unknown} under {ds.root}; available: {', '.join(available)}, or 'all'")
+    return names
+
 
 def load_demonstration_episodes(config: EnvConfig):
-    """(road map, demonstrations) of the configured data: ``data_root``/``scenario`` (None: the embedded
-    synthetic roundabout, generated and cached on demand), ``episodes`` kind and ``split``."""
+    """(each episode's road map, demonstrations) of the configured data: ``data_root``/``scenario`` (None:
+    the embedded synthetic roundabout, generated and cached on demand), ``episodes`` kind and ``split``."""
     if config.data_root is None:
         from roundabout_env.synthetic import SYNTHETIC_SCENARIO, default_root
-        root, scenario = default_root(), SYNTHETIC_SCENARIO
+        ds, scenarios = InteractionDataset(default_root()), [SYNTHETIC_SCENARIO]
     else:
-        root, scenario = config.data_root, config.scenario
-    ds = InteractionDataset(root)
-    road_map = ds.load_map(scenario)
+        ds = InteractionDataset(config.data_root)
+        scenarios = scenarios_of(config, ds)
     # inside a daemonic worker (SB3's SubprocVecEnv) the track files cannot load in a process pool
     workers = 1 if multiprocessing.current_process().daemon else None
-    sc = load_scenario(ds, scenario, progress=False, workers=workers)
-    return road_map, load_demonstrations(sc, scenario, kind=config.episodes, progress=False).split(config.split)
+    maps, episodes = [], []
+    for scenario in scenarios:
+        road_map = ds.load_map(scenario)
+        sc = load_scenario(ds, scenario, progress=False, workers=workers)
+        demos = load_demonstrations(sc, scenario, kind=config.episodes, progress=False).split(config.split)
+        maps += [road_map] * len(demos)
+        episodes += demos
+    return maps, episodes
 
 
 def make_env(config: dict | None = None, render_mode: str | None = None, **kwargs) -> SMIRLRoundaboutEnv:

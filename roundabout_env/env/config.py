@@ -114,10 +114,13 @@ class EnvConfig:
     """SMIRLRoundabout-v0 configuration; the defaults run the embedded synthetic roundabout."""
 
     data_root: str | None = None              # an INTERACTION root; None: the synthetic roundabout
-    scenario: str = "DR_USA_Roundabout_FT"    # used with data_root
+    # used with data_root: a scenario, a list of them, or "all" (every roundabout scenario of the root)
+    scenario: str | tuple[str, ...] = "DR_USA_Roundabout_FT"
     episodes: Literal["NID", "ID"] = "NID"
     split: Literal["train", "test", "reserve", "all"] = "train"
+    # sequential: every episode once per pass, in a permutation drawn from (reset seed, rank); random: draws
     order: Literal["sequential", "random"] = "sequential"
+    rank: int = 0                             # a worker's rank: workers given one seed still play different orders
     horizon: int | None = None                # policy steps; None: the demonstration's length
     simulation_frequency: int = 10            # Hz; the log is replayed one frame per simulation step
     policy_frequency: int = 10                # Hz
@@ -164,6 +167,9 @@ def _validate(c: Any) -> None:
                f"got {c.simulation_frequency}")
         _check(c.policy_frequency in (1, 2, 5, 10),
                f"policy_frequency must divide the 10 Hz simulation (1, 2, 5 or 10), got {c.policy_frequency}")
+        _check(c.rank >= 0, f"rank must be >= 0, got {c.rank}")
+        _check(isinstance(c.scenario, str) or (len(c.scenario) > 0 and all(isinstance(s, str) for s in c.scenario)),
+               f"scenario must be a scenario name, a non-empty list of them or 'all', got {c.scenario!r}")
         _check(c.horizon is None or c.horizon >= 1, f"horizon must be >= 1 step or None, got {c.horizon}")
         _check(c.offroad_margin >= 0, f"offroad_margin must be >= 0, got {c.offroad_margin}")
         _check(c.goal_tolerance >= 0, f"goal_tolerance must be >= 0, got {c.goal_tolerance}")

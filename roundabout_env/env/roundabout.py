@@ -24,7 +24,7 @@ from highway_env.road.road import Road
 
 from roundabout_env.env.actions import ProposalAction, ProposalRequest, make_action
 from roundabout_env.env.config import ConfigError, EnvConfig, merge_config
-from roundabout_env.env.episodes import DATA_KEYS, EpisodeLoader, episodes_for
+from roundabout_env.env.episodes import DATA_KEYS, EpisodeLoader, EpisodeOrder, episode_index, episodes_for
 from roundabout_env.env.observation import ProposalObservation, make_observation
 from roundabout_env.env.planning import ProposalSupport
 from roundabout_env.env.rewards import RewardsAndMetrics
@@ -58,11 +58,11 @@ class SMIRLRoundaboutEnv(RewardsAndMetrics, ProposalSupport, AbstractEnv):
         self.proposer = proposer
         self.demonstration = None
         self.frame = 0
-        self._episode_index = -1
         self._networks: dict[int, MapRoadNetwork] = {}
         self._load_episodes()
         self.proposal_rng = np.random.default_rng(0)
         super().__init__(config=None, render_mode=render_mode)
+        self.order = EpisodeOrder(len(self.demonstrations), self.cfg.rank)   # highway-env's __init__ resets once
 
     # ------------------------------------------------------------------ configuration
     @classmethod
@@ -89,6 +89,8 @@ class SMIRLRoundaboutEnv(RewardsAndMetrics, ProposalSupport, AbstractEnv):
             self.cfg = merge_config(self.cfg, config)
             if any(getattr(old, k) != getattr(self.cfg, k) for k in DATA_KEYS):
                 self._load_episodes()
+            elif old.rank != self.cfg.rank:
+                self.order = EpisodeOrder(len(self.demonstrations), self.cfg.rank)
         self.config = self._highway_config(self.cfg)
         self.config["offscreen_rendering"] = self.render_mode != "human"
 
@@ -97,8 +99,9 @@ class SMIRLRoundaboutEnv(RewardsAndMetrics, ProposalSupport, AbstractEnv):
         return self.cfg.simulation_frequency // self.cfg.policy_frequency
 
     def _load_episodes(self) -> None:
-        self.road_map, self.demonstrations = episodes_for(self.cfg, *self._injected, self.episode_loader)
-        self._episode_index = -1
+        self._episode_maps, self.demonstrations = episodes_for(self.cfg, *self._injected, self.episode_loader)
+        self.road_map = self._episode_maps[0]   # until a reset picks an episode (and its scenario's map)
+        self.order = EpisodeOrder(len(self.demonstrations), self.cfg.rank)
 
     @property
     def network(self) -> MapRoadNetwork:
@@ -128,7 +131,7 @@ class SMIRLRoundaboutEnv(RewardsAndMetrics, ProposalSupport, AbstractEnv):
     # ------------------------------------------------------------------ episodes
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         if seed is not None:
-            self._episode_index = -1   # a seeded reset restarts the episode sequence: same seed, same episodes
+            self.order.restart(seed)   # a seeded reset restarts the episode sequence: same seed, same episodes
             self.proposal_rng = np.random.default_rng(seed)
         self._options = options or {}
         unknown = set(self._options) - {"config", "episode"}
@@ -137,23 +140,16 @@ class SMIRLRoundaboutEnv(RewardsAndMetrics, ProposalSupport, AbstractEnv):
         return super().reset(seed=seed, options=options)
 
     def _next_episode(self) -> int:
-        n = len(self.demonstrations)
         if "episode" in self._options:
-            i = self._options["episode"]
-            if isinstance(i, bool) or not isinstance(i, (int, np.integer)):
-                raise ConfigError(f"reset option episode={i!r}: expected an episode index (an integer)")
-            i = int(i)
-            if not 0 <= i < n:
-                raise ConfigError(f"reset option episode={i} outside 0..{n - 1}")
-            return i
+            return episode_index(self.demonstrations, self._options["episode"])
         if self.cfg.order == "random":
-            return int(self.np_random.integers(n))
-        self._episode_index = (self._episode_index + 1) % n
-        return self._episode_index
+            return int(self.np_random.integers(len(self.demonstrations)))
+        return self.order.next()
 
     def _reset(self) -> None:
         self.episode = self._next_episode()
         demo = self.demonstration = self.demonstrations[self.episode]
+        self.road_map = self._episode_maps[self.episode]
         net = self.network
         self.road = Road(network=net, np_random=self.np_random, record_history=self.cfg.render.show_trajectories)
         self.road.frame = self.frame = 0
