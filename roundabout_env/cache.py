@@ -28,7 +28,7 @@ from typing import Callable, Iterator
 import numpy as np
 
 CACHE_ENV = "SMIRL_CACHE"
-KINDS = ("samples", "matches")   # the cache's entry folders (the synthetic data sits beside them)
+KINDS = ("samples", "matches", "episodes")   # the cache's entry folders (the synthetic data sits beside them)
 TMP_MARK = ".tmp"                # in the names of temporary files (left only by a killed run)
 
 

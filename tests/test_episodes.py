@@ -163,3 +163,91 @@ def test_scenario_list_and_all_on_the_real_root(real_root):
     env.reset(seed=0, options={"episode": ep})
     assert env.road_map is not env._episode_maps[0]
     env.step(env.log_action())
+
+
+# ---------------------------------------------------------------------------------------------- drives
+@pytest.mark.parametrize("drive_of", ["ID", "NID"])
+def test_drive_episodes_span_the_egos_whole_drive_and_the_human_reaches_their_goal(drive_of):
+    windows = make_env(config={"episodes": drive_of, "split": "all"}).demonstrations
+    env = make_env(config={"episodes": "drive", "drive_of": drive_of, "split": "all"})
+    drives = {d.key: d for d in env.demonstrations}
+    egos = {f"{w.scenario}/{w.file_index:03d}/{w.track_id}" for w in windows}
+    assert set(drives) == egos                                    # one drive per ego
+    for w in windows:
+        d = drives[f"{w.scenario}/{w.file_index:03d}/{w.track_id}"]
+        assert d.kind == "drive" and d.interaction is None
+        assert d.frames[0] <= w.frames[0] and d.frames[-1] >= w.frames[-1]
+        np.testing.assert_array_equal(d.xy[w.frames - d.frames[0]], w.xy)
+    if drive_of == "ID":
+        assert np.median([d.n for d in drives.values()]) > 2 * np.median([w.n for w in windows])
+    assert_human_reaches_every_goal(env)
+
+
+# ---------------------------------------------------------------------------------------------- cache
+def same_demonstration(a, b) -> None:
+    for name in ("key", "kind", "scenario", "file_index", "track_id", "length", "width", "route", "lanelets",
+                 "v_des", "split", "fold", "meta"):
+        assert getattr(a, name) == getattr(b, name), name
+    np.testing.assert_array_equal(a.frames, b.frames)
+    np.testing.assert_array_equal(a.xy, b.xy)
+    for name in ("xy", "left_width", "right_width", "s", "heading", "curvature"):
+        np.testing.assert_array_equal(getattr(a.reference, name), getattr(b.reference, name))
+    assert a.reference.lanelet_ids == b.reference.lanelet_ids
+    for name in ("ids", "xy", "heading", "speed", "length", "width", "valid"):
+        x, y = getattr(a.agents, name), getattr(b.agents, name)
+        assert x.dtype == y.dtype and x.shape == y.shape, name
+        np.testing.assert_array_equal(x, y)
+    assert (a.interaction is None) == (b.interaction is None)
+    if a.interaction is not None:
+        for name in ("other_id", "other_length", "other_width", "ego_s0", "ego_first"):
+            assert getattr(a.interaction, name) == getattr(b.interaction, name), name
+        for name in ("other_xy", "conflict_xy", "other_s"):
+            np.testing.assert_array_equal(getattr(a.interaction, name), getattr(b.interaction, name))
+
+
+@pytest.mark.parametrize("episodes", ["NID", "ID", "drive"])
+def test_cached_episodes_equal_the_extracted_ones(episodes, tmp_path, monkeypatch):
+    monkeypatch.setenv("SMIRL_CACHE", str(tmp_path))
+    fresh = make_env(config={"episodes": episodes, "split": "all", "cache_episodes": False}).demonstrations
+    first = make_env(config={"episodes": episodes, "split": "all"}).demonstrations   # computes and stores
+    assert len(list((tmp_path / "episodes").glob("*.npz"))) == 1
+    cached = make_env(config={"episodes": episodes, "split": "all"}).demonstrations  # reads the entry
+    assert len(fresh) == len(first) == len(cached) > 0
+    for a, b in zip(fresh, cached):
+        same_demonstration(a, b)
+    shared = {id(d.reference) for d in fresh}
+    assert len({id(d.reference) for d in cached}) == len(shared)   # shared references stay shared
+
+
+def test_the_episode_cache_is_read_not_recomputed_and_keyed_on_the_files(tmp_path, monkeypatch):
+    import shutil
+    from irl.data import episode_cache
+    from roundabout_env.dataset import InteractionDataset
+    from roundabout_env.synthetic import SYNTHETIC_SCENARIO, default_root
+    monkeypatch.setenv("SMIRL_CACHE", str(tmp_path / "cache"))
+    root = tmp_path / "root"
+    shutil.copytree(default_root(), root)
+    ds = InteractionDataset(root)
+    calls = []
+    compute = lambda: calls.append(1) or make_env(config={"cache_episodes": False}).demonstrations[:3]  # noqa: E731
+    sel = {"episodes": "NID", "split": "train"}
+    a = episode_cache.cached_episodes(ds, SYNTHETIC_SCENARIO, sel, compute)
+    b = episode_cache.cached_episodes(ds, SYNTHETIC_SCENARIO, sel, compute)
+    assert len(calls) == 1 and [d.key for d in a] == [d.key for d in b]
+    track_file = ds.track_files(SYNTHETIC_SCENARIO)[0].path
+    os.utime(track_file, ns=(track_file.stat().st_atime_ns, track_file.stat().st_mtime_ns + 10**9))
+    episode_cache.cached_episodes(ds, SYNTHETIC_SCENARIO, sel, compute)   # a changed file: another key
+    assert len(calls) == 2
+    episode_cache.cached_episodes(ds, SYNTHETIC_SCENARIO, {"episodes": "NID", "split": "test"}, compute)
+    assert len(calls) == 3
+
+
+@pytest.mark.parametrize("scenario", ["DR_USA_Roundabout_SR", "DR_USA_Roundabout_FT"])
+def test_log_replayed_human_reaches_the_goal_of_real_test_drives(real_root, scenario):
+    # off-road termination off: a few recorded drivers leave the mapped drivable area for a moment
+    # (FT: 4 of 83 test drives, SR: 1 of 8, centre more than 0.5 m outside); this test is about the goal
+    env = make_env(config={"data_root": str(real_root), "scenario": scenario, "episodes": "drive", "drive_of": "ID",
+                           "split": "test", "terminate_on_offroad": False})
+    windows = make_env(config={"data_root": str(real_root), "scenario": scenario, "episodes": "ID", "split": "test"})
+    assert np.median([d.n for d in env.demonstrations]) > 3 * np.median([d.n for d in windows.demonstrations])
+    assert_human_reaches_every_goal(env, followed_within=0.5)

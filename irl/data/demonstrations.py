@@ -40,7 +40,7 @@ class Demonstration:
     """One demonstration: the ego's recorded trajectory and everything a sampler or env needs around it."""
 
     key: str                      # "<scenario>/<file NNN>/<track id>[-<other id>]"
-    kind: str                     # "NID" or "ID"
+    kind: str                     # "NID", "ID", or "drive" (an ego's whole recorded drive, see whole_drives)
     scenario: str
     file_index: int
     track_id: int
@@ -199,6 +199,32 @@ def extract_id(scenario, rules: IDRules = IDRules()) -> list[Demonstration]:
     return out
 
 
+def whole_drives(scenario, demos: list[Demonstration]) -> list[Demonstration]:
+    """The whole recorded drives of the egos of ``demos`` (kind "drive"): each ego's track from the first to the
+    last frame its centre is on its route's road (within the reference's bounds, between its ends: recordings
+    start and end off it, beyond the arms' lanelets), on the demonstration's route, with its surrounding
+    agents, and never shorter than the demonstration's window; one per ego (an ID ego of several
+    pairs drives once), keyed "<scenario>/<file NNN>/<track id>", in the split and fold of its first
+    demonstration. For closed-loop evaluation: an ID window is about 3 s around a merge, a drive its whole
+    way through the roundabout."""
+    files = {rec.file.index: rec for rec in scenario.files}
+    out, seen = [], set()
+    for d in demos:
+        if (d.file_index, d.track_id) in seen:
+            continue
+        seen.add((d.file_index, d.track_id))
+        rec = files[d.file_index]
+        track = rec.track(d.track_id)
+        on = np.flatnonzero(_on_route(d.reference, track.xy))
+        lo, hi = min(on[0], d.frames[0] - track.first_frame), max(on[-1], d.frames[-1] - track.first_frame)
+        drive = _demo("drive", scenario, rec, track, track.frames[lo:hi + 1], d.route, d.lanelets, d.reference,
+                      meta={"of": d.key})
+        object.__setattr__(drive, "split", d.split)
+        object.__setattr__(drive, "fold", d.fold)
+        out.append(drive)
+    return out
+
+
 def load_demonstrations(root, scenario: str, kind: str = "NID", sizes: SplitSizes | None = None,
                         rules: NIDRules | IDRules | None = None, files: list[int] | None = None,
                         progress: bool = True) -> DemonstrationSet:
@@ -241,6 +267,13 @@ def assign_splits(demos: list[Demonstration], sizes: SplitSizes) -> list[Demonst
 
 
 # --------------------------------------------------------------------------- helpers
+def _on_route(reference: ReferencePath, xy: np.ndarray) -> np.ndarray:
+    """Per position: on the route's road (between its ends, within its left and right bounds)."""
+    s, d = reference.project(xy)
+    left, right = reference.width_at(s)
+    return (s > 0) & (s < reference.length) & (d <= left) & (d >= -right)
+
+
 def _enters(sequence: tuple[int, ...], lanelet: int, ring) -> bool:
     """The sequence steps into ``lanelet`` from a ring lanelet (circulating, not entering)."""
     return any(y == lanelet and x in ring for x, y in zip(sequence, sequence[1:]))

@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import multiprocessing
 
-from irl.data.demonstrations import load_demonstrations
+from irl.data.demonstrations import load_demonstrations, whole_drives
+from irl.data.episode_cache import cached_episodes
 from irl.rl.proposals import SamplerProposer
 from roundabout_env.dataset import InteractionDataset
 from roundabout_env.env.config import ConfigError, EnvConfig
@@ -41,7 +42,9 @@ def scenarios_of(config: EnvConfig, ds: InteractionDataset) -> list[str]:
 
 def load_demonstration_episodes(config: EnvConfig):
     """(each episode's road map, demonstrations) of the configured data: ``data_root``/``scenario`` (None:
-    the embedded synthetic roundabout, generated and cached on demand), ``episodes`` kind and ``split``."""
+    the embedded synthetic roundabout, generated and cached on demand), ``episodes`` kind (``"drive"``: the
+    whole drives of the egos of the ``drive_of`` demonstrations) and ``split``; read from the episode cache
+    (:mod:`irl.data.episode_cache`) unless ``cache_episodes`` is off."""
     if config.data_root is None:
         from roundabout_env.synthetic import SYNTHETIC_SCENARIO, default_root
         ds, scenarios = InteractionDataset(default_root()), [SYNTHETIC_SCENARIO]
@@ -50,12 +53,16 @@ def load_demonstration_episodes(config: EnvConfig):
         scenarios = scenarios_of(config, ds)
     # inside a daemonic worker (SB3's SubprocVecEnv) the track files cannot load in a process pool
     workers = 1 if multiprocessing.current_process().daemon else None
+    kind = config.drive_of if config.episodes == "drive" else config.episodes
+    selection = {"episodes": config.episodes, "kind": kind, "split": config.split}
     maps, episodes = [], []
     for scenario in scenarios:
-        road_map = ds.load_map(scenario)
-        sc = load_scenario(ds, scenario, progress=False, workers=workers)
-        demos = load_demonstrations(sc, scenario, kind=config.episodes, progress=False).split(config.split)
-        maps += [road_map] * len(demos)
+        def extract(scenario=scenario):
+            sc = load_scenario(ds, scenario, progress=False, workers=workers)
+            demos = load_demonstrations(sc, scenario, kind=kind, progress=False).split(config.split)
+            return whole_drives(sc, demos) if config.episodes == "drive" else demos
+        demos = cached_episodes(ds, scenario, selection, extract) if config.cache_episodes else extract()
+        maps += [ds.load_map(scenario)] * len(demos)
         episodes += demos
     return maps, episodes
 

@@ -116,8 +116,11 @@ class EnvConfig:
     data_root: str | None = None              # an INTERACTION root; None: the synthetic roundabout
     # used with data_root: a scenario, a list of them, or "all" (every roundabout scenario of the root)
     scenario: str | tuple[str, ...] = "DR_USA_Roundabout_FT"
-    episodes: Literal["NID", "ID"] = "NID"
+    # NID / ID: the demonstrations; drive: the whole recorded drives of the egos of the drive_of demonstrations
+    episodes: Literal["NID", "ID", "drive"] = "NID"
+    drive_of: Literal["NID", "ID"] = "ID"     # with episodes="drive": whose egos (an ID window is about 3 s)
     split: Literal["train", "test", "reserve", "all"] = "train"
+    cache_episodes: bool = True               # read the episodes from the content-keyed cache (start-up <= 1 s)
     # sequential: every episode once per pass, in a permutation drawn from (reset seed, rank); random: draws
     order: Literal["sequential", "random"] = "sequential"
     rank: int = 0                             # a worker's rank: workers given one seed still play different orders

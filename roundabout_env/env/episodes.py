@@ -19,7 +19,7 @@ import numpy as np
 from roundabout_env.env.config import ConfigError, EnvConfig
 from roundabout_env.episode import Episode
 
-DATA_KEYS = ("data_root", "scenario", "episodes", "split")   # the config fields that select the episodes
+DATA_KEYS = ("data_root", "scenario", "episodes", "drive_of", "split")   # the config fields that select the episodes
 EpisodeLoader = Callable[[EnvConfig], "tuple[object, Sequence[Episode]]"]
 
 
