@@ -31,7 +31,7 @@ from roundabout_env.registration import ENV_ID, register_envs
 register_envs()
 imported = time.perf_counter() - t
 config, vec = json.loads(sys.argv[1]), sys.argv[2]
-t = time.perf_counter()
+t, cpu = time.perf_counter(), time.process_time()
 if vec == "none":
     env = gymnasium.make(ENV_ID, config=config)
     n = len(env.unwrapped.demonstrations)
@@ -42,9 +42,9 @@ else:
     env = make_vec_env(ENV_ID, n_envs=2, seed=0, env_kwargs={"config": config}, vec_env_cls=cls)
     env.reset()
     n = env.num_envs
-made = time.perf_counter() - t
+made, cpu = time.perf_counter() - t, time.process_time() - cpu
 env.close()
-print(json.dumps({"import": imported, "make": made, "n": n}))
+print(json.dumps({"import": imported, "make": made, "cpu": cpu, "n": n}))
 """
 
 
@@ -81,9 +81,10 @@ def main(argv=None) -> None:
         drop_entries(scenario or SYNTHETIC_SCENARIO, episodes, split)
         cold, warm = probe(config), probe(config)
         rows.append([name, before["n"], round(before["make"], 2), round(cold["make"], 2), round(warm["make"], 2),
-                     round(warm["import"], 2)])
+                     round(warm["cpu"], 2), round(warm["import"], 2)])
         print(f"{name:36s} {before['n']:4d} episodes  make: no episode cache {before['make']:6.2f} s, "
-              f"cold {cold['make']:6.2f} s, warm {warm['make']:5.2f} s  (imports {warm['import']:.2f} s)", flush=True)
+              f"cold {cold['make']:6.2f} s, warm {warm['make']:5.2f} s ({warm['cpu']:.2f} CPU-s)  "
+              f"(imports {warm['import']:.2f} s)", flush=True)
         if episodes == "ID" and scenario == "DR_USA_Roundabout_FT":
             for vec in ("dummy", "subproc"):
                 r = probe(config, vec)
@@ -92,7 +93,8 @@ def main(argv=None) -> None:
     if args.json_dir:
         from irl.results import write_result
         path = write_result("env_startup", {
-            "make": {"columns": ["episodes", "count", "no episode cache [s]", "cold [s]", "warm [s]", "imports [s]"],
+            "make": {"columns": ["episodes", "count", "no episode cache [s]", "cold [s]", "warm [s]", "warm [CPU-s]",
+                                 "imports [s]"],
                      "rows": rows, "note": f"gymnasium.make in a fresh interpreter, modules imported first; "
                                            f"load average {os.getloadavg()[0]:.1f} on 2 shared cores"},
             "vec": {"columns": ["episodes", "vec env", "make_vec_env + reset, 2 workers, warm [s]"],

@@ -235,7 +235,11 @@ def test_the_episode_cache_is_read_not_recomputed_and_keyed_on_the_files(tmp_pat
     b = episode_cache.cached_episodes(ds, SYNTHETIC_SCENARIO, sel, compute)
     assert len(calls) == 1 and [d.key for d in a] == [d.key for d in b]
     track_file = ds.track_files(SYNTHETIC_SCENARIO)[0].path
-    os.utime(track_file, ns=(track_file.stat().st_atime_ns, track_file.stat().st_mtime_ns + 10**9))
+    st, text = track_file.stat(), track_file.read_bytes()
+    at = text.rindex(b"0")
+    track_file.write_bytes(text[:at] + b"1" + text[at + 1:])   # same size, same modification time, other content
+    os.utime(track_file, ns=(st.st_atime_ns, st.st_mtime_ns))
+    assert track_file.stat().st_size == st.st_size
     episode_cache.cached_episodes(ds, SYNTHETIC_SCENARIO, sel, compute)   # a changed file: another key
     assert len(calls) == 2
     episode_cache.cached_episodes(ds, SYNTHETIC_SCENARIO, {"episodes": "NID", "split": "test"}, compute)

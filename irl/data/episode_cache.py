@@ -4,11 +4,10 @@ scenario's tracks and matches and extracting the episodes again (FT's ID pairs: 
 
 An entry is a :func:`roundabout_env.cache.save_entry` archive in ``$SMIRL_CACHE/episodes``: the episodes'
 arrays concatenated (offsets from their lengths), their names, routes and labels in the JSON meta. Its key
-is the data files' identity (each track file's name, size and modification time, the map's content), the
-selection (kind, split) and the code version (a digest of the modules that load, match and select): a change
-to any of them is another key, and the entry is recomputed. The track files are keyed by name, size and
-time rather than content because hashing FT's 81 MB of CSVs costs about half a second, half the start-up
-budget; the small map is hashed.
+is the data files' content (a digest of each track file and of the map, as the matches' entries are keyed:
+a same-size edit that keeps the modification time is still another key), the selection (kind, split) and
+the code version (a digest of the modules that load, match and select): a change to any of them is another
+key, and the entry is recomputed.
 """
 from __future__ import annotations
 
@@ -33,7 +32,7 @@ CODE = ("irl/data", "roundabout_env/dataset.py", "roundabout_env/tracks.py", "ro
 
 def entry_key(ds: InteractionDataset, scenario: str, selection: dict) -> str:
     from irl.results import code_digest
-    files = [(tf.path.name, (st := tf.path.stat()).st_size, st.st_mtime_ns) for tf in ds.track_files(scenario)]
+    files = [(tf.path.name, file_digest(tf.path)) for tf in ds.track_files(scenario)]
     return key_of({"version": VERSION, "scenario": scenario, "selection": selection, "files": files,
                    "map": file_digest(ds.map_path(scenario)), "code": code_digest(CODE)})
 
