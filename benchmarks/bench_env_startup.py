@@ -1,5 +1,6 @@
-"""How long ``gymnasium.make("SMIRLRoundabout-v0")`` takes, each in a fresh interpreter with the modules
-already imported (their import is printed apart): without the episode cache (``cache_episodes=False``: the
+"""How long ``gymnasium.make("SMIRLRoundabout-v0")`` takes, each in a fresh interpreter after a first make of
+the synthetic roundabout (which imports what a make loads lazily: scipy.signal, numba, lanelet2), and warm
+also as the process's first make (those imports inside it): without the episode cache (``cache_episodes=False``: the
 scenario's tracks and cached matches read, the episodes extracted, what every make paid before), cold (no
 episode entry yet: extracted and stored) and warm (the entry read); and SB3's ``make_vec_env`` with 2 workers
 (Dummy and Subproc) from the warm cache.
@@ -30,7 +31,10 @@ import irl.rl.environment
 from roundabout_env.registration import ENV_ID, register_envs
 register_envs()
 imported = time.perf_counter() - t
-config, vec = json.loads(sys.argv[1]), sys.argv[2]
+config, vec, prewarm = json.loads(sys.argv[1]), sys.argv[2], sys.argv[3] == "1"
+if prewarm:   # what a make imports on first use (scipy.signal, numba, lanelet2) and numba's cached code, first
+    gymnasium.make(ENV_ID).close()
+    imported = time.perf_counter() - t
 t, cpu = time.perf_counter(), time.process_time()
 if vec == "none":
     env = gymnasium.make(ENV_ID, config=config)
@@ -39,7 +43,8 @@ else:
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
     cls = SubprocVecEnv if vec == "subproc" else DummyVecEnv
-    env = make_vec_env(ENV_ID, n_envs=2, seed=0, env_kwargs={"config": config}, vec_env_cls=cls)
+    # "module:id": forkserver workers import the package, which registers the id
+    env = make_vec_env("roundabout_env:" + ENV_ID, n_envs=2, seed=0, env_kwargs={"config": config}, vec_env_cls=cls)
     env.reset()
     n = env.num_envs
 made, cpu = time.perf_counter() - t, time.process_time() - cpu
@@ -48,10 +53,12 @@ print(json.dumps({"import": imported, "make": made, "cpu": cpu, "n": n}))
 """
 
 
-def probe(config: dict, vec: str = "none") -> dict:
+def probe(config: dict, vec: str = "none", prewarm: bool = True) -> dict:
+    """Times of one make in a fresh interpreter: ``prewarm``: after a first make of the synthetic roundabout
+    (the lazily imported modules loaded), else as the first make of the process."""
     env = {**os.environ, "PYTHONPATH": str(ROOT), "SDL_VIDEODRIVER": "offscreen"}
-    out = subprocess.run([sys.executable, "-c", PROBE, json.dumps(config), vec], capture_output=True, text=True,
-                         env=env, cwd=ROOT)
+    out = subprocess.run([sys.executable, "-c", PROBE, json.dumps(config), vec, "1" if prewarm else "0"],
+                         capture_output=True, text=True, env=env, cwd=ROOT)
     if out.returncode:
         raise SystemExit(f"probe failed for {config} ({vec}): {out.stderr.strip().splitlines()[-1]}")
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -79,12 +86,12 @@ def main(argv=None) -> None:
         name = f"{scenario or SYNTHETIC_SCENARIO} {episodes} {split}"
         before = probe({**config, "cache_episodes": False})
         drop_entries(scenario or SYNTHETIC_SCENARIO, episodes, split)
-        cold, warm = probe(config), probe(config)
+        cold, warm, first = probe(config), probe(config), probe(config, prewarm=False)
         rows.append([name, before["n"], round(before["make"], 2), round(cold["make"], 2), round(warm["make"], 2),
-                     round(warm["cpu"], 2), round(warm["import"], 2)])
+                     round(warm["cpu"], 2), round(first["make"], 2), round(first["import"], 2)])
         print(f"{name:36s} {before['n']:4d} episodes  make: no episode cache {before['make']:6.2f} s, "
-              f"cold {cold['make']:6.2f} s, warm {warm['make']:5.2f} s ({warm['cpu']:.2f} CPU-s)  "
-              f"(imports {warm['import']:.2f} s)", flush=True)
+              f"cold {cold['make']:6.2f} s, warm {warm['make']:5.2f} s ({warm['cpu']:.2f} CPU-s); warm as a "
+              f"process's first make {first['make']:.2f} s after {first['import']:.2f} s of imports", flush=True)
         if episodes == "ID" and scenario == "DR_USA_Roundabout_FT":
             for vec in ("dummy", "subproc"):
                 r = probe(config, vec)
@@ -94,8 +101,9 @@ def main(argv=None) -> None:
         from irl.results import write_result
         path = write_result("env_startup", {
             "make": {"columns": ["episodes", "count", "no episode cache [s]", "cold [s]", "warm [s]", "warm [CPU-s]",
-                                 "imports [s]"],
-                     "rows": rows, "note": f"gymnasium.make in a fresh interpreter, modules imported first; "
+                                 "warm, first make of a process [s]", "imports before it [s]"],
+                     "rows": rows, "note": f"gymnasium.make in a fresh interpreter after a first make of the synthetic "
+                                           f"roundabout (lazy imports done), and as the process's first make; "
                                            f"load average {os.getloadavg()[0]:.1f} on 2 shared cores"},
             "vec": {"columns": ["episodes", "vec env", "make_vec_env + reset, 2 workers, warm [s]"],
                     "rows": vec_rows}},
