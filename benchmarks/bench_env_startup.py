@@ -3,7 +3,8 @@ the synthetic roundabout (which imports what a make loads lazily: scipy.signal, 
 also as the process's first make (those imports inside it): without the episode cache (``cache_episodes=False``: the
 scenario's tracks and cached matches read, the episodes extracted, what every make paid before), cold (no
 episode entry yet: extracted and stored) and warm (the entry read); and SB3's ``make_vec_env`` with 2 workers
-(Dummy and Subproc) from the warm cache.
+(Dummy, and Subproc with fork and with forkserver, SB3's default, whose workers are fresh interpreters that
+import everything again) from the warm cache.
 
     PYTHONPATH=$PWD python benchmarks/bench_env_startup.py [--data-root ../shared/interaction] [--json-dir results]
 
@@ -35,16 +36,18 @@ config, vec, prewarm = json.loads(sys.argv[1]), sys.argv[2], sys.argv[3] == "1"
 if prewarm:   # what a make imports on first use (scipy.signal, numba, lanelet2) and numba's cached code, first
     gymnasium.make(ENV_ID).close()
     imported = time.perf_counter() - t
+if vec != "none":   # imported before the clock starts: stable-baselines3 imports torch
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 t, cpu = time.perf_counter(), time.process_time()
 if vec == "none":
     env = gymnasium.make(ENV_ID, config=config)
     n = len(env.unwrapped.demonstrations)
 else:
-    from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
-    cls = SubprocVecEnv if vec == "subproc" else DummyVecEnv
-    # "module:id": forkserver workers import the package, which registers the id
-    env = make_vec_env("roundabout_env:" + ENV_ID, n_envs=2, seed=0, env_kwargs={"config": config}, vec_env_cls=cls)
+    cls, kw = (DummyVecEnv, {}) if vec == "dummy" else (SubprocVecEnv, {"start_method": vec.split("-")[1]})
+    # "module:id": workers started by forkserver import the package, which registers the id
+    env = make_vec_env("roundabout_env:" + ENV_ID, n_envs=2, seed=0, env_kwargs={"config": config}, vec_env_cls=cls,
+                       vec_env_kwargs=kw)
     env.reset()
     n = env.num_envs
 made, cpu = time.perf_counter() - t, time.process_time() - cpu
@@ -93,10 +96,11 @@ def main(argv=None) -> None:
               f"cold {cold['make']:6.2f} s, warm {warm['make']:5.2f} s ({warm['cpu']:.2f} CPU-s); warm as a "
               f"process's first make {first['make']:.2f} s after {first['import']:.2f} s of imports", flush=True)
         if episodes == "ID" and scenario == "DR_USA_Roundabout_FT":
-            for vec in ("dummy", "subproc"):
+            for vec in ("dummy", "subproc-fork", "subproc-forkserver"):
                 r = probe(config, vec)
                 vec_rows.append([name, vec, round(r["make"], 2)])
-                print(f"{'':36s} make_vec_env, 2 workers ({vec}), warm: {r['make']:.2f} s (with the first reset)")
+                print(f"{'':36s} make_vec_env, 2 workers ({vec}), warm: {r['make']:.2f} s (with the first reset)",
+                      flush=True)
     if args.json_dir:
         from irl.results import write_result
         path = write_result("env_startup", {

@@ -130,17 +130,16 @@ def test_reset_selects_an_episode_by_its_key():
 
 
 def test_episodes_of_several_scenarios_drive_on_their_own_maps():
-    from types import SimpleNamespace
+    import copy
     base = make_env()
-    other_map = SimpleNamespace(**vars(base.road_map)) if hasattr(base.road_map, "__dict__") else None
-    if other_map is None:
-        pytest.skip("the road map cannot be copied")
+    other_map = copy.copy(base.road_map)   # another map object: each episode must drive on its own
     demos = base.demonstrations[:2]
     env = make_env(episode_loader=lambda config: ([base.road_map, other_map], demos))
     env.reset(seed=0, options={"episode": 1})
-    assert env.road_map is other_map
+    assert env.road_map is other_map and env.network.road_map is other_map
+    env.step(env.log_action())
     env.reset(seed=0, options={"episode": 0})
-    assert env.road_map is base.road_map
+    assert env.road_map is base.road_map and env.network.road_map is base.road_map
 
 
 def test_scenario_list_and_all_on_the_real_root(real_root):
