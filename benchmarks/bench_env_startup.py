@@ -33,8 +33,9 @@ from roundabout_env.registration import ENV_ID, register_envs
 register_envs()
 imported = time.perf_counter() - t
 config, vec, prewarm = json.loads(sys.argv[1]), sys.argv[2], sys.argv[3] == "1"
-if prewarm:   # what a make imports on first use (scipy.signal, numba, lanelet2) and numba's cached code, first
-    gymnasium.make(ENV_ID).close()
+if prewarm:   # what a make imports on first use (scipy.signal, numba, lanelet2) and numba's cached code, first;
+    # on the synthetic test split, so that the synthetic row's (train) entry is not written by it
+    gymnasium.make(ENV_ID, config={"split": "test"}).close()
     imported = time.perf_counter() - t
 if vec != "none":   # imported before the clock starts: stable-baselines3 imports torch
     from stable_baselines3.common.env_util import make_vec_env
