@@ -70,6 +70,28 @@ class Episode(Protocol):
     def initial_state(self) -> dict: ...     # xy, heading, speed, a_lon at frame 0
 
 
+def final_station(reference, xy: np.ndarray, s0: float) -> float:
+    """The station (reference arc length) of the last of positions ``xy`` that start at station ``s0``: the
+    final position projected on the stretch of reference the drive can have reached (a route that passes near
+    itself, a loop, would otherwise give the wrong lap). The sampler's goal and the env's share it."""
+    from roundabout_env.geometry import project_to_polyline
+    xy = np.asarray(xy, float)
+    travelled = float(np.hypot(*np.diff(xy, axis=0).T).sum())
+    near = (reference.s >= s0 + 0.5 * travelled - 5.0) & (reference.s <= s0 + 1.5 * travelled + 5.0)
+    if near.sum() < 2:
+        return float(reference.project(xy[-1:])[0][0])
+    first = int(np.argmax(near))
+    return float(reference.s[first] + project_to_polyline(xy[-1:], reference.xy[near])[1][0])
+
+
+def goal_station(episode: Episode) -> float:
+    """The episode's goal: the station (arc length along its route's reference) where the human's recorded
+    drive ends. Not the route's end: the recorded area (and a demonstration's window) stops short of it, so
+    a goal there is one the human never reaches (on SR's NID test episodes the drives end 18-19 m before)."""
+    xy = np.asarray(episode.xy, float)
+    return final_station(episode.reference, xy, float(episode.reference.project(xy[:1])[0][0]))
+
+
 def obstacles(episode: Episode) -> Agents:
     """Everything the ego must not hit: the episode's recorded agents and, for an ID pair, the other vehicle
     when it is not among them (heading and speed from its smoothed kinematics). Frames where an agent is

@@ -14,7 +14,7 @@ from functools import lru_cache
 import numpy as np
 
 from roundabout_env.cache import reduced_precision
-from roundabout_env.episode import Agents
+from roundabout_env.episode import Agents, final_station
 from roundabout_env.kinematics import DT
 
 from irl.sampler.collision import collides, disk_cover
@@ -245,14 +245,5 @@ def goal_offsets(rng: np.random.Generator, tolerance: float, band: str, shape: t
 
 
 def goal_station(demo, s0: float) -> float:
-    """The demonstration's final station (reference arc length), from start station ``s0``: the final
-    position projected on the stretch of reference it can have reached (a route that passes near itself,
-    a loop, would otherwise give the wrong lap)."""
-    from roundabout_env.geometry import project_to_polyline
-    xy, ref = demo.kin.xy, demo.reference
-    travelled = float(np.hypot(*np.diff(xy, axis=0).T).sum())
-    near = (ref.s >= s0 + 0.5 * travelled - 5.0) & (ref.s <= s0 + 1.5 * travelled + 5.0)
-    if near.sum() < 2:
-        return float(ref.project(xy[-1:])[0][0])
-    first = int(np.argmax(near))
-    return float(ref.s[first] + project_to_polyline(xy[-1:], ref.xy[near])[1][0])
+    """The demonstration's final station from start station ``s0``, of its smoothed positions."""
+    return final_station(demo.reference, demo.kin.xy, s0)

@@ -152,10 +152,16 @@ class EnvConfig:
     """SMIRLRoundabout-v0 configuration; the defaults run the embedded synthetic roundabout."""
 
     data_root: str | None = None              # an INTERACTION root; None: the synthetic roundabout
-    scenario: str = "DR_USA_Roundabout_FT"    # used with data_root
-    episodes: Literal["NID", "ID"] = "NID"
+    # used with data_root: a scenario, a list of them, or "all" (every roundabout scenario of the root)
+    scenario: str | tuple[str, ...] = "DR_USA_Roundabout_FT"
+    # NID / ID: the demonstrations; drive: the whole recorded drives of the egos of the drive_of demonstrations
+    episodes: Literal["NID", "ID", "drive"] = "NID"
+    drive_of: Literal["NID", "ID"] = "ID"     # with episodes="drive": whose egos (an ID window is about 3 s)
     split: Literal["train", "test", "reserve", "all"] = "train"
+    cache_episodes: bool = True               # read the episodes from the content-keyed cache (start-up <= 1 s)
+    # sequential: every episode once per pass, in a permutation drawn from (reset seed, rank); random: draws
     order: Literal["sequential", "random"] = "sequential"
+    rank: int = 0                             # a worker's rank: workers given one seed still play different orders
     horizon: int | None = None                # policy steps; None: the demonstration's length
     simulation_frequency: int = 10            # Hz; the log is replayed one frame per simulation step
     policy_frequency: int = 10                # Hz
@@ -165,7 +171,9 @@ class EnvConfig:
     # m a corner of the ego's footprint may leave it before the episode metric "offroad" counts it: the
     # recorded drivers' corners reach 1.36 m outside FT's lanelets (train split, docs/observations-and-metrics.md)
     offroad_corner_margin: float = 1.5
-    goal_tolerance: float = 2.0               # m before the route's end that counts as reaching it
+    # m short of the goal (the station where the human's drive ends, roundabout_env.episode.goal_station) that
+    # counts as reaching it: covers the ego's tracking error when it replays the log (ADE < 0.1 m) with room
+    goal_tolerance: float = 2.0
     agents: AgentsConfig = field(default_factory=AgentsConfig)
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     action: ActionConfig = field(default_factory=ActionConfig)
@@ -209,6 +217,9 @@ def _validate(c: Any) -> None:
                f"got {c.simulation_frequency}")
         _check(c.policy_frequency in (1, 2, 5, 10),
                f"policy_frequency must divide the 10 Hz simulation (1, 2, 5 or 10), got {c.policy_frequency}")
+        _check(c.rank >= 0, f"rank must be >= 0, got {c.rank}")
+        _check(isinstance(c.scenario, str) or (len(c.scenario) > 0 and all(isinstance(s, str) for s in c.scenario)),
+               f"scenario must be a scenario name, a non-empty list of them or 'all', got {c.scenario!r}")
         _check(c.horizon is None or c.horizon >= 1, f"horizon must be >= 1 step or None, got {c.horizon}")
         _check(c.offroad_margin >= 0, f"offroad_margin must be >= 0, got {c.offroad_margin}")
         _check(c.offroad_corner_margin >= 0, f"offroad_corner_margin must be >= 0, got {c.offroad_corner_margin}")

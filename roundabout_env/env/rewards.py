@@ -45,13 +45,8 @@ class RewardsAndMetrics:
                      + w.offroad * self._last_rewards["offroad"])
 
     @property
-    def goal_s(self) -> float:
-        """Arc length [m] along the reference path at which the ego has reached its goal."""
-        return self.demonstration.reference.length - self.cfg.goal_tolerance
-
-    @property
     def reached_goal(self) -> bool:
-        return self.s_now >= self.goal_s
+        return self.s_now >= self.goal_s - self.cfg.goal_tolerance   # goal_s: set by the env's reset
 
     def step_features(self) -> dict[str, float] | None:
         """Per-step feature terms at the current frame, from the last ``FEATURE_WINDOW`` frames of the
