@@ -57,7 +57,8 @@ def test_env_observes_the_route_frame_on_the_toy_route():
     assert names == ("lateral_offset", "heading_error", "curvature_5m", "curvature_10m", "curvature_20m",
                      "remaining_distance", "speed_limit")
     ref = toy_route(env.road_map)
-    goal = ref.length - env.cfg.goal_tolerance
+    goal = float(ref.project(np.asarray(env.demonstration.xy, float)[-1])[0])   # where the drive ends
+    assert goal == pytest.approx(env.goal_s)
     # on the straight entry (60 m long): no curvature within 20 m ahead
     route = _route_at(env, 20.0, 0.8, -0.3)
     np.testing.assert_allclose(route, [0.8, -0.3, 0, 0, 0, goal - 20.0, 11.18], atol=1e-6)
