@@ -279,11 +279,15 @@ class GCL:
 
 
 def make_ppo(venv, cfg: GCLConfig):
-    """GCL's generator: stable-baselines3 PPO with a Gaussian MLP policy over continuous actions."""
+    """GCL's generator: stable-baselines3 PPO with a Gaussian MLP policy over continuous actions, logging
+    nowhere (SB3's default logger makes an empty ``SB3-<date>`` folder in the temp directory per run)."""
     from stable_baselines3 import PPO
-    return PPO("MlpPolicy", venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.n_epochs,
-               learning_rate=cfg.learning_rate, gamma=cfg.gamma, seed=cfg.seed, device="cpu", verbose=0,
-               policy_kwargs={"log_std_init": cfg.log_std_init, "net_arch": list(cfg.policy_hidden)})
+    from stable_baselines3.common.logger import Logger
+    model = PPO("MlpPolicy", venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.n_epochs,
+                learning_rate=cfg.learning_rate, gamma=cfg.gamma, seed=cfg.seed, device="cpu", verbose=0,
+                policy_kwargs={"log_std_init": cfg.log_std_init, "net_arch": list(cfg.policy_hidden)})
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
 
 
 def _pad_to(a: torch.Tensor, other: torch.Tensor) -> torch.Tensor:

@@ -156,3 +156,28 @@ def test_short_run_scores_demonstrations_above_the_initial_policy(synthetic):
     xy = trainer.predict(reward, demos[:2])
     assert [p.shape for p in xy] == [d.xy.shape for d in demos[:2]]
     assert np.allclose(xy[0][0], demos[0].initial_state["xy"])
+
+
+def test_a_fit_leaves_nothing_in_the_temp_directory(synthetic, tmp_path, monkeypatch):
+    # SB3's default logger makes an SB3-<date> folder in tempfile.gettempdir() on every learn()
+    import tempfile
+    from irl.learning.sample_features import RedistributionConfig
+    from irl.learning.trainer import TrainingData
+    from irl.sampler import SamplerConfig, sample_split
+    from roundabout_env.features import NID_FEATURES
+    every, road_map, scenario = synthetic
+    demos = every[:2]
+    data = TrainingData(demos, sample_split(demos, SamplerConfig(), seed=0, progress=False), NID_FEATURES,
+                        np.ones(4), {scenario: road_map}, RedistributionConfig(n_samples=20))
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    monkeypatch.delenv("SB3_LOGDIR", raising=False)
+    # torch's own compile cache (torchinductor_<user>, once per machine, on its first import of _dynamo,
+    # which torch.optim does lazily) is a cache, not a run's litter: created before the listing
+    import torch._dynamo  # noqa: F401
+    before = sorted(p.name for p in tmp_path.iterdir())
+    trainer = make_trainer({"total_timesteps": 128, "n_envs": 1, "n_steps": 64, "batch_size": 32, "n_epochs": 1,
+                            "bc_steps": 0, "cost_steps": 1, "hidden": (8,), "policy_hidden": (8,),
+                            "validation": False, "progress": False})
+    _, history = trainer.fit(data)
+    assert history.info["timesteps"] == 128
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
