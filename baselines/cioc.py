@@ -189,9 +189,16 @@ class CIOC:
             lo, hi = (lo, mid) if all(ok(mid)) else (mid, hi)
         return 2.0 * hi, exps, dropped
 
+    def for_protocol(self, goal: str) -> "CIOC":
+        """This trainer for a sampler protocol (irl.sampler.config.GOALS): the fit is the same under every
+        protocol (``uses_samples = False``), the own prediction is not: it ends at the demonstration's goal in
+        the paper protocol ("station") and is free in the free-end one, as Opt-IRL's forward problem."""
+        return CIOC(replace(self.config, forward=replace(self.config.forward, goal=goal != "free")))
+
     def predict(self, reward: LinearReward, demos: Sequence, feature_config: FeatureConfig = FeatureConfig()
                 ) -> list[np.ndarray]:
-        """CIOC's own prediction: the reward-optimal trajectory from each demonstration's initial state."""
+        """CIOC's own prediction: the reward-optimal trajectory from each demonstration's initial state
+        (to its goal or free, as ``config.forward.goal`` says: see :meth:`for_protocol`)."""
         return predict_trajectories(reward, demos, self.config.forward, feature_config)
 
 

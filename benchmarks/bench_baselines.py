@@ -33,7 +33,7 @@ from irl.data.demonstrations import load_demonstrations
 from irl.evaluation.experiments import score
 from irl.evaluation.metrics import trajectory_errors, win_counts
 from irl.learning.sample_features import sample_features
-from irl.learning.trainer import TrainingData, available_methods, make_trainer
+from irl.learning.trainer import TrainingData, available_methods, for_protocol, make_trainer, predicts
 from irl.model.reward import LinearReward, json_default
 from irl.sampler import sample_split
 from roundabout_env.synthetic import SYNTHETIC_SCENARIO, default_root
@@ -136,8 +136,8 @@ def score_on_test(args, kind: str, data: TrainingData, rewards: dict) -> dict:
         out[m] = {"med_best_sample": s["med"], "ade": s["ade"], "log_likelihood": s["log_likelihood"],
                   "wins": wins.get(m), "feature_deviation": s.get("feature_deviation"),
                   "normalized_weights": rewards[m].normalized_weights()}
-        trainer = make_trainer(m)
-        if callable(getattr(trainer, "predict", None)):
+        trainer = for_protocol(make_trainer(m), "station")   # the sampler's default protocol, as the samples'
+        if predicts(trainer):
             med, ade, fde = trajectory_errors([d.xy for d in test], trainer.predict(rewards[m], test))
             out[m]["own_prediction"] = {"med": float(med.mean()), "med_std": float(med.std()),
                                         "ade": float(ade.mean()), "fde": float(fde.mean())}

@@ -43,10 +43,12 @@ def studies():
     register_method("count-free", lambda overrides=None: _Counting("count-free", uses_samples=False))
     register_method("count-samples", lambda overrides=None: _Counting("count-samples", uses_samples=True))
     register_method("count-protocol", lambda overrides=None: _PerProtocol("count-protocol", uses_samples=False))
-    for name in ("count-free", "count-samples", "count-protocol"):
+    register_method("count-protocol-fit", lambda overrides=None: _PerProtocol("count-protocol-fit", uses_samples=True))
+    names = ("count-free", "count-samples", "count-protocol", "count-protocol-fit")
+    for name in names:
         CALLS[name] = []
     dset = load_demonstrations(default_root(), SYNTHETIC_SCENARIO, "NID", progress=False)
-    cfg = ExperimentConfig(methods=("count-free", "count-samples", "count-protocol"),
+    cfg = ExperimentConfig(methods=names,
                            redistribution=RedistributionConfig(n_samples=50), executor=ExecutorConfig(workers=1))
     return run_protocols("NID", SYNTHETIC_SCENARIO, dset.split("train")[:3], dset.split("test")[:3], {}, cfg,
                          progress=False, log=lambda s: None)
@@ -56,28 +58,48 @@ def test_a_sample_free_method_is_fitted_once_and_scored_under_every_protocol(stu
     first, second = studies
     assert [c[0] for c in CALLS["count-free"]] == ["fit", "predict"]         # once, not once per protocol
     assert second.rewards["count-free"] is first.rewards["count-free"]
-    assert second.reused == {"count-free": "station"} and first.reused == {}
+    assert second.reused["count-free"] == "station" and first.reused == {}
     assert np.array_equal(second.own_predictions["count-free"]["med"], first.own_predictions["count-free"]["med"])
     # scored on each protocol's own test samples: the log-likelihoods are those of different sample sets
     for study in studies:
         assert study.seen["count-free"].n_demonstrations == 3
         assert np.allclose(study.seen["count-free"].log_likelihood, study.seen["count-samples"].log_likelihood)
     assert not np.allclose(first.test.f_samples, second.test.f_samples, equal_nan=True)
-    assert "reused" in time_table(studies) and second.to_dict()["reused_fits"] == {"count-free": "station"}
+    assert "reused" in time_table(studies) and second.to_dict()["reused_fits"]["count-free"] == "station"
 
 
 def test_sample_reading_and_protocol_dependent_methods_are_fitted_per_protocol(studies):
     assert [c for c in CALLS["count-samples"] if c[0] == "fit"] == [("fit", None, 3)] * 2
     # set up for each protocol in the order of the config, and never reused
-    assert [c for c in CALLS["count-protocol"] if c[0] == "fit"] == [("fit", "station", 3), ("fit", "free", 3)]
-    assert "count-protocol" not in studies[1].reused
+    assert [c for c in CALLS["count-protocol-fit"] if c[0] == "fit"] == [("fit", "station", 3), ("fit", "free", 3)]
+    assert "count-protocol-fit" not in studies[1].reused
 
 
-def test_opt_irl_follows_the_protocol_and_cioc_reads_no_samples():
-    from baselines.cioc import CIOC
+def test_a_sample_free_fit_is_reused_but_its_own_prediction_follows_the_protocol(studies):
+    # CIOC's case: one fit, a prediction to the goal in the paper protocol and a free one in the free-end one
+    assert CALLS["count-protocol"] == [("fit", "station", 3), ("predict", "station"), ("predict", "free")]
+    assert studies[1].reused == {"count-free": "station", "count-protocol": "station"}
+    assert studies[1].rewards["count-protocol"] is studies[0].rewards["count-protocol"]
+
+
+def test_opt_irl_and_cioc_follow_the_protocol_and_cioc_reads_no_samples():
+    from baselines.cioc import make_cioc
     from baselines.opt_irl import make_opt_irl
-    trainer = make_opt_irl({"max_iter": 3})
-    assert trainer.for_protocol("free").config.forward.goal is False
-    assert trainer.for_protocol("station").config.forward.goal is True
-    assert trainer.for_protocol("free").config.max_iter == 3
-    assert CIOC.uses_samples is False and getattr(trainer, "uses_samples", True) is True
+    from irl.learning.trainer import for_protocol, predicts, uses_samples
+    for trainer in (make_opt_irl({"max_iter": 3}), make_cioc({"max_outer": 3})):
+        assert for_protocol(trainer, "free").config.forward.goal is False
+        assert for_protocol(trainer, "station").config.forward.goal is True
+        assert for_protocol(trainer, "free").config == trainer.config.__class__(
+            **{**trainer.config.__dict__, "forward": for_protocol(trainer, "free").config.forward})
+        assert predicts(trainer)
+    assert uses_samples(make_cioc()) is False and uses_samples(make_opt_irl()) is True
+
+
+def test_a_trainer_with_fit_alone_has_the_defaults():
+    from irl.learning.trainer import for_protocol, predicts, uses_samples
+
+    class FitOnly:
+        def fit(self, data):
+            raise AssertionError("not called")
+    trainer = FitOnly()
+    assert uses_samples(trainer) and for_protocol(trainer, "free") is trainer and not predicts(trainer)

@@ -11,11 +11,12 @@ A trainer may also offer ``predict(reward, demos) -> [(N_i, 2) positions]``, its
 prediction (the protocol of the baselines' authors); the runner then reports the MED of those predictions on
 the test split beside the highest-reward-sample MED every method gets.
 
-Two more optional capabilities, read with ``getattr``: ``uses_samples = False`` says a fit depends on neither
-the sample sets nor the sampler's protocol (CIOC: its likelihood is a local expansion at each demonstration),
-so :func:`run_protocols` fits it once per kind and scores that reward (and its own prediction) on every
-protocol's test samples; ``for_protocol(goal) -> trainer`` gives the trainer set up for a sampler protocol
-(Opt-IRL: its forward problem ends at the goal in the paper protocol and is free in the free-end one).
+Two more optional capabilities, declared in :mod:`irl.learning.trainer`: ``uses_samples = False`` says a fit
+depends on neither the sample sets nor the sampler's protocol (CIOC: its likelihood is a local expansion at each
+demonstration), so :func:`run_protocols` fits it once per kind and scores that reward on every protocol's test
+samples; ``for_protocol(goal) -> trainer`` gives the trainer set up for a sampler protocol (Opt-IRL: its forward
+problem ends at the goal in the paper protocol and is free in the free-end one; CIOC: its own prediction does),
+and a reused fit's own prediction is then made again by the protocol's trainer.
 """
 from __future__ import annotations
 
@@ -30,8 +31,8 @@ from irl.executor import ExecutorConfig, one_thread
 from irl.evaluation.metrics import Evaluation, evaluate, trajectory_errors, win_counts
 from irl.learning.sample_features import (RedistributionConfig, SampleFeatures, default_names, remember_features,
                                           sample_features, set_features)
-from irl.learning.trainer import (FitHistory, Reward, TrainingData, available_methods, make_trainer,
-                                  method_factory)
+from irl.learning.trainer import (FitHistory, PerProtocol, Reward, TrainingData, available_methods, for_protocol,
+                                  make_trainer, method_factory, predicts, uses_samples)
 from irl.sampler import SamplerConfig, sample_split
 from irl.sampler.config import GOALS, PROTOCOL_LABELS
 from roundabout_env.features import FeatureContext
@@ -197,20 +198,17 @@ def _run_study(kind, scenario, train, test, unseen, config, progress, log, road_
     for method in cfg.methods:
         log(f"[{tag}] training {method}")
         t0 = time.perf_counter()
-        trainer = cfg.trainer(method)
-        per_protocol = callable(getattr(trainer, "for_protocol", None))
-        if per_protocol:
-            trainer = trainer.for_protocol(cfg.sampler.goal)
-        sample_free = not (per_protocol or getattr(trainer, "uses_samples", True))
-        if reuse is not None and method in reuse.rewards and sample_free:
+        trainer = for_protocol(cfg.trainer(method), cfg.sampler.goal)
+        if reuse is not None and method in reuse.rewards and not uses_samples(trainer):
             res.reused[method] = reuse.reused.get(method, reuse.protocol)
             log(f"[{tag}] {method} reads no samples: its fit of the {res.reused[method]} protocol is reused")
             res.rewards[method], res.histories[method] = reuse.rewards[method], reuse.histories[method]
-            for key in (f"training_{method}", f"own_prediction_{method}"):
-                if key in reuse.times:
-                    res.times[key] = reuse.times[key]
-            if method in reuse.own_predictions:   # from the test demonstrations alone: no samples either
+            res.times[f"training_{method}"] = reuse.times[f"training_{method}"]
+            if predicts(trainer) and isinstance(trainer, PerProtocol):   # the prediction follows the protocol
+                own_prediction(res, method, trainer, res.rewards[method], test, log, tag)
+            elif method in reuse.own_predictions:   # from the test demonstrations alone: no samples either
                 res.own_predictions[method] = reuse.own_predictions[method]
+                res.times[f"own_prediction_{method}"] = reuse.times[f"own_prediction_{method}"]
             res.seen[method] = score(res.rewards[method], res.test, test, method)
             for k, sf in unseen_sf.items():
                 res.unseen.setdefault(k, {})[method] = score(res.rewards[method], sf, unseen[k], method)
@@ -219,12 +217,8 @@ def _run_study(kind, scenario, train, test, unseen, config, progress, log, road_
         res.times[f"training_{method}"] = time.perf_counter() - t0
         res.rewards[method], res.histories[method] = reward, history
         res.seen[method] = score(reward, res.test, test, method)
-        if callable(getattr(trainer, "predict", None)):   # optional capability: the method's own prediction
-            log(f"[{tag}] {method}: its own predictions of the test split")
-            t0 = time.perf_counter()
-            med, ade, fde = trajectory_errors([np.asarray(d.xy) for d in test], trainer.predict(reward, test))
-            res.own_predictions[method] = {"med": med, "ade": ade, "fde": fde}
-            res.times[f"own_prediction_{method}"] = time.perf_counter() - t0
+        if predicts(trainer):   # optional capability: the method's own prediction
+            own_prediction(res, method, trainer, reward, test, log, tag)
         for k, sf in unseen_sf.items():
             res.unseen.setdefault(k, {})[method] = score(reward, sf, unseen[k], method)
     if ABLATION_METHOD in cfg.methods:
@@ -237,6 +231,16 @@ def _run_study(kind, scenario, train, test, unseen, config, progress, log, road_
                               "without": score(res.reward_without, res.test, test,
                                                f"{ABLATION_METHOD} w/o re-distribution")}
     return res
+
+
+def own_prediction(res: "StudyResult", method: str, trainer, reward: Reward, test: list, log: Callable,
+                   tag: str) -> None:
+    """The MED, ADE and FDE of the method's own predictions of the test split, timed, into ``res``."""
+    log(f"[{tag}] {method}: its own predictions of the test split")
+    t0 = time.perf_counter()
+    med, ade, fde = trajectory_errors([np.asarray(d.xy) for d in test], trainer.predict(reward, test))
+    res.own_predictions[method] = {"med": med, "ade": ade, "fde": fde}
+    res.times[f"own_prediction_{method}"] = time.perf_counter() - t0
 
 
 def run_protocols(kind: str, scenario: str, train: list, test: list, unseen: dict[str, list],

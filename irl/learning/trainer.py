@@ -115,9 +115,51 @@ class Reward(Protocol):
 
 
 class Trainer(Protocol):
-    """An IRL method: ``fit(data) -> (reward, history)``."""
+    """An IRL method: ``fit(data) -> (reward, history)``. Three capabilities are optional, each declared by a
+    protocol below and read through the function beside it (a trainer with ``fit`` alone is a full method)."""
 
     def fit(self, data: TrainingData) -> tuple[Reward, FitHistory]: ...
+
+
+@runtime_checkable
+class DeclaresSampleUse(Protocol):
+    """``uses_samples = False``: the fit depends on neither the sample sets nor the sampler's protocol (CIOC,
+    a local expansion at each demonstration; GCL, its own rollouts), so a study fits it once per kind and
+    scores that reward under every protocol."""
+
+    uses_samples: bool
+
+
+@runtime_checkable
+class PerProtocol(Protocol):
+    """``for_protocol(goal)``: the trainer set up for a sampler protocol (irl.sampler.config.GOALS): Opt-IRL's
+    forward problem, and CIOC's own prediction, end at the goal in the paper protocol and are free in the
+    free-end one."""
+
+    def for_protocol(self, goal: str) -> Trainer: ...
+
+
+@runtime_checkable
+class Predicts(Protocol):
+    """``predict(reward, demos) -> [(N_i, 2) positions]``: the method's own forward-optimised prediction from
+    each demonstration's initial state (the protocol of the baselines' authors)."""
+
+    def predict(self, reward: Reward, demos: Sequence["Demonstration"]) -> list[np.ndarray]: ...
+
+
+def uses_samples(trainer: Trainer) -> bool:
+    """Whether the trainer's fit reads the sample sets or depends on the sampler's protocol (the default)."""
+    return not isinstance(trainer, DeclaresSampleUse) or bool(trainer.uses_samples)
+
+
+def for_protocol(trainer: Trainer, goal: str) -> Trainer:
+    """The trainer set up for the sampler protocol ``goal`` (itself when it has no protocol-dependent part)."""
+    return trainer.for_protocol(goal) if isinstance(trainer, PerProtocol) else trainer
+
+
+def predicts(trainer: Trainer) -> bool:
+    """Whether the trainer offers its own forward prediction (:class:`Predicts`)."""
+    return isinstance(trainer, Predicts)
 
 
 # --------------------------------------------------------------------------- registry
