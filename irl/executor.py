@@ -28,6 +28,9 @@ from typing import Any, Callable, Iterator, Sequence
 from threadpoolctl import threadpool_limits
 
 RAY_ADDRESS_VAR = "SMIRL_RAY_ADDRESS"
+# "1": no thread pinning at all (neither the workers' nor one_thread's), so that a test or a user can check that
+# the results do not depend on the thread count; the pinning is a speed and bit-exactness convenience only
+NO_PINNING_VAR = "SMIRL_NO_THREAD_PINNING"
 INSTALL_RAY = 'Ray is not installed: pip install -e ".[ray]"'
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 # glibc's mallopt parameters (malloc.h), and the sizes the workers use (see retain_freed_memory)
@@ -85,16 +88,25 @@ def raise_failures(what: str, failures: dict[str, Failure]) -> None:
         raise TaskFailures(what, failures)
 
 
+def thread_pinning() -> bool:
+    """Whether the workers and :func:`one_thread` pin one thread (unless ``$SMIRL_NO_THREAD_PINNING`` is 1)."""
+    value = os.environ.get(NO_PINNING_VAR, "").strip()
+    if value not in ("", "0", "1"):
+        raise ValueError(f"${NO_PINNING_VAR} must be 0 or 1, got {value!r}")
+    return value != "1"
+
+
 def single_threaded() -> None:
     """Worker setup: one BLAS / torch thread (the workers are the parallelism; more threads per process
     only oversubscribe the cores), and SIGINT left to the driver, which stops the workers itself."""
-    for v in _THREAD_VARS:   # for libraries loaded from here on ...
-        os.environ[v] = "1"
-    # ... and the BLAS numpy already loaded before the fork, which read its thread count then: two workers
-    # with two spinning BLAS threads each on two cores took the NID study from 18.7 to 22-25 s
-    threadpool_limits(1)
-    if "torch" in sys.modules:
-        sys.modules["torch"].set_num_threads(1)
+    if thread_pinning():
+        for v in _THREAD_VARS:   # for libraries loaded from here on ...
+            os.environ[v] = "1"
+        # ... and the BLAS numpy already loaded before the fork, which read its thread count then: two workers
+        # with two spinning BLAS threads each on two cores took the NID study from 18.7 to 22-25 s
+        threadpool_limits(1)
+        if "torch" in sys.modules:
+            sys.modules["torch"].set_num_threads(1)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     retain_freed_memory()
 
@@ -108,6 +120,9 @@ def one_thread():
     without this the same seed gave other tables on another thread count."""
     # torch imported inside the block would keep its own thread count (threadpoolctl limits only the libraries
     # loaded on entry), so callers import what they need first (run_study imports the methods)
+    if not thread_pinning():
+        yield
+        return
     torch = sys.modules.get("torch")
     threads = torch.get_num_threads() if torch else None
     if torch:
