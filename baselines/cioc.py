@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import asdict, dataclass, field, replace
-from typing import Any, Mapping, Sequence
+from typing import Any, Literal, Mapping, Sequence
 
 import numpy as np
 import torch
@@ -25,7 +25,7 @@ from scipy.linalg import cho_solve_banded, cholesky_banded
 from tqdm import tqdm
 
 from baselines.controls import inverse_dynamics, rollout_error
-from baselines.expansion import HALF_BAND, control_log_jacobian, control_regulariser, expand
+from baselines.expansion import HALF_BAND, control_log_jacobian, control_regulariser, expand, gauss_newton_expand
 from baselines.forward import ForwardConfig, predict_trajectories
 from baselines.laplace import BandedBatch, DenseBatch, Expansion, curvature, dense_of, factor
 from baselines.lbfgs import minimize_lbfgs
@@ -33,7 +33,7 @@ from irl.executor import one_thread
 from irl.learning.trainer import FitHistory, TrainingData
 from irl.model.reward import LinearReward, make_metadata
 from roundabout_env.configs import merge_config
-from roundabout_env.features import FeatureConfig, FeatureContext, compute_features, feature_array
+from roundabout_env.features import FeatureConfig, FeatureContext, feature_array, per_step_terms
 
 
 @dataclass(frozen=True)
@@ -51,6 +51,15 @@ class CIOCConfig:
     # v_des's Hessian is strongly indefinite), which left the fit to the regulariser (theta_r stalled at
     # 2.5e3); demonstrations drawn from synthetic sample sets need up to ~10 at theta0 and ~0 at the optimum.
     max_reg: float = 100.0
+    # "gauss-newton": each feature's Hessian with the second-order part of its residuals dropped (PSD, see
+    # baselines.expansion.gauss_newton_expand); "exact": Levine's, which is indefinite at standstill (where
+    # 21 of the 150 FT ID training demonstrations factored only with theta_r > max_reg and were left out) and
+    # made the fit hang on round-off (fut_dist 0.65 with one BLAS thread, 7.2 with two, on 30 FT ID pairs)
+    hessian: Literal["gauss-newton", "exact"] = "gauss-newton"
+    # a fixed prior on the controls (theta_r's regulariser at this weight, never driven to zero): the
+    # Savitzky-Golay filter of the features maps 6 directions of each axis's positions to zero acceleration,
+    # so without it -H is singular there whatever theta, and the likelihood followed theta_r down to -inf
+    reg_floor: float = 1e-6
     banded: bool = True           # exploit the band of H in the free positions (False: always dense)
     forward: ForwardConfig = field(default_factory=ForwardConfig)   # its own predictions (``predict``)
 
@@ -60,22 +69,27 @@ class CIOCConfig:
                 raise ValueError(f"CIOCConfig.{name} must be > 0, got {getattr(self, name)!r}")
         if self.max_outer < 1 or self.max_inner < 1:
             raise ValueError("CIOCConfig.max_outer and max_inner must be >= 1")
+        if not self.reg_floor >= 0:
+            raise ValueError(f"CIOCConfig.reg_floor must be >= 0, got {self.reg_floor!r}")
+        if self.hessian not in ("gauss-newton", "exact"):
+            raise ValueError(f"CIOCConfig.hessian must be 'gauss-newton' or 'exact', got {self.hessian!r}")
 
 
 def demonstration_expansion(xy: np.ndarray, context: FeatureContext, names: Sequence[str], scales: np.ndarray,
-                            feature_config: FeatureConfig = FeatureConfig(), banded: bool = True
-                            ) -> tuple[Expansion, dict]:
+                            feature_config: FeatureConfig = FeatureConfig(), banded: bool = True,
+                            hessian: str = "gauss-newton") -> tuple[Expansion, dict]:
     """The expansion of one demonstration in its controls, and figures about it (rollout error ...)."""
     ct = inverse_dynamics(xy)
     head = torch.as_tensor(ct.xy[:2])
     s = torch.as_tensor(np.asarray(scales, dtype=np.float64))
 
-    def cost(q: torch.Tensor) -> torch.Tensor:
-        return compute_features(torch.cat([head, q.reshape(-1, 2)]), context, names, feature_config) / s
+    def terms(q: torch.Tensor) -> torch.Tensor:
+        return per_step_terms(torch.cat([head, q.reshape(-1, 2)]), context, names, feature_config) / s
 
     q = torch.as_tensor(ct.xy[2:]).reshape(-1)
-    exp, was_banded = expand(cost, q, HALF_BAND if banded else None, control_regulariser(ct.n),
-                             control_log_jacobian(ct.dim))
+    how = gauss_newton_expand if hessian == "gauss-newton" else expand
+    exp, was_banded = how(terms if hessian == "gauss-newton" else (lambda z: terms(z).mean(dim=0)), q,
+                          HALF_BAND if banded else None, control_regulariser(ct.n), control_log_jacobian(ct.dim))
     f_raw = feature_array(xy, context, names, feature_config)
     f_exp = feature_array(ct.xy, context, names, feature_config)
     return exp, {"rollout_error_m": rollout_error(ct), "banded": was_banded, "dim": ct.dim,
@@ -103,7 +117,7 @@ class CIOC:
         for demo in tqdm(data.demonstrations, desc="CIOC expansions", leave=False):
             try:
                 e, st = demonstration_expansion(demo.xy, data.context(demo), names, scales, data.feature_config,
-                                                cfg.banded)
+                                                cfg.banded, cfg.hessian)
             except (ValueError, RuntimeError) as exc:
                 unevaluated[demo.key] = f"expansion failed: {exc}"
                 continue
@@ -119,11 +133,12 @@ class CIOC:
         unit = float(np.median([_mean_control_curvature(e) for e in exps]))
         exps = [replace(e, reg=e.reg * unit) for e in exps]
         theta = np.full(len(names), cfg.theta0)
-        needed_initial = sum(factor(curvature(e, theta, 0.0)) is None for e in exps)
+        floor = cfg.reg_floor
+        needed_initial = sum(factor(curvature(e, theta, floor)) is None for e in exps)
         theta_r, exps, dropped = self._feasible(exps, keys, theta)
         unevaluated.update(dropped)
         x = np.r_[np.log(theta), math.log(theta_r)]
-        total = _Objective(exps, len(names))
+        total = _Objective(exps, len(names), floor)
         _, g0 = total(x, 0.0, 0.0)
         mu = float(np.clip(0.1 * np.mean(np.abs(g0)) / theta_r, 1e-2, 1e2))
         lam, prev_r = 0.0, theta_r
@@ -149,7 +164,7 @@ class CIOC:
                 mu *= 10.0
             prev_r = theta_r
         theta = np.exp(x[:-1])
-        not_pd_final = sum(factor(curvature(e, theta, 0.0)) is None for e in exps)
+        not_pd_final = sum(factor(curvature(e, theta, floor)) is None for e in exps)
         info: dict[str, Any] = {
             "theta_r": theta_r, "reg_unit": unit, "max_reg": cfg.max_reg, "needed_regularisation": int(needed_initial),
             "not_pd_at_final_theta_without_reg": int(not_pd_final), "n_evaluated": len(exps),
@@ -170,7 +185,7 @@ class CIOC:
         """Levine's search: theta_r doubled until every -H factors, bisected back, then doubled for safety.
         Demonstrations that no theta_r <= max_reg makes factor are reported and left out."""
         cfg = self.config
-        ok = lambda r: [factor(curvature(e, theta, r)) is not None for e in exps]   # noqa: E731
+        ok = lambda r: [factor(curvature(e, theta, r + cfg.reg_floor)) is not None for e in exps]   # noqa: E731
         good = ok(cfg.max_reg)
         dropped = {k: f"-H not positive definite unless theta_r > max_reg = {cfg.max_reg:.3g} (the regulariser "
                       "would outweigh the features' curvature)" for k, g in zip(keys, good) if not g}
@@ -203,10 +218,12 @@ class CIOC:
 
 
 class _Objective:
-    """-sum_i L_i + mu theta_r^2 / 2 - lambda theta_r over x = (log theta, log theta_r), with its gradient.
-    The expansions are evaluated in batches of similar size (sorted by band width and dimension)."""
+    """-sum_i L_i + mu theta_r^2 / 2 - lambda theta_r over x = (log theta, log theta_r), with its gradient;
+    the likelihoods see the regulariser at theta_r + floor. The expansions are evaluated in batches of
+    similar size (sorted by band width and dimension)."""
 
-    def __init__(self, exps: list[Expansion], n_features: int, batch: int = 64):
+    def __init__(self, exps: list[Expansion], n_features: int, floor: float = 0.0, batch: int = 64):
+        self.floor = floor
         banded = [e for e in exps if e.a.shape[1] < e.dim]
         dense = [e for e in exps if e.a.shape[1] == e.dim]    # a non-banded feature: batched dense LAPACK
         self.batches = []
@@ -221,7 +238,7 @@ class _Objective:
         theta, theta_r = np.exp(x[:-1]), math.exp(x[-1])
         value, g_theta, g_r = 0.0, np.zeros(self.f), 0.0
         for batch in self.batches:
-            v, gt, gr = batch.loglik(theta, theta_r, gradient)
+            v, gt, gr = batch.loglik(theta, theta_r + self.floor, gradient)
             if not np.isfinite(v).all():
                 return math.inf, np.zeros_like(x)
             value += v.sum()

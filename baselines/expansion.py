@@ -31,6 +31,7 @@ from baselines.laplace import Expansion, band_matvec, band_of
 from roundabout_env.kinematics import DT, SG_WINDOW
 
 CostFn = Callable[[torch.Tensor], torch.Tensor]   # (d,) variables -> (F,) normalised cost features
+TermsFn = Callable[[torch.Tensor], torch.Tensor]  # (d,) variables -> (N, F) per-step terms (>= 0), mean = costs
 HALF_BAND = 2 * SG_WINDOW + 1                      # in variables (x, y interleaved)
 
 
@@ -76,6 +77,32 @@ def expand(cost: CostFn, q: torch.Tensor, half_band: int | None = HALF_BAND, reg
     w = a.shape[1]
     reg_band = np.zeros((w, d)) if reg is None else _widen(reg, w)
     return Expansion(grad.detach().numpy(), a, reg_band, const), banded
+
+
+def gauss_newton_expand(terms: TermsFn, q: torch.Tensor, half_band: int | None = HALF_BAND,
+                        reg: np.ndarray | None = None, const: float = 0.0) -> tuple[Expansion, bool]:
+    """The expansion of the costs c_k = mean_t t_tk (per-step terms t >= 0) with the Gauss-Newton Hessian of
+    each term written as a square, t = r^2 with r = sqrt(t): H_k = mean_t 2 grad r grad r^T
+    = mean_t grad t grad t^T / (2 t), positive semi-definite for every feature and every demonstration
+    (the exact Hessian's second-order part, 2 r hess r, is dropped: at standstill the speed's curvature made
+    -H indefinite for any theta). One forward-mode Jacobian of the (N, F) terms; the band is kept where every
+    entry beyond it is zero, else the matrices are dense. Returns the expansion and whether it is banded."""
+    q = q.detach().to(torch.float64)
+    t = terms(q).detach().numpy()                                               # (N, F)
+    jac = torch.func.jacfwd(terms)(q).numpy()                                   # (N, F, d)
+    n, d = t.shape[0], q.numel()
+    weight = np.where(t > 1e-300, 1.0 / np.sqrt(2.0 * np.maximum(t, 1e-300)), 0.0)
+    w_jac = jac * weight[..., None]                                             # grad r (up to sqrt 2)
+    grad = jac.mean(axis=0)                                                     # (F, d)
+    hess = np.einsum("tfi,tfj->fij", w_jac, w_jac) / n                         # (F, d, d)
+    banded = half_band is not None and 2 * (2 * half_band + 1) < d
+    if banded:
+        off = np.abs(np.subtract.outer(np.arange(d), np.arange(d))) > half_band
+        banded = not np.abs(hess[:, off]).max(initial=0.0) > 0.0
+    a = band_of(hess, half_band + 1 if banded else d)
+    w = a.shape[1]
+    reg_band = np.zeros((w, d)) if reg is None else _widen(reg, w)
+    return Expansion(grad, a, reg_band, const), banded
 
 
 def dense_hessians(cost: CostFn, q: torch.Tensor) -> np.ndarray:

@@ -85,7 +85,7 @@ def test_cholesky_rejects_an_indefinite_hessian_with_positive_determinant():
 
 def test_banded_expansion_in_positions_equals_the_control_space_likelihood():
     xy = _curve(60)   # long enough for the banded path (shorter horizons are taken dense at once)
-    exp, st = demonstration_expansion(xy, CTX, NID_FEATURES, SCALES)
+    exp, st = demonstration_expansion(xy, CTX, NID_FEATURES, SCALES, hessian="exact")
     assert st["banded"]
     ct = inverse_dynamics(xy)
     s = torch.as_tensor(SCALES)
@@ -112,14 +112,15 @@ def test_fit_reports_regularisation_and_returns_finite_weights(synthetic_trainin
 
 
 def test_demonstrations_needing_more_than_max_reg_are_reported_not_fitted(synthetic_training):
-    # at theta0 the four synthetic demonstrations need theta_r between 1.3 and 5.4 (units of max_reg)
-    reward, history = CIOC(CIOCConfig(max_outer=1, max_inner=5, max_reg=4.0)).fit(synthetic_training)
+    # Levine's exact Hessians: at theta0 the four synthetic demonstrations need theta_r between 1.3 and 5.4
+    # (units of max_reg)
+    reward, history = CIOC(CIOCConfig(max_outer=1, max_inner=5, max_reg=4.0, hessian="exact")).fit(synthetic_training)
     info = history.info
     assert info["n_evaluated"] >= 1 and info["n_unevaluated"] >= 1 and info["n_evaluated"] + info["n_unevaluated"] == 4
     assert all("max_reg" in why for why in info["unevaluated"].values())
     assert np.isfinite(reward.theta_array).all() and np.isfinite(info["theta_r"])
     with pytest.raises(ValueError, match="max_reg"):
-        CIOC(CIOCConfig(max_outer=1, max_inner=5, max_reg=1.0)).fit(synthetic_training)
+        CIOC(CIOCConfig(max_outer=1, max_inner=5, max_reg=1.0, hessian="exact")).fit(synthetic_training)
 
 
 def test_dense_batch_of_padded_expansions_equals_each_dense_likelihood():
@@ -140,3 +141,37 @@ def test_dense_batch_of_padded_expansions_equals_each_dense_likelihood():
     bad = Expansion(exps[0].b, -exps[0].a, exps[0].reg, exps[0].const)
     vb2 = DenseBatch.of([bad, exps[1]]).loglik(theta, 0.0, gradient=False)[0]
     assert vb2[0] == -math.inf and vb2[1] == pytest.approx(DenseBatch.of([exps[1]]).loglik(theta, 0.0)[0][0], rel=1e-12)
+
+
+@pytest.mark.parametrize("n", [14, 60])   # dense and banded storage
+def test_gauss_newton_hessian_is_twice_the_residual_jacobian_product(n):
+    # a_lon = mean_t r_t^2 with r the longitudinal accelerations: H_GN = 2/N J_r^T J_r, J_r straight from the
+    # kinematics (not through the per-step terms the expansion differentiates)
+    from baselines.expansion import gauss_newton_expand
+    from roundabout_env.features import batch_kinematics, per_step_terms
+    xy = _curve(n)
+    ct = inverse_dynamics(xy)
+    head = torch.as_tensor(ct.xy[:2])
+    q = torch.as_tensor(ct.xy[2:]).reshape(-1)
+    full = lambda z: torch.cat([head, z.reshape(-1, 2)])   # noqa: E731
+    terms = lambda z: per_step_terms(full(z), CTX, ("a_lon", "v_des"))   # noqa: E731
+    exp, banded = gauss_newton_expand(terms, q)
+    assert banded == (n == 60)
+    jac = torch.func.jacrev(lambda z: batch_kinematics(full(z)[None]).a_lon[0])(q).numpy()   # (N, d)
+    expected = 2.0 / n * jac.T @ jac
+    from baselines.laplace import dense_of
+    got = dense_of(exp.a[0])
+    np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-12 * np.abs(expected).max())
+    # the gradient is the exact one; every Gauss-Newton Hessian is positive semi-definite
+    exact = torch.func.jacrev(lambda z: terms(z).mean(dim=0))(q).numpy()
+    np.testing.assert_allclose(exp.b, exact, rtol=1e-9, atol=1e-12 * np.abs(exact).max())
+    for k in range(2):
+        assert np.linalg.eigvalsh(dense_of(exp.a[k])).min() >= -1e-10 * np.abs(exp.a[k]).max()
+
+
+def test_fit_keeps_every_demonstration_and_reaches_the_regularisation_tolerance(synthetic_training):
+    reward, history = CIOC(CIOCConfig()).fit(synthetic_training)
+    info = history.info
+    assert info["n_unevaluated"] == 0 and info["n_evaluated"] == len(synthetic_training.demonstrations)
+    assert info["theta_r"] <= CIOCConfig().reg_tol and not info["theta_r_stalled"]
+    assert history.converged and info["not_pd_at_final_theta_without_reg"] == 0
