@@ -177,7 +177,8 @@ class CIOC:
         reward = LinearReward(names, theta, scales, metadata=make_metadata("CIOC", theta_r=theta_r))
         converged = bool(theta_r <= cfg.reg_tol and res is not None and res.converged)
         history = FitHistory({k: np.asarray(v) for k, v in curves.items()}, iterations, time.perf_counter() - t0,
-                             converged, res.message if res else "", evaluations, info)
+                             converged, res.message if res else "", evaluations, info,
+                             hit_cap=not converged and not stalled, n_dropped=len(unevaluated))
         return reward, history
 
     def _feasible(self, exps: list[Expansion], keys: list[str], theta: np.ndarray

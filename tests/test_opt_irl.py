@@ -72,9 +72,22 @@ def test_fit_returns_finite_weights_with_fixed_norm(synthetic_training):
     assert theta.sum() == pytest.approx(len(theta))
     assert history.iterations == 3 and np.isfinite(history.curve("gap")).all()
     assert history.info["n_unevaluated"] == 0
+    # three iterations with the gap still closing: stopped by the cap, and marked so
+    assert history.hit_cap and not history.converged and history.status == "hit cap"
     pred = OptIRL(OptIRLConfig(forward=ForwardConfig(iterations=10))).predict(reward, synthetic_training.demonstrations[:2])
     assert [p.shape for p in pred] == [d.xy.shape for d in synthetic_training.demonstrations[:2]]
     assert all(np.isfinite(p).all() for p in pred)
+
+
+def test_fit_stops_when_the_validation_gap_is_flat(synthetic_training):
+    # any improvement short of 99 % counts as flat: the first iteration is the best, the second ends the fit
+    cfg = OptIRLConfig(max_iter=10, first_iterations=20, inner_iterations=5, patience=1, plateau_tol=0.99)
+    reward, history = OptIRL(cfg).fit(synthetic_training)
+    assert history.iterations == 2 and history.converged and not history.hit_cap
+    assert "flat" in history.message and len(history.curve("val_gap")) == 2
+    best = history.info["best_iteration"]
+    assert np.allclose(reward.theta_array, history.curve("theta")[best])
+    assert history.curve("val_gap")[best] == history.curve("val_gap").min()
 
 
 def test_factory_reads_nested_overrides():

@@ -88,14 +88,23 @@ class FitHistory:
     message: str = ""
     n_evaluations: int = 0
     info: dict[str, Any] = field(default_factory=dict)   # method-specific figures (e.g. CIOC's theta_r)
+    hit_cap: bool = False         # stopped by its iteration / step cap before its convergence criterion
+    n_dropped: int = 0            # training demonstrations the fit could not use (the tables print it)
 
     def curve(self, name: str) -> np.ndarray | None:
         return self.curves.get(name)
 
+    @property
+    def status(self) -> str:
+        """One word or two for the tables: "converged", "hit cap" or "not converged", and the drops."""
+        word = "converged" if self.converged else "hit cap" if self.hit_cap else "not converged"
+        return word + (f", {self.n_dropped} dropped" if self.n_dropped else "")
+
     def to_dict(self) -> dict[str, Any]:
         return {"curves": {k: np.asarray(v).tolist() for k, v in self.curves.items()},
                 "iterations": self.iterations, "wall_time": self.wall_time, "converged": self.converged,
-                "message": self.message, "n_evaluations": self.n_evaluations, "info": self.info}
+                "message": self.message, "n_evaluations": self.n_evaluations, "info": self.info,
+                "hit_cap": self.hit_cap, "n_dropped": self.n_dropped, "status": self.status}
 
 
 @runtime_checkable
