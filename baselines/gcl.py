@@ -21,7 +21,7 @@ rounds labelled by the env's inverse model), and it observes where it is on its 
 rollout leaves the road within a second or two and the background batch says nothing about driving.
 
 The paper does not give GCL's hyper-parameters; the defaults here are ours (PPO's usual ones, a small MLP,
-a budget of 40,960 environment steps).
+at most 81,920 environment steps, stopped earlier when the validation MED is flat).
 GCL fits on the data's "fit" fold and draws its validation curve on the "val" fold
 (:attr:`irl.data.demonstrations.Demonstration.fold`, carved from the training split; the test data is never
 looked at): MED of the highest-reward sample of each validation sample set, scored by the runner's own
@@ -81,7 +81,13 @@ def cpu_seconds() -> float:
 # --------------------------------------------------------------------------- configuration
 @dataclass(frozen=True)
 class GCLConfig:
-    total_timesteps: int = 40_960    # environment steps of the policy (the budget): 20 iterations of 2 x 1024
+    # environment steps of the policy at most (the cap): 40 iterations of 2 x 1024; the fit stops earlier when
+    # the validation MED has not improved by plateau_tol (relative) for patience iterations, and returns the
+    # reward and policy of its best validation iteration (at a fixed 20 iterations the curves had not flattened
+    # on SR NID)
+    total_timesteps: int = 81_920
+    patience: int = 5
+    plateau_tol: float = 0.01
     n_envs: int = 2
     # one process: an env step costs ~1.4 ms of CPU, and SubprocVecEnv's pipes add ~40 % to it (4096 steps of
     # 2 synthetic envs: 5.7-6.5 s CPU in-process, 8.3 s with forked workers; forkserver workers also re-import
@@ -114,6 +120,7 @@ class GCLConfig:
     def __post_init__(self):
         checks = {"total_timesteps": self.total_timesteps >= 1, "n_envs": self.n_envs >= 1,
                   "n_steps": self.n_steps >= 2, "cost_steps": self.cost_steps >= 1,
+                  "patience": self.patience >= 1, "plateau_tol": 0 <= self.plateau_tol < 1,
                   "fusion_window": self.fusion_window >= 1,
                   "vec_env": self.vec_env in ("subproc", "dummy")}
         bad = [k for k, ok in checks.items() if not ok]
@@ -202,6 +209,7 @@ class GCL:
         n_iter = max(1, math.ceil(cfg.total_timesteps / per_iter))
         bar = tqdm(range(n_iter), desc="GCL", unit="it", disable=not cfg.progress)
         t_policy = t_cost = t_val = 0.0
+        best = _Best(cfg.patience, cfg.plateau_tol)
         for it in bar:
             t0 = time.perf_counter()
             model.learn(per_iter, reset_num_timesteps=False, callback=collector)
@@ -222,24 +230,33 @@ class GCL:
             t0 = time.perf_counter()
             curves["val_med"].append(val_set.med(reward) if val_set else float("nan"))
             t_val += time.perf_counter() - t0
+            if val_set:
+                best.update(curves["val_med"][-1], len(curves["val_med"]) - 1, reward.net, model.policy)
             curves["timesteps"].append(model.num_timesteps)
             for k in ("collision", "offroad", "progress"):
                 curves[k].append(float(np.mean([e.metrics.get(k, np.nan) for e in new])) if new else float("nan"))
             curves["n_background"].append(len(buffer) + len(demo_eps))
             bar.set_postfix(loss=f"{loss:.3g}", ess=f"{ess:.1f}", ret=f"{ret:.3g}", val_med=f"{curves['val_med'][-1]:.3g}")
+            if best.flat:
+                break
         venv.close()
+        best.restore(reward.net, model.policy)
         reward.policy = model
+        hit_cap = not best.flat
         info = {"timesteps": model.num_timesteps, "policy_seconds": t_policy, "cost_seconds": t_cost,
                 "warm_start_seconds": t_warm, "validation_seconds": t_val,
-                "seconds_per_iteration": (time.perf_counter() - t_start) / n_iter, "vec_env": type(venv.venv.venv).__name__,
+                "seconds_per_iteration": (time.perf_counter() - t_start) / (it + 1), "vec_env": type(venv.venv.venv).__name__,
                 "bc_mse": bc_mse, "warm_start_steps": warm_steps, "demo_replay_ade_max": max(e.metrics.get("ade", 0.0) for e in demo_eps),
-                "n_fit": len(train), "validation_keys": [d.key for d in val]}
+                "n_fit": len(train), "validation_keys": [d.key for d in val], "best_iteration": best.index}
         info["cpu_seconds"] = cpu_seconds() - c_start
         if val:
             info["val_rollout_med"] = float(trajectory_errors([d.xy for d in val], predict(model, val, road_map))[0].mean())
-        history = FitHistory(curves={k: np.asarray(v, float) for k, v in curves.items()}, iterations=n_iter,
-                             wall_time=time.perf_counter() - t_start, converged=model.num_timesteps >= cfg.total_timesteps,
-                             message=f"{model.num_timesteps} environment steps in {n_iter} iterations", info=info)
+        why = (f"validation MED flat for {cfg.patience} iterations" if best.flat else
+               "environment-step cap" + ("" if val else " (no validation fold: no criterion)"))
+        history = FitHistory(curves={k: np.asarray(v, float) for k, v in curves.items()}, iterations=it + 1,
+                             wall_time=time.perf_counter() - t_start, converged=best.flat,
+                             message=f"{why}: {model.num_timesteps} environment steps in {it + 1} iterations", info=info,
+                             hit_cap=hit_cap)
         if cfg.figure:
             plot_learning_curves(history, cfg.figure)
         return reward, history
@@ -276,6 +293,30 @@ class GCL:
             loss.backward()
             opt.step()
         return float(loss.detach()), effective_sample_size(lw), ret
+
+
+class _Best:
+    """The best validation MED so far, the reward network and policy parameters of its iteration, and whether
+    it has not improved by ``tol`` (relative) for ``patience`` iterations."""
+
+    def __init__(self, patience: int, tol: float):
+        self.patience, self.tol = patience, tol
+        self.med, self.index, self.since, self.states = math.inf, None, 0, None
+
+    @property
+    def flat(self) -> bool:
+        return self.since >= self.patience
+
+    def update(self, med: float, index: int, net: torch.nn.Module, policy: torch.nn.Module) -> None:
+        self.since = 0 if med < self.med * (1.0 - self.tol) else self.since + 1
+        if med < self.med:
+            self.med, self.index = med, index
+            self.states = [{k: v.detach().clone() for k, v in m.state_dict().items()} for m in (net, policy)]
+
+    def restore(self, net: torch.nn.Module, policy: torch.nn.Module) -> None:
+        if self.states is not None:
+            net.load_state_dict(self.states[0])
+            policy.load_state_dict(self.states[1])
 
 
 def make_ppo(venv, cfg: GCLConfig):

@@ -131,6 +131,7 @@ def test_short_run_scores_demonstrations_above_the_initial_policy(synthetic):
     trainer = make_trainer(cfg)
     reward, history = trainer.fit(data)
     assert history.iterations == 2 and len(history.curves["cost_loss"]) >= 1
+    assert history.hit_cap and not history.converged   # two iterations: too few for the plateau criterion
     assert np.isfinite(history.curves["ess"]).all() and (history.curves["ess"] >= 1 - 1e-9).all()
     # the validation fold is held out of the fit and scored by the runner's metrics
     assert history.info["n_fit"] == len(demos) and history.info["validation_keys"] == [val[0].key]
@@ -181,3 +182,20 @@ def test_a_fit_leaves_nothing_in_the_temp_directory(synthetic, tmp_path, monkeyp
     _, history = trainer.fit(data)
     assert history.info["timesteps"] == 128
     assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+def test_the_plateau_criterion_keeps_the_best_iteration():
+    from baselines.gcl import _Best
+    net, policy = torch.nn.Linear(2, 1), torch.nn.Linear(1, 1)
+    best = _Best(patience=3, tol=0.01)
+    kept = None
+    for i, med in enumerate([1.0, 0.9, 0.899, 0.898, 0.95]):   # below 1 % better counts as flat
+        with torch.no_grad():
+            net.weight.fill_(float(i))
+        best.update(med, i, net, policy)
+        if i == 3:
+            kept = net.weight.detach().clone()
+        assert best.flat == (i == 4)
+    assert best.index == 3 and best.med == 0.898
+    best.restore(net, policy)
+    assert torch.equal(net.weight, kept)
