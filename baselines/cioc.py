@@ -61,6 +61,10 @@ class CIOCConfig:
     # so without it -H is singular there whatever theta, and the likelihood followed theta_r down to -inf
     reg_floor: float = 1e-6
     banded: bool = True           # exploit the band of H in the free positions (False: always dense)
+    # the L-BFGS tolerances of the fit without regulariser (Gauss-Newton): tight, so that the answer is the
+    # optimum's and not the path's (the thread count changes the last bits of every evaluation)
+    gtol: float = 1e-7
+    ftol: float = 1e-13
     forward: ForwardConfig = field(default_factory=ForwardConfig)   # its own predictions (``predict``)
 
     def __post_init__(self) -> None:
@@ -69,8 +73,9 @@ class CIOCConfig:
                 raise ValueError(f"CIOCConfig.{name} must be > 0, got {getattr(self, name)!r}")
         if self.max_outer < 1 or self.max_inner < 1:
             raise ValueError("CIOCConfig.max_outer and max_inner must be >= 1")
-        if not self.reg_floor >= 0:
-            raise ValueError(f"CIOCConfig.reg_floor must be >= 0, got {self.reg_floor!r}")
+        if not (self.reg_floor >= 0 and self.gtol > 0 and self.ftol > 0):
+            raise ValueError(f"CIOCConfig.reg_floor must be >= 0 and gtol, ftol > 0, got {self.reg_floor!r}, "
+                             f"{self.gtol!r}, {self.ftol!r}")
         if self.hessian not in ("gauss-newton", "exact"):
             raise ValueError(f"CIOCConfig.hessian must be 'gauss-newton' or 'exact', got {self.hessian!r}")
 
@@ -135,14 +140,52 @@ class CIOC:
         theta = np.full(len(names), cfg.theta0)
         floor = cfg.reg_floor
         needed_initial = sum(factor(curvature(e, theta, floor)) is None for e in exps)
+        curves: dict[str, list] = {"loglik": [], "theta_r": [], "theta": [], "mu": []}
+        if cfg.hessian == "gauss-newton" and needed_initial == 0:
+            total = _Objective(exps, len(names), floor)
+            # every -H is positive definite without Levine's regulariser: nothing to drive to zero, one
+            # L-BFGS run over log theta to its tolerance (theta_r = 0 throughout)
+            theta_r, stalled = 0.0, False
+            res = minimize_lbfgs(lambda z: _without_regulariser(total, z), np.log(theta),
+                                 max_iter=cfg.max_outer * cfg.max_inner, gtol=cfg.gtol, ftol=cfg.ftol)
+            x, iterations, evaluations = np.r_[res.x, -math.inf], res.iterations, res.evaluations
+            curves["loglik"].append(-res.fun / len(exps))
+            curves["theta_r"].append(0.0)
+            curves["theta"].append(np.exp(res.x))
+            curves["mu"].append(0.0)
+        else:
+            exps, x, theta_r, res, iterations, evaluations, stalled = self._augmented_lagrangian(
+                exps, keys, theta, curves, unevaluated)
+        theta = np.exp(x[:-1])
+        not_pd_final = sum(factor(curvature(e, theta, floor)) is None for e in exps)
+        info: dict[str, Any] = {
+            "theta_r": theta_r, "reg_unit": unit, "max_reg": cfg.max_reg, "needed_regularisation": int(needed_initial),
+            "not_pd_at_final_theta_without_reg": int(not_pd_final), "n_evaluated": len(exps),
+            "n_unevaluated": len(unevaluated), "unevaluated": unevaluated,
+            "max_rollout_error_m": float(max(s["rollout_error_m"] for s in stats)),
+            "max_feature_rel_change_smoothing": float(max(s["feature_rel_change"] for s in stats)),
+            "n_banded": int(sum(s["banded"] for s in stats)), "max_dim": int(max(s["dim"] for s in stats)),
+            "theta_r_stalled": stalled, "outer_iterations": len(curves["theta_r"]),
+            "config": asdict(cfg)}
+        reward = LinearReward(names, theta, scales, metadata=make_metadata("CIOC", theta_r=theta_r))
+        converged = bool(theta_r <= cfg.reg_tol and res is not None and res.converged)
+        history = FitHistory({k: np.asarray(v) for k, v in curves.items()}, iterations, time.perf_counter() - t0,
+                             converged, res.message if res else "", evaluations, info,
+                             hit_cap=not converged and not stalled, n_dropped=len(unevaluated))
+        return reward, history
+
+    def _augmented_lagrangian(self, exps: list[Expansion], keys: list[str], theta: np.ndarray, curves: dict,
+                              unevaluated: dict):
+        """Levine's schedule: theta_r from the feasibility search, driven to zero (needed with exact Hessians).
+        Demonstrations it has to leave out are added to ``unevaluated`` and not in the expansions returned."""
+        cfg = self.config
         theta_r, exps, dropped = self._feasible(exps, keys, theta)
         unevaluated.update(dropped)
+        total = _Objective(exps, len(theta), cfg.reg_floor)
         x = np.r_[np.log(theta), math.log(theta_r)]
-        total = _Objective(exps, len(names), floor)
         _, g0 = total(x, 0.0, 0.0)
         mu = float(np.clip(0.1 * np.mean(np.abs(g0)) / theta_r, 1e-2, 1e2))
         lam, prev_r = 0.0, theta_r
-        curves: dict[str, list] = {"loglik": [], "theta_r": [], "theta": [], "mu": []}
         iterations, evaluations, res, stalled = 0, 0, None, False
         bar = tqdm(range(cfg.max_outer), desc="CIOC augmented Lagrangian", leave=False)
         for outer in bar:
@@ -163,23 +206,7 @@ class CIOC:
             if theta_r > cfg.tau * prev_r:
                 mu *= 10.0
             prev_r = theta_r
-        theta = np.exp(x[:-1])
-        not_pd_final = sum(factor(curvature(e, theta, floor)) is None for e in exps)
-        info: dict[str, Any] = {
-            "theta_r": theta_r, "reg_unit": unit, "max_reg": cfg.max_reg, "needed_regularisation": int(needed_initial),
-            "not_pd_at_final_theta_without_reg": int(not_pd_final), "n_evaluated": len(exps),
-            "n_unevaluated": len(unevaluated), "unevaluated": unevaluated,
-            "max_rollout_error_m": float(max(s["rollout_error_m"] for s in stats)),
-            "max_feature_rel_change_smoothing": float(max(s["feature_rel_change"] for s in stats)),
-            "n_banded": int(sum(s["banded"] for s in stats)), "max_dim": int(max(s["dim"] for s in stats)),
-            "theta_r_stalled": stalled, "outer_iterations": len(curves["theta_r"]),
-            "config": asdict(cfg)}
-        reward = LinearReward(names, theta, scales, metadata=make_metadata("CIOC", theta_r=theta_r))
-        converged = bool(theta_r <= cfg.reg_tol and res is not None and res.converged)
-        history = FitHistory({k: np.asarray(v) for k, v in curves.items()}, iterations, time.perf_counter() - t0,
-                             converged, res.message if res else "", evaluations, info,
-                             hit_cap=not converged and not stalled, n_dropped=len(unevaluated))
-        return reward, history
+        return exps, x, theta_r, res, iterations, evaluations, stalled
 
     def _feasible(self, exps: list[Expansion], keys: list[str], theta: np.ndarray
                   ) -> tuple[float, list[Expansion], dict]:
@@ -248,6 +275,12 @@ class _Objective:
         obj = -value + 0.5 * mu * theta_r ** 2 - lam * theta_r
         grad = np.r_[-g_theta * theta, (-g_r + mu * theta_r - lam) * theta_r]
         return obj, grad
+
+
+def _without_regulariser(total: "_Objective", z: np.ndarray) -> tuple[float, np.ndarray]:
+    """The objective over log theta alone, theta_r = 0 (exp(-inf))."""
+    value, grad = total(np.r_[z, -math.inf], 0.0, 0.0)
+    return value, grad[:-1]
 
 
 def _mean_control_curvature(e: Expansion) -> float:

@@ -35,6 +35,8 @@ from irl.evaluation.metrics import trajectory_errors, win_counts
 from irl.learning.sample_features import sample_features
 from irl.learning.trainer import TrainingData, available_methods, for_protocol, make_trainer, predicts
 from irl.model.reward import LinearReward, json_default
+from irl.results import write_result
+from roundabout_env.dataset import InteractionDataset
 from irl.sampler import sample_split
 from roundabout_env.synthetic import SYNTHETIC_SCENARIO, default_root
 
@@ -56,22 +58,26 @@ def main() -> None:
     p.add_argument("--rewards-from", type=Path, default=None, help="weights of a previous run (its --out JSON)")
     p.add_argument("--synthetic", action="store_true", help="known-reward check on the synthetic roundabout")
     p.add_argument("--draw-seed", type=int, default=0, help="seed of the Boltzmann draws (--known-reward)")
+    p.add_argument("--json-dir", type=Path, default=None,
+                   help="also write the fits table as results/baseline_fits.json-style result file here")
     args = p.parse_args()
     if not {"CIOC", "Opt-IRL"} <= set(available_methods()):   # entry points missing: not installed from here
         import baselines
         baselines.register()
     results = {}
     for kind in [k.strip() for k in args.kinds.split(",") if k.strip()]:
+        scenario = SYNTHETIC_SCENARIO if args.synthetic else SEEN[kind]
+        dataset = InteractionDataset(default_root() if args.synthetic else args.root)
         if args.synthetic:
-            demos = load_demonstrations(default_root(), SYNTHETIC_SCENARIO, kind, progress=False).demos[:args.limit]
+            demos = load_demonstrations(dataset, scenario, kind, progress=False).demos[:args.limit]
         else:
-            demos = load_demonstrations(args.root, SEEN[kind], kind, progress=False).split("train")[:args.limit]
+            demos = load_demonstrations(dataset, scenario, kind, progress=False).split("train")[:args.limit]
         sets = sample_split(demos, workers=args.workers, progress=True)
         truth = None
         theta_text = args.known_reward or (",".join(map(str, THETA[kind])) if args.synthetic else None)
         if theta_text:
             demos, truth, sample_scales = drawn_demonstrations(demos, sets, theta_text, args.draw_seed)
-        data = TrainingData.of(demos, sets)
+        data = TrainingData.of(demos, sets, road_maps={scenario: dataset.load_map(scenario)})
         rewards = {}
         previous = json.loads(args.rewards_from.read_text()) if args.rewards_from else {}
         for method in [m.strip() for m in args.methods.split(",") if m.strip()]:
@@ -83,13 +89,15 @@ def main() -> None:
             reward, history = make_trainer(method).fit(data)
             seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
             rewards[method] = reward
-            theta = reward.theta_array
-            info = {k: v for k, v in history.info.items() if k not in ("config", "unevaluated")}
+            linear = hasattr(reward, "theta_array")   # GCL's reward is a network
+            theta = reward.theta_array if linear else np.zeros(0)
+            info = {k: v for k, v in history.info.items() if k not in ("config", "unevaluated", "validation_keys")}
             row = {"kind": kind, "method": method, "n_train": len(demos), "seconds": seconds, "cpu_seconds": cpu,
                    "iterations": history.iterations, "evaluations": history.n_evaluations,
-                   "converged": history.converged, "message": history.message,
+                   "converged": history.converged, "message": history.message, "hit_cap": history.hit_cap,
+                   "n_dropped": history.n_dropped, "status": history.status,
                    "finite": bool(np.isfinite(theta).all()), "theta": dict(zip(reward.names, theta.tolist())),
-                   "normalized_weights": reward.normalized_weights(), "info": info,
+                   "normalized_weights": reward.normalized_weights() if linear else {}, "info": info,
                    "unevaluated": history.info.get("unevaluated", {})}
             if truth is not None:   # the learned weights on the samples' scales, against theta*
                 w = theta / reward.scales_array * sample_scales
@@ -110,14 +118,40 @@ def main() -> None:
                 for why in row["unevaluated"].values():
                     reasons[why] = reasons.get(why, 0) + 1
                 print(f"   unevaluable demonstrations: {len(row['unevaluated'])} ({reasons})")
-            print("   weights (a_lon = 1):", {k: round(v, 4) for k, v in row["normalized_weights"].items()})
-            print("   theta (raw):", row["theta"])
-            print("   info:", json.dumps(info, default=json_default))
+            if linear:
+                print("   weights (a_lon = 1):", {k: round(v, 4) for k, v in row["normalized_weights"].items()})
+                print("   theta (raw):", row["theta"])
+            print("   info:", json.dumps(info, default=json_default)[:2000])
         if args.score:
             results[f"{kind}/scores"] = score_on_test(args, kind, data, rewards)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(results, indent=2, default=json_default))
+    if args.json_dir:
+        write_fits(args, results)
+
+
+def write_fits(args, results: dict) -> None:
+    """The fits table as a result file (``baseline_fits``, or ``baseline_fits_synthetic``)."""
+    rows = []
+    for r in (r for r in results.values() if "method" in r):
+        detail = (f"theta_r {r['info']['theta_r']:.2g}" if r["method"] == "CIOC" else
+                  f"validation gap {r['info']['best_gap']:.3g}" if r["method"] == "Opt-IRL" else
+                  f"{r['info'].get('timesteps', '')} env steps, best iteration {r['info'].get('best_iteration')}"
+                  if r["method"] == "GCL" else "")
+        weights = ", ".join(f"{k} {v:.3g}" for k, v in r["normalized_weights"].items())
+        rows.append([r["kind"], r["method"], str(r["n_train"]), str(r["n_dropped"]), r["status"],
+                     str(r["iterations"]), f"{r['seconds']:.1f}", f"{r['cpu_seconds']:.1f}", detail, weights])
+    loads = "machine shared with other jobs (load average %.1f at the end)" % os.getloadavg()[0]
+    name = "baseline_fits_synthetic" if args.synthetic else "baseline_fits"
+    path = write_result(name, {"fits": {
+        "columns": ["kind", "method", "training demonstrations", "dropped", "status", "iterations", "wall s",
+                    "CPU s", "criterion", "weights (a_lon = 1)"],
+        "rows": rows, "note": f"one fit per method on the training split; times under load: {loads}"}},
+        code=["baselines", "irl/learning", "roundabout_env/features.py", "benchmarks/bench_baselines.py"],
+        data="embedded synthetic roundabout" if args.synthetic else f"{args.root}: SR NID / FT ID training splits",
+        seeds=[0], out_dir=args.json_dir)
+    print(f"wrote {path}")
 
 
 def score_on_test(args, kind: str, data: TrainingData, rewards: dict) -> dict:
