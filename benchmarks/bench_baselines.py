@@ -43,6 +43,7 @@ from roundabout_env.synthetic import SYNTHETIC_SCENARIO, default_root
 from bench_known_reward import THETA   # the known reward's theta* (benchmarks/ is this script's path)
 
 SEEN = {"NID": "DR_USA_Roundabout_SR", "ID": "DR_USA_Roundabout_FT"}
+SAMPLE_FREE = {"CIOC", "Opt-IRL", "GCL"}   # methods whose fits read no sample set
 
 
 def main() -> None:
@@ -72,7 +73,14 @@ def main() -> None:
             demos = load_demonstrations(dataset, scenario, kind, progress=False).demos[:args.limit]
         else:
             demos = load_demonstrations(dataset, scenario, kind, progress=False).split("train")[:args.limit]
-        sets = sample_split(demos, workers=args.workers, progress=True)
+        methods = {m.strip() for m in args.methods.split(",") if m.strip()}
+        if methods <= SAMPLE_FREE and not (args.score or args.known_reward or args.synthetic):
+            # their fits read no sample set; GCL's validation curve reads the "val" fold's
+            wanted = [d for d in demos if d.fold == "val"] if "GCL" in methods else []
+            sets = {d.key: None for d in demos} | (sample_split(wanted, workers=args.workers, progress=True)
+                                                   if wanted else {})
+        else:
+            sets = sample_split(demos, workers=args.workers, progress=True)
         truth = None
         theta_text = args.known_reward or (",".join(map(str, THETA[kind])) if args.synthetic else None)
         if theta_text:
