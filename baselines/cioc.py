@@ -2,11 +2,17 @@
 
 Per demonstration: controls by inverse dynamics of the smoothed positions (baselines.controls), the
 expansion g_k, H_k of every feature by autograd once (baselines.expansion), then the likelihood of
-baselines.laplace summed over demonstrations and maximised over theta (in log space, so theta >= 0) with
-Levine's regularisation: a feature -theta_r |u|^2 on every control whose weight is doubled from a small
-value until every -H factors, then driven to zero by an augmented-Lagrangian loop (penalty
-mu theta_r^2 / 2 - lambda theta_r, lambda <- lambda - mu theta_r, mu x10 when theta_r did not halve),
-with L-BFGS inside. The lateral motion is free (two-dimensional controls): no reference path is held fixed.
+baselines.laplace summed over demonstrations and maximised over theta (in log space, so theta >= 0).
+The lateral motion is free (two-dimensional controls): no reference path is held fixed.
+
+The Hessians are Gauss-Newton by default (``hessian="gauss-newton"``: positive semi-definite for every
+demonstration and theta), with a fixed floor of Levine's regulariser on the control directions the smoothed
+features never see, so every -H factors: no demonstration is left out, and theta is fitted by one L-BFGS
+run with theta_r = 0 (why, with the measurements: docs/baseline-fits.md). With Levine's exact Hessians
+(``hessian="exact"``) his regularisation runs: a feature -theta_r |u|^2 on every control whose weight is
+doubled from a small value until every -H factors, then driven to zero by an augmented-Lagrangian loop
+(penalty mu theta_r^2 / 2 - lambda theta_r, lambda <- lambda - mu theta_r, mu x10 when theta_r did not
+halve), with L-BFGS inside.
 
 theta_r is dimensionless: the regulariser's Hessian is theta_r * unit * D^T D, with ``unit`` the median over
 demonstrations of the features' mean curvature along the controls at theta = 1 (Levine's constants

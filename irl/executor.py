@@ -114,10 +114,11 @@ def single_threaded() -> None:
 @contextmanager
 def one_thread():
     """One BLAS, OpenMP and torch thread within (restored after): what the learners and the studies run under.
-    Their arrays are small, so more threads only contend, and a sum split over threads adds in another order:
-    CIOC's fit on 30 FT ID pairs ended at fut_dist 0.65 with one BLAS thread and 7.2 with two
-    (``benchmarks/bench_baselines.py --kinds ID --methods CIOC --limit 30`` under OMP_NUM_THREADS=1 and 2), so
-    without this the same seed gave other tables on another thread count."""
+    Their arrays are small, so more threads only contend. It is a speed and bit-exactness convenience, not what
+    makes the answer: a sum split over threads adds in another order, and every fit gives the same tables to
+    their digits with the pins off at one or two threads (tests/test_thread_count.py). It once was: CIOC's fit
+    on 30 FT ID pairs ended at fut_dist 0.65 with one BLAS thread and 7.2 with two, until its Laplace problem
+    was made well posed (docs/baseline-fits.md). ``$SMIRL_NO_THREAD_PINNING=1`` makes it do nothing."""
     # torch imported inside the block would keep its own thread count (threadpoolctl limits only the libraries
     # loaded on entry), so callers import what they need first (run_study imports the methods)
     if not thread_pinning():
