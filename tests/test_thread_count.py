@@ -67,3 +67,22 @@ def test_one_and_two_threads_give_the_same_fit(split, method, monkeypatch):
     # the tables' digits: MED to 3 decimals, the summed log-likelihood to 2
     assert f"{a.med.mean():.3f}" == f"{b.med.mean():.3f}"
     assert f"{a.log_likelihood.sum():.2f}" == f"{b.log_likelihood.sum():.2f}"
+
+
+def test_the_switch_turns_every_pin_off(monkeypatch):
+    from irl.executor import NO_PINNING_VAR, one_thread, thread_pinning
+    previous = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        monkeypatch.delenv(NO_PINNING_VAR, raising=False)
+        with one_thread():
+            assert torch.get_num_threads() == 1
+        monkeypatch.setenv(NO_PINNING_VAR, "1")
+        assert not thread_pinning()
+        with one_thread():
+            assert torch.get_num_threads() == 2
+        monkeypatch.setenv(NO_PINNING_VAR, "yes")
+        with pytest.raises(ValueError, match="SMIRL_NO_THREAD_PINNING must be 0 or 1, got 'yes'"):
+            thread_pinning()
+    finally:
+        torch.set_num_threads(previous)
