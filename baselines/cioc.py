@@ -34,7 +34,7 @@ from baselines.controls import inverse_dynamics, rollout_error
 from baselines.expansion import HALF_BAND, control_log_jacobian, control_regulariser, expand, gauss_newton_expand
 from baselines.forward import ForwardConfig, predict_trajectories
 from baselines.laplace import BandedBatch, DenseBatch, Expansion, curvature, dense_of, factor
-from baselines.lbfgs import minimize_lbfgs
+from baselines.lbfgs import minimize_lbfgs, polish_newton
 from irl.executor import one_thread
 from irl.learning.trainer import FitHistory, TrainingData
 from irl.model.reward import LinearReward, make_metadata
@@ -67,8 +67,8 @@ class CIOCConfig:
     # so without it -H is singular there whatever theta, and the likelihood followed theta_r down to -inf
     reg_floor: float = 1e-6
     banded: bool = True           # exploit the band of H in the free positions (False: always dense)
-    # the L-BFGS tolerances of the fit without regulariser (Gauss-Newton): tight, so that the answer is the
-    # optimum's and not the path's (the thread count changes the last bits of every evaluation)
+    # the L-BFGS tolerances of the fit without regulariser (Gauss-Newton), which Newton steps then polish, so
+    # that the answer is the optimum's and not the path's (the thread count changes every evaluation's last bits)
     gtol: float = 1e-7
     ftol: float = 1e-13
     forward: ForwardConfig = field(default_factory=ForwardConfig)   # its own predictions (``predict``)
@@ -152,12 +152,14 @@ class CIOC:
             # every -H is positive definite without Levine's regulariser: nothing to drive to zero, one
             # L-BFGS run over log theta to its tolerance (theta_r = 0 throughout)
             theta_r, stalled = 0.0, False
-            res = minimize_lbfgs(lambda z: _without_regulariser(total, z), np.log(theta),
-                                 max_iter=cfg.max_outer * cfg.max_inner, gtol=cfg.gtol, ftol=cfg.ftol)
-            x, iterations, evaluations = np.r_[res.x, -math.inf], res.iterations, res.evaluations
-            curves["loglik"].append(-res.fun / len(exps))
+            fun = lambda z: _without_regulariser(total, z)   # noqa: E731
+            res = minimize_lbfgs(fun, np.log(theta), max_iter=cfg.max_outer * cfg.max_inner, gtol=cfg.gtol,
+                                 ftol=cfg.ftol)
+            z, value, polish = polish_newton(fun, res.x) if res.converged else (res.x, res.fun, 0)
+            x, iterations, evaluations = np.r_[z, -math.inf], res.iterations, res.evaluations + polish
+            curves["loglik"].append(-value / len(exps))
             curves["theta_r"].append(0.0)
-            curves["theta"].append(np.exp(res.x))
+            curves["theta"].append(np.exp(z))
             curves["mu"].append(0.0)
         else:
             exps, x, theta_r, res, iterations, evaluations, stalled = self._augmented_lagrangian(

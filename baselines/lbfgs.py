@@ -77,3 +77,33 @@ def _two_loop(g: np.ndarray, s_hist: list[np.ndarray], y_hist: list[np.ndarray])
     for (s, y), a in zip(zip(s_hist, y_hist), reversed(alphas)):
         q += (a - (y @ q) / (y @ s)) * s
     return q
+
+
+def polish_newton(fun: Callable[[np.ndarray], tuple[float, np.ndarray]], x: np.ndarray, steps: int = 3,
+                  h: float = 1e-5) -> tuple[np.ndarray, float, int]:
+    """Newton steps from ``x`` with the Hessian from central differences of the gradient, each kept only if
+    it does not raise the objective: after L-BFGS has stopped on a small relative reduction, the iterate can
+    still lie 1e-5 (relative) off the optimum along a flat direction, which is where the thread count's last
+    bits moved CIOC's weights; Newton's steps end where the gradient vanishes to round-off. Returns the
+    point, its value and the evaluations spent."""
+    x = np.asarray(x, dtype=np.float64).copy()
+    f, g = fun(x)
+    evals = 1
+    for _ in range(steps):
+        cols = []
+        for e in np.eye(len(x)) * h:
+            cols.append((fun(x + e)[1] - fun(x - e)[1]) / (2 * h))
+            evals += 2
+        hess = 0.5 * (np.array(cols) + np.array(cols).T)
+        try:
+            step = -np.linalg.solve(hess, g)
+        except np.linalg.LinAlgError:
+            break
+        if not np.all(np.isfinite(step)) or g @ step >= 0:   # not a descent direction: not near a minimum
+            break
+        f_new, g_new = fun(x + step)
+        evals += 1
+        if not (np.isfinite(f_new) and f_new <= f):
+            break
+        x, f, g = x + step, f_new, g_new
+    return x, f, evals

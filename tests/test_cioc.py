@@ -175,3 +175,18 @@ def test_fit_keeps_every_demonstration_and_reaches_the_regularisation_tolerance(
     assert info["n_unevaluated"] == 0 and info["n_evaluated"] == len(synthetic_training.demonstrations)
     assert info["theta_r"] <= CIOCConfig().reg_tol and not info["theta_r_stalled"]
     assert history.converged and info["not_pd_at_final_theta_without_reg"] == 0
+
+
+def test_newton_polish_lands_on_the_minimum_of_a_smooth_function():
+    from baselines.lbfgs import minimize_lbfgs, polish_newton
+    rot = np.linalg.qr(np.array([[1.0, 2.0, 0.0], [0.5, 1.0, 1.0], [0.0, 1.0, 3.0]]))[0]
+    a = rot @ np.diag([3.0, 1.0, 1e-3]) @ rot.T                           # one flat direction
+    b = np.array([1.0, -2.0, 0.3])
+    exact = np.linalg.solve(a, b)
+    fun = lambda x: (0.5 * x @ a @ x - b @ x + 0.1 * np.sum((x - exact) ** 4),   # noqa: E731
+                     a @ x - b + 0.4 * (x - exact) ** 3)
+    res = minimize_lbfgs(fun, np.zeros(3), ftol=1e-9)        # stopped early on the relative reduction
+    assert np.abs(res.x - exact).max() > 1e-7
+    x, f, evals = polish_newton(fun, res.x)
+    np.testing.assert_allclose(x, exact, rtol=1e-9, atol=1e-9)
+    assert f <= res.fun and evals > 1
