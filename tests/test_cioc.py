@@ -190,3 +190,13 @@ def test_newton_polish_lands_on_the_minimum_of_a_smooth_function():
     x, f, evals = polish_newton(fun, res.x)
     np.testing.assert_allclose(x, exact, rtol=1e-9, atol=1e-9)
     assert f <= res.fun and evals > 1
+
+
+@pytest.mark.parametrize("n", [20, 60, 150])
+def test_the_smoothed_accelerations_do_not_see_six_directions_of_each_axis(n):
+    # why CIOC keeps a floor of the regulariser (CIOCConfig.reg_floor): the Savitzky-Golay acceleration of the
+    # free positions p_2 .. p_(N-1) has a six-dimensional null space whatever the horizon
+    from roundabout_env.kinematics import savgol_operators
+    s2 = savgol_operators(n)[2][:, 2:]
+    sv = np.linalg.svd(s2, compute_uv=False)
+    assert (sv < 1e-10 * sv.max()).sum() == 6
