@@ -60,7 +60,7 @@ def main() -> None:
     p.add_argument("--synthetic", action="store_true", help="known-reward check on the synthetic roundabout")
     p.add_argument("--draw-seed", type=int, default=0, help="seed of the Boltzmann draws (--known-reward)")
     p.add_argument("--json-dir", type=Path, default=None,
-                   help="also write the fits table as results/baseline_fits.json-style result file here")
+                   help="also write the fits table as a result file here (baseline_fits_<kinds>.json), after every fit")
     args = p.parse_args()
     if not {"CIOC", "Opt-IRL"} <= set(available_methods()):   # entry points missing: not installed from here
         import baselines
@@ -130,13 +130,13 @@ def main() -> None:
                 print("   weights (a_lon = 1):", {k: round(v, 4) for k, v in row["normalized_weights"].items()})
                 print("   theta (raw):", row["theta"])
             print("   info:", json.dumps(info, default=json_default)[:2000])
+            if args.json_dir:   # after every fit: a long run stopped early keeps what it measured
+                write_fits(args, results)
         if args.score:
             results[f"{kind}/scores"] = score_on_test(args, kind, data, rewards)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(results, indent=2, default=json_default))
-    if args.json_dir:
-        write_fits(args, results)
 
 
 def write_fits(args, results: dict) -> None:
@@ -151,7 +151,8 @@ def write_fits(args, results: dict) -> None:
         rows.append([r["kind"], r["method"], str(r["n_train"]), str(r["n_dropped"]), r["status"],
                      str(r["iterations"]), f"{r['seconds']:.1f}", f"{r['cpu_seconds']:.1f}", detail, weights])
     loads = "machine shared with other jobs (load average %.1f at the end)" % os.getloadavg()[0]
-    name = "baseline_fits_synthetic" if args.synthetic else "baseline_fits"
+    name = "baseline_fits_" + ("synthetic_" if args.synthetic else "") + "_".join(
+        k.strip() for k in args.kinds.split(",") if k.strip())
     path = write_result(name, {"fits": {
         "columns": ["kind", "method", "training demonstrations", "dropped", "status", "iterations", "wall s",
                     "CPU s", "criterion", "weights (a_lon = 1)"],
