@@ -82,7 +82,7 @@ def _two_loop(g: np.ndarray, s_hist: list[np.ndarray], y_hist: list[np.ndarray])
 def polish_newton(fun: Callable[[np.ndarray], tuple[float, np.ndarray]], x: np.ndarray, steps: int = 3,
                   h: float = 1e-5) -> tuple[np.ndarray, float, int]:
     """Newton steps from ``x`` with the Hessian from central differences of the gradient, each kept only if
-    it does not raise the objective: after L-BFGS has stopped on a small relative reduction, the iterate can
+    it shrinks the gradient: after L-BFGS has stopped on a small relative reduction, the iterate can
     still lie 1e-5 (relative) off the optimum along a flat direction, which is where the thread count's last
     bits moved CIOC's weights; Newton's steps end where the gradient vanishes to round-off. Returns the
     point, its value and the evaluations spent."""
@@ -103,7 +103,8 @@ def polish_newton(fun: Callable[[np.ndarray], tuple[float, np.ndarray]], x: np.n
             break
         f_new, g_new = fun(x + step)
         evals += 1
-        if not (np.isfinite(f_new) and f_new <= f):
+        # judged by the gradient: this close to the optimum the objective changes by less than its round-off
+        if not (np.isfinite(f_new) and np.linalg.norm(g_new) < np.linalg.norm(g)):
             break
         x, f, g = x + step, f_new, g_new
     return x, f, evals

@@ -189,7 +189,7 @@ def test_newton_polish_lands_on_the_minimum_of_a_smooth_function():
     assert np.abs(res.x - exact).max() > 1e-7
     x, f, evals = polish_newton(fun, res.x)
     np.testing.assert_allclose(x, exact, rtol=1e-9, atol=1e-9)
-    assert f <= res.fun and evals > 1
+    assert f <= res.fun + 1e-12 and evals > 1
 
 
 @pytest.mark.parametrize("n", [20, 60, 150])
