@@ -20,8 +20,6 @@ DOCS = ROOT / "docs"
 RESULTS = ROOT / "results"
 # the pages other branches add (issue 25's parallel work): links to them are allowed to dangle until the lead
 # merges those branches; then this set must be emptied
-PENDING_PAGES = {"docs/bit-identity.md", "docs/traffic.md", "docs/observations-and-metrics.md", "docs/episodes.md",
-                 "docs/comparison.md", "docs/baseline-fits.md", "docs/known-reward.md"}
 LINK = re.compile(r"(?<!!)\[[^\]]*\]\(([^)\s]+)\)|!\[[^\]]*\]\(([^)\s]+)\)")
 
 
@@ -117,7 +115,7 @@ def test_relative_links_resolve():
         for target in _links(page):
             resolved = (page.parent / target).resolve()
             rel = resolved.relative_to(ROOT).as_posix() if resolved.is_relative_to(ROOT) else str(resolved)
-            if not resolved.exists() and rel not in PENDING_PAGES:
+            if not resolved.exists():
                 broken.append(f"{page.relative_to(ROOT)} -> {target}")
     assert not broken, f"broken links: {broken}"
 
