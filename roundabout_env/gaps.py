@@ -67,6 +67,20 @@ class ConflictLines:
         return out
 
 
+def _ring_walk(road_map, ring, lanelet: int, direction: str, have: float, need: float):
+    """The centrelines of the ring lanelets one after another in ``direction`` ("predecessors" or
+    "successors") from ``lanelet``, until ``need`` metres are covered (``have`` already are) or the ring ends."""
+    lid = lanelet
+    while have < need:
+        nxt = [x for x in getattr(road_map.lanelets[lid], direction) if x in ring]
+        if not nxt:
+            return
+        lid = nxt[0]
+        c = np.asarray(road_map.lanelets[lid].centerline, float)
+        yield c
+        have += float(arc_length(c)[-1])
+
+
 def _ring_line(road_map, ring, lanelet: int, point: np.ndarray) -> tuple[np.ndarray, float]:
     """The ring centreline through ``point`` on ``lanelet``: back along ring predecessors for ``UPSTREAM``
     metres, on along ring successors for ``DOWNSTREAM``; and the point's arc length on it."""
@@ -74,24 +88,10 @@ def _ring_line(road_map, ring, lanelet: int, point: np.ndarray) -> tuple[np.ndar
     s_line = arc_length(c)
     s_q = float(project_to_polyline(point[None], c)[1][0])
     before, after = [c[s_line < s_q], point[None]], [c[s_line > s_q]]
-    back, lid = s_q, lanelet
-    while back < UPSTREAM:
-        preds = [p for p in road_map.lanelets[lid].predecessors if p in ring]
-        if not preds:
-            break
-        lid = preds[0]
-        pc = np.asarray(road_map.lanelets[lid].centerline, float)
+    for pc in _ring_walk(road_map, ring, lanelet, "predecessors", s_q, UPSTREAM):
         before.insert(0, pc[:-1])
-        back += float(arc_length(pc)[-1])
-    ahead, lid = float(s_line[-1] - s_q), lanelet
-    while ahead < DOWNSTREAM:
-        succ = [x for x in road_map.lanelets[lid].successors if x in ring]
-        if not succ:
-            break
-        lid = succ[0]
-        sc = np.asarray(road_map.lanelets[lid].centerline, float)
+    for sc in _ring_walk(road_map, ring, lanelet, "successors", float(s_line[-1] - s_q), DOWNSTREAM):
         after.append(sc[1:])
-        ahead += float(arc_length(sc)[-1])
     line = np.concatenate(before + after)
     line = line[np.r_[True, np.hypot(*np.diff(line, axis=0).T) > 1e-6]]
     s = arc_length(line)

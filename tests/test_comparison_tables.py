@@ -11,15 +11,16 @@ from roundabout_env.synthetic import default_root
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
-SMALL_GCL = ["GCL.total_timesteps=512", "GCL.n_steps=256", "GCL.batch_size=64", "GCL.bc_steps=0",
-             "GCL.dagger_rounds=0", "GCL.cost_steps=2"]
-METHODS = ("SMIRL", "Uniform", "CIOC", "Opt-IRL", "GCL")
+# GCL is left out: its PPO and demonstration replay cost ~30 s a seed, and the tables know a method only by its
+# name and scores, so the baselines that fit in seconds stand for every method here
+METHODS = ("SMIRL", "Uniform", "CIOC", "Opt-IRL")
 
 
 @pytest.fixture(scope="module")
 def compared(tmp_path_factory):
     out = tmp_path_factory.mktemp("compare")
-    sets = ["redistribution.n_samples=100", *SMALL_GCL]
+    # the baselines cut short (a few iterations): the test is about the tables' rows, not the fits
+    sets = ["redistribution.n_samples=100", "Opt-IRL.max_iter=3", "CIOC.max_outer=1", "CIOC.max_inner=5"]
     code = main(["compare", "--data-root", str(default_root()), "--kinds", "NID", "--protocols", "station",
                  "--methods", ",".join(METHODS), "--seeds", "0,1", "--quiet", "--out", str(out),
                  *(a for s in sets for a in ("--set", s))])
@@ -42,7 +43,7 @@ def test_tables_carry_the_null_rows_beside_every_method(compared):
     md, _ = compared
     for title in ("Table I (NID)", "Tables IV and V"):
         text = _section(md, title)
-        for row in ("Uniform", "Random (expected)", "Closest (floor)", "CIOC", "Opt-IRL", "GCL"):
+        for row in ("Uniform", "Random (expected)", "Closest (floor)", "CIOC", "Opt-IRL"):
             assert row in text, f"{row} missing from {title}"
     closest = [r for r in _rows(_section(md, "Table I (NID)")) if r[0] == "Closest (floor)"][0]
     assert closest[-1] == "-"   # an oracle has no likelihood
@@ -51,9 +52,9 @@ def test_tables_carry_the_null_rows_beside_every_method(compared):
 def test_lift_and_paired_tables_name_every_other_row(compared):
     md, result = compared
     lift = _rows(_section(md, "Lift over Uniform"))
-    assert {r[1] for r in lift} == {"SMIRL", "CIOC", "Opt-IRL", "GCL", "Random (expected)", "Closest (floor)"}
+    assert {r[1] for r in lift} == {"SMIRL", "CIOC", "Opt-IRL", "Random (expected)", "Closest (floor)"}
     paired = _rows(_section(md, "Paired comparison: SMIRL"))
-    assert {r[1] for r in paired} == {"Uniform", "CIOC", "Opt-IRL", "GCL", "Random (expected)", "Closest (floor)"}
+    assert {r[1] for r in paired} == {"Uniform", "CIOC", "Opt-IRL", "Random (expected)", "Closest (floor)"}
     n_test = result["studies"][0]["counts"]["test"]
     for r in lift + paired:   # pooled over two splits: at least one split's demonstrations, at most all of both
         assert n_test <= int(r[2]) <= 2 * n_test
