@@ -1,6 +1,7 @@
 """``smirl compare`` (the paper's tables on a dataset root) and ``smirl demo`` (the same on the embedded data)."""
 from __future__ import annotations
 
+import importlib
 import json
 import time
 from dataclasses import replace
@@ -95,7 +96,8 @@ def compare(args) -> dict:
 
     t_start = time.perf_counter()
     from irl.results import start_run
-    code_run = start_run(COMPARE_CODE)   # the code as it is now, not as it may be when the run ends
+    # the code as it is now, not as it may be when the run ends; the closed-loop tables' code only when they run
+    code_run = start_run(COMPARE_CODE + (CLOSED_LOOP_CODE if getattr(args, "closed_loop", False) else ()))
     ds, scenarios = dataset_and_scenarios(args)
     kinds = [k.strip().upper() for k in args.kinds.split(",") if k.strip()]
     if not kinds:
@@ -183,7 +185,8 @@ def compare(args) -> dict:
         closed = {}
         if getattr(args, "closed_loop", False):
             from irl.executor import make_executor
-            from irl.rl.drive import closed_loop_tables
+            # by name, so that the open-loop tables do not go stale when the planner changes (CLOSED_LOOP_CODE)
+            closed_loop_tables = importlib.import_module("irl.rl.drive").closed_loop_tables
             text, closed = closed_loop_tables(studies, None if synthetic else str(ds.root),
                                               make_executor(cfg.executor), not args.quiet, args.closed_loop_episodes)
             md += text
@@ -279,6 +282,8 @@ def demo(args) -> dict:
 # the code the compare's figures depend on: this module and what it imports (irl.results.code_files), and the
 # baselines, which the method registry loads by name; a change there makes its tables stale (`smirl report --check`)
 COMPARE_CODE = ("irl/commands/compare.py", "baselines")
+# what `--closed-loop` adds (imported by name in compare, so that only a closed-loop run depends on it)
+CLOSED_LOOP_CODE = ("irl/rl/drive.py",)
 
 
 def add_result_file_options(p) -> None:
