@@ -31,19 +31,22 @@ CASES = (("DR_USA_Roundabout_FT", "ID"), ("DR_USA_Roundabout_FT", "NID"), ("DR_U
 
 
 def make_env(root: Path, scenario: str, kind: str, split: str):
-    return gymnasium.make(ENV_ID, config={"data_root": str(root), "scenario": scenario, "episodes": kind,
-                                          "split": split, "terminate_on_offroad": False})
+    """The whole drives of the ``kind`` egos of ``split`` (what closed-loop evaluation drives)."""
+    return gymnasium.make(ENV_ID, config={"data_root": str(root), "scenario": scenario, "episodes": "drive",
+                                          "drive_of": kind, "split": split, "terminate_on_offroad": False})
 
 
-def corner_excursions(env) -> np.ndarray:
-    """Per recorded drive, the largest distance [m] of a footprint corner outside the drivable area."""
+def excursions(env) -> tuple[np.ndarray, np.ndarray]:
+    """Per recorded drive, the largest distance [m] outside the drivable area of a footprint corner and of
+    the centre."""
     u = env.unwrapped
     area = u.network.area
-    out = []
+    corners, centres = [], []
     for d in u.demonstrations:
         c = footprint(d.xy, kinematics(d.xy).heading, d.length, d.width).reshape(-1, 2)
-        out.append(float(shapely.distance(area, shapely.points(c)).max()))
-    return np.asarray(out)
+        corners.append(float(shapely.distance(area, shapely.points(c)).max()))
+        centres.append(float(shapely.distance(area, shapely.points(d.xy)).max()))
+    return np.asarray(corners), np.asarray(centres)
 
 
 def human_metrics(env, label: str) -> list[dict]:
@@ -68,9 +71,9 @@ def main(argv=None) -> None:
     register_envs()
     corners, human = [], []
     for scenario, kind in CASES:
-        ex = corner_excursions(make_env(args.data_root, scenario, kind, "train"))
-        corners.append([scenario, kind, len(ex), *(round(float((ex > m).mean()), 3) for m in (0.5, 1.0, 1.5)),
-                        round(float(ex.max()), 2)])
+        ex, centre = excursions(make_env(args.data_root, scenario, kind, "train"))
+        corners.append([scenario, kind, len(ex), *(round(float((ex > m).mean()), 3) for m in (0.5, 1.0, 1.5, 2.0)),
+                        round(float(ex.max()), 2), round(float(centre.max()), 2)])
         rows = human_metrics(make_env(args.data_root, scenario, kind, "test"), f"{scenario} {kind}")
         col = {k: np.array([r[k] for r in rows], float) for k in (
             "offroad", "wrong_way", "max_wrong_way_progress_m", "ego_is_comfortable", "min_gap_m",
@@ -82,12 +85,14 @@ def main(argv=None) -> None:
                       round(float(col["max_speed_limit_excess"].max()), 2)])
     tables = {
         "corners": {"columns": ["scenario", "kind", "drives (train)", "share > 0.5 m", "share > 1.0 m",
-                                "share > 1.5 m", "largest [m]"], "rows": corners,
-                    "note": "recorded drivers' footprint corners outside the lanelets, training split"},
+                                "share > 1.5 m", "share > 2.0 m", "largest [m]", "largest, centre [m]"],
+                    "rows": corners,
+                    "note": "recorded drivers' whole drives: footprint corners (and centres) outside the drivable "
+                            "area (the lanelets and the road beyond the map's open ends), training split"},
         "human": {"columns": ["scenario", "kind", "episodes (test)", "collisions", "off-road", "wrong-way",
                               "largest wrong-way [m / 1 s]", "comfortable", "median min gap [m]",
                               "min TTC < 0.95 s", "largest speed excess [m/s]"], "rows": human,
-                  "note": "the ego replaying the human's log, agents replayed (agents.mode log)"},
+                  "note": "the ego replaying the human's whole drive, agents replayed (agents.mode log)"},
     }
     for name, t in tables.items():
         print(f"\n{name}: {t['note']}")

@@ -56,3 +56,18 @@ def test_ft_id_pairs(ft_scenario):
         assert 0 < it.ego_s0 <= 20 and (it.other_s > 0).all() and (it.other_s <= 20).all()
         assert set(d.lanelets) & set(ft_scenario.map.ring)
         assert len(d.agents) and d.agents.xy.shape[1] == d.n
+
+
+def test_a_whole_drive_starts_after_the_ego_backs_up_and_ends_before_it_does_again():
+    from irl.data.demonstrations import BACKING_UP, _forward_stretch
+    from roundabout_env.tracks import Track
+    # east at 1 m/frame for 20 frames, 4 frames back west (0.1 m each: backing up), on east for 30 frames with
+    # a 0.05 m jitter back at frame 30 (not backing up), then 5 frames back again
+    steps = np.r_[np.full(20, 1.0), np.full(4, -0.1), np.full(6, 1.0), [-0.05], np.full(23, 1.0), np.full(5, -0.1)]
+    x = np.r_[0.0, np.cumsum(steps)]
+    n = len(x)
+    track = Track(1, "car", np.arange(n), np.c_[x, np.zeros(n)], np.zeros((n, 2)), np.zeros(n), 4.5, 1.8)
+    assert 0.4 >= BACKING_UP > 0.05
+    first, last = _forward_stretch(track, 0, n - 1, window_end=40)
+    assert (first, last) == (24, 54)   # after frames 20..23 stepped back; before frame 54 steps back
+    assert _forward_stretch(track, 25, 50, window_end=40) == (25, 50)   # no backing up inside: unchanged

@@ -133,3 +133,19 @@ def test_speed_over_the_limit():
     m = info["metrics"]
     assert m["max_speed_limit_excess"] == pytest.approx(3.0, abs=1e-6)
     assert 0.0 <= m["speed_limit_compliance"] < 1.0
+
+
+def test_drivable_area_goes_on_beyond_the_maps_open_ends_only():
+    import shapely
+    from roundabout_env.env.road import OPEN_END, MapRoadNetwork, _open_ends
+    from test_env import R, toy_map
+    m = toy_map()
+    net = MapRoadNetwork(m)
+    lanelets_only = shapely.union_all([shapely.Polygon(np.r_[ll.left, ll.right[::-1]]) for ll in m.lanelets.values()])
+    # the entry's start and the exit's end (x = -60) are open; the ring's joints and the arms' ends at the
+    # ring are continued by other lanelets
+    assert len(_open_ends(m, lanelets_only)) == 2
+    beyond = np.array([[-60 - OPEN_END / 2, -R], [-60 - OPEN_END / 2, R]])
+    assert not shapely.contains_xy(lanelets_only, beyond[:, 0], beyond[:, 1]).any()
+    assert net.on_road(beyond).all()
+    assert not net.on_road(np.array([[-60 - 2 * OPEN_END, -R], [-30, -R - 6.0]])).any()

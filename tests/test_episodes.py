@@ -247,10 +247,10 @@ def test_the_episode_cache_is_read_not_recomputed_and_keyed_on_the_files(tmp_pat
 
 @pytest.mark.parametrize("scenario", ["DR_USA_Roundabout_SR", "DR_USA_Roundabout_FT"])
 def test_log_replayed_human_reaches_the_goal_of_real_test_drives(real_root, scenario):
-    # off-road termination off: a few recorded drivers leave the mapped drivable area for a moment
-    # (FT: 4 of 83 test drives, SR: 1 of 8, centre more than 0.5 m outside); this test is about the goal
+    # the env's defaults (off-road termination on, agents replayed): every recorded test drive is drivable by
+    # the kinematic ego (drives start after a backing-up move) and on the road by the env's margins
     env = make_env(config={"data_root": str(real_root), "scenario": scenario, "episodes": "drive", "drive_of": "ID",
-                           "split": "test", "terminate_on_offroad": False})
+                           "split": "test"})
     windows = make_env(config={"data_root": str(real_root), "scenario": scenario, "episodes": "ID", "split": "test"})
     assert np.median([d.n for d in env.demonstrations]) > 3 * np.median([d.n for d in windows.demonstrations])
-    assert_human_reaches_every_goal(env, followed_within=0.5)
+    assert_human_reaches_every_goal(env)

@@ -213,11 +213,34 @@ def extract_id(scenario, rules: IDRules = IDRules()) -> list[Demonstration]:
     return out
 
 
+BACKING_UP = 0.2   # m driven against the recorded heading in one go: the vehicle backs up (not jitter)
+
+
+def _forward_stretch(track, lo: int, hi: int, window_end: int) -> tuple[int, int]:
+    """The frames ``lo..hi`` of a drive cut to where the vehicle drives forwards: after the last time it backs
+    up before ``window_end`` and before the first time after it. The env's vehicles have no reverse gear (a few
+    recorded drivers back up at an entry), so a drive that reverses cannot be replayed."""
+    step = np.diff(track.xy[lo:hi + 1], axis=0)
+    along = step[:, 0] * np.cos(track.psi[lo:hi]) + step[:, 1] * np.sin(track.psi[lo:hi])
+    back = np.r_[False, along < 0, False]
+    starts, ends = np.flatnonzero(~back[:-1] & back[1:]), np.flatnonzero(back[:-1] & ~back[1:])  # runs [a, b)
+    first, last = lo, hi
+    for a, b in zip(lo + starts, lo + ends):   # frames a .. b-1 step backwards
+        if -along[a - lo:b - lo].sum() < BACKING_UP:
+            continue
+        if a >= window_end:
+            last = a
+            break
+        first = b
+    return first, last
+
+
 def whole_drives(scenario, demos: list[Demonstration]) -> list[Demonstration]:
     """The whole recorded drives of the egos of ``demos`` (kind "drive"): each ego's track from the first to the
     last frame its centre is on its route's road (within the reference's bounds, between its ends: recordings
     start and end off it, beyond the arms' lanelets), on the demonstration's route, with its surrounding
-    agents, and never shorter than the demonstration's window; one per ego (an ID ego of several
+    agents, and never shorter than the demonstration's window (except where the ego backs up, which a drive
+    starts after: :func:`_forward_stretch`); one per ego (an ID ego of several
     pairs drives once), keyed "<scenario>/<file NNN>/<track id>", in the split and fold of its first
     demonstration. For closed-loop evaluation: an ID window is about 3 s around a merge, a drive its whole
     way through the roundabout."""
@@ -231,6 +254,7 @@ def whole_drives(scenario, demos: list[Demonstration]) -> list[Demonstration]:
         track = rec.track(d.track_id)
         on = np.flatnonzero(_on_route(d.reference, track.xy))
         lo, hi = min(on[0], d.frames[0] - track.first_frame), max(on[-1], d.frames[-1] - track.first_frame)
+        lo, hi = _forward_stretch(track, lo, hi, d.frames[-1] - track.first_frame)
         drive = _demo("drive", scenario, rec, track, track.frames[lo:hi + 1], d.route, d.lanelets, d.reference,
                       meta={"of": d.key})
         object.__setattr__(drive, "split", d.split)

@@ -47,7 +47,7 @@ class PlannerConfig:
     ``horizon``: frames planned (and tracked until the next decision); ``n_local``: the sampler's local
     samples per suggestion (a handful of candidates per decision, far fewer than a partition-function
     estimate); ``collision_margin``: metres added around the ego in the check against the prediction;
-    ``lane_tolerance``: metres kept inside the env's off-road margins (centre 0.5 m, corners 1.5 m); ``max_offset``: metres from the route's centreline a candidate may end at (or as far as the ego is)."""
+    ``lane_tolerance``: metres kept inside the env's off-road margins (``offroad_margin``, ``offroad_corner_margin``); ``max_offset``: metres from the route's centreline a candidate may end at (or as far as the ego is)."""
 
     decision_period: int = 5
     horizon: int = 30

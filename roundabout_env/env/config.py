@@ -172,10 +172,12 @@ class EnvConfig:
     policy_frequency: int = 10                # Hz
     terminate_on_collision: bool = True
     terminate_on_offroad: bool = True
-    offroad_margin: float = 0.5               # m the ego's centre may leave the drivable area
-    # m a corner of the ego's footprint may leave it before the episode metric "offroad" counts it: the
-    # recorded drivers' corners reach 1.36 m outside FT's lanelets (train split, docs/observations-and-metrics.md)
-    offroad_corner_margin: float = 1.5
+    # m the ego's centre may leave the drivable area before the episode ends off-road, and m a corner of its
+    # footprint may leave it before the episode metric "offroad" counts it: the maps' lanelets are narrower
+    # than the road where drivers cut exits, and the recorded drivers' whole drives reach almost 1 m (centre)
+    # and 2 m (corner) outside FT's (training split; bench_driving_metrics, docs/observations-and-metrics.md)
+    offroad_margin: float = 1.5
+    offroad_corner_margin: float = 2.0
     # m short of the goal (the station where the human's drive ends, roundabout_env.episode.goal_station) that
     # counts as reaching it: covers the ego's tracking error when it replays the log (ADE < 0.1 m) with room
     goal_tolerance: float = 2.0

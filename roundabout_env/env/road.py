@@ -115,6 +115,9 @@ def _union_find_nodes(lanelets: dict) -> tuple[dict[int, str], dict[int, str]]:
     return start, end
 
 
+OPEN_END = 10.0   # m the drivable area continues beyond a lanelet end no other lanelet continues (> a car)
+
+
 class MapRoadNetwork(RoadNetwork):
     """A RoadNetwork of MapLanes with a vectorised closest-lane lookup and a drivable-area test."""
 
@@ -149,6 +152,7 @@ class MapRoadNetwork(RoadNetwork):
         self._len2 = np.maximum((self._ab ** 2).sum(1), 1e-12)
         self._heading = np.arctan2(self._ab[:, 1], self._ab[:, 0])
         self._seg_lane = np.concatenate(seg_lane)
+        polygons += _open_ends(road_map, shapely.union_all(polygons))
         self.area = shapely.union_all(polygons).buffer(0.01)  # closes slivers between adjacent lanelets
         shapely.prepare(self.area)
         self._buffered: dict[float, object] = {}
@@ -195,6 +199,22 @@ class MapRoadNetwork(RoadNetwork):
             area = self._buffered[margin]
         p = np.asarray(xy, float)
         return shapely.contains_xy(area, p[..., 0], p[..., 1])
+
+
+def _open_ends(road_map, area) -> list:
+    """The road beyond the map's open ends: a lanelet end that no other lanelet continues is where the mapped
+    (recorded) area stops, not where the road does, so the drivable area goes on ``OPEN_END`` m along the
+    lanelet's direction there (a car whose centre has just left the map's last lanelet is not off the road)."""
+    shapely.prepare(area)
+    out = []
+    for ll in road_map.lanelets.values():
+        c, left, right = (np.asarray(a, float) for a in (ll.centerline, ll.left, ll.right))
+        for end, inner, l_pt, r_pt in ((c[-1], c[-2], left[-1], right[-1]), (c[0], c[1], left[0], right[0])):
+            out_dir = (end - inner) / max(float(np.hypot(*(end - inner))), 1e-9)
+            if shapely.contains_xy(area, *(end + 0.5 * out_dir)):
+                continue   # another lanelet continues the road here
+            out.append(shapely.Polygon([l_pt, r_pt, r_pt + OPEN_END * out_dir, l_pt + OPEN_END * out_dir]).buffer(0))
+    return out
 
 
 def _left_to_right(road_map) -> list[int]:
