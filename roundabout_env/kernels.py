@@ -156,3 +156,28 @@ def interp_many(x, xp, fp):
     for i in range(x.shape[0]):
         out[i] = interp_one(x[i], xp, fp)
     return out
+
+
+@njit(**_JIT)
+def closest_segments(pts, a, ab, L2, seg_heading, heading, weight):
+    """Index of the closest segment (segment starts ``a``, vectors ``ab``, squared lengths ``L2``) to each of
+    points (P, 2), the first of equal ones; with headings (P,) (an empty array: none), the distance plus
+    ``weight`` times the absolute heading difference wrapped to [0, pi] (highway-env's distance_with_heading)."""
+    P, R = pts.shape[0], a.shape[0]
+    out = np.empty(P, np.int64)
+    use_heading = heading.shape[0] > 0
+    for i in range(P):
+        px, py = pts[i, 0], pts[i, 1]
+        best, jb = np.inf, 0
+        for j in range(R):
+            u = ((px - a[j, 0]) * ab[j, 0] + (py - a[j, 1]) * ab[j, 1]) / L2[j]
+            u = min(max(u, 0.0), 1.0)
+            dx = a[j, 0] + u * ab[j, 0] - px
+            dy = a[j, 1] + u * ab[j, 1] - py
+            d = np.sqrt(dx ** 2 + dy ** 2)
+            if use_heading:
+                d = d + weight * np.abs((heading[i] - seg_heading[j] + np.pi) % (2 * np.pi) - np.pi)
+            if d < best:
+                best, jb = d, j
+        out[i] = jb
+    return out

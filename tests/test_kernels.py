@@ -32,6 +32,21 @@ def test_projection_equals_the_all_segments_formula():
     assert np.array_equal(s.ravel(), s_want) and np.array_equal(d.ravel(), np.sign(cross) * np.sqrt(dist2[rows, j]))
 
 
+def test_closest_lanes_equal_the_all_segments_formula():
+    """The road network's closest-segment search (with and without the heading term) against its numpy form."""
+    from test_env import toy_map
+    from roundabout_env.env.road import MapRoadNetwork
+    net = MapRoadNetwork(toy_map())
+    pts = np.r_[rng.uniform(-70, 30, (2000, 2)), net._a[:30]]     # on the centrelines too (ties)
+    heading = rng.uniform(-4, 4, len(pts))
+    q = pts[:, None, :]
+    u = np.clip(((q - net._a) * net._ab).sum(-1) / net._len2, 0.0, 1.0)
+    d = np.sqrt(((net._a + u[..., None] * net._ab - q) ** 2).sum(-1))
+    dh = np.abs((heading[:, None] - net._heading + np.pi) % (2 * np.pi) - np.pi)
+    assert np.array_equal(net._closest_segments(pts, None), d.argmin(1))
+    assert np.array_equal(net._closest_segments(pts, heading), (d + net.HEADING_WEIGHT * dh).argmin(1))
+
+
 @pytest.mark.parametrize("n", [2, 26, 181])
 def test_hermite_equals_the_numpy_formula_and_layout(n):
     kt = knot_times(n, 2.5)

@@ -18,6 +18,7 @@ import shapely
 from highway_env.road.lane import LineType, PolyLaneFixedWidth
 from highway_env.road.road import LaneIndex, RoadNetwork
 
+from roundabout_env.kernels import closest_segments
 from roundabout_env.reference import arc_length
 
 
@@ -173,18 +174,9 @@ class MapRoadNetwork(RoadNetwork):
         return self._heading[d <= d.min() + tolerance]
 
     def _closest_segments(self, xy: np.ndarray, heading: np.ndarray | None) -> np.ndarray:
-        p = np.asarray(xy, float).reshape(-1, 2)
-        out = np.empty(len(p), int)
-        h = None if heading is None else np.asarray(heading, float).reshape(-1)
-        for lo in range(0, len(p), 512):  # keep (P, S) temporaries small
-            q = p[lo:lo + 512, None, :]
-            u = np.clip(((q - self._a) * self._ab).sum(-1) / self._len2, 0.0, 1.0)
-            d = np.sqrt(((self._a + u[..., None] * self._ab - q) ** 2).sum(-1))
-            if h is not None:
-                dh = np.abs((h[lo:lo + 512, None] - self._heading + np.pi) % (2 * np.pi) - np.pi)
-                d = d + self.HEADING_WEIGHT * dh
-            out[lo:lo + 512] = d.argmin(1)
-        return out
+        p = np.ascontiguousarray(np.asarray(xy, float).reshape(-1, 2))
+        h = np.empty(0) if heading is None else np.ascontiguousarray(np.asarray(heading, float).reshape(-1))
+        return closest_segments(p, self._a, self._ab, self._len2, self._heading, h, float(self.HEADING_WEIGHT))
 
     def get_closest_lane_index(self, position: np.ndarray, heading: float | None = None) -> LaneIndex:
         return self.lane_indices[int(self.closest_lanes(position, None if heading is None else [heading])[0])]
