@@ -139,3 +139,17 @@ def test_studies_side_by_side_compute_what_they_would_alone():
             np.testing.assert_array_equal(a.seen[m].log_likelihood, f.seen[m].log_likelihood)
             np.testing.assert_array_equal(a.seen[m].med, f.seen[m].med)
     assert not np.array_equal(alone[0][0].rewards["SMIRL"].theta_array, alone[1][0].rewards["SMIRL"].theta_array)
+
+
+def test_headline_gives_the_seen_med_over_the_seeds(compared):
+    import numpy as np
+    _, result = compared
+    out = Path(result["figures"][0]).parent   # the result file is <out>.json beside the --out folder
+    headline = json.loads((out.parent / f"{out.name}.json").read_text())["tables"]["headline"]
+    assert headline["columns"][-2:] == ["MED ours, seeds 0, 1", "log-lik. ours, over the seeds"]
+    row = next(r for r in headline["rows"] if r[0] == "SMIRL" and r[1] == "NID")
+    per_seed = [st["seen"]["SMIRL"]["summary"]["med"]["mean"]
+                for st in (result["studies"][0], result["other_seeds"]["1"][0])]
+    mean, std = (float(x) for x in row[-2].split(" ± "))
+    assert mean == pytest.approx(np.mean(per_seed), rel=2e-3) and std == pytest.approx(np.std(per_seed), rel=0.03)
+    assert next(r for r in headline["rows"] if r[0] == "GCL")[-2:] == ["not run", "not run"]

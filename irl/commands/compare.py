@@ -203,7 +203,7 @@ def compare(args) -> dict:
               "plan": plan.to_dict() if plan else None,
               "figures": [str(f) for f in figs], "seconds": time.perf_counter() - t_start}
     write_text(out / "results.json", json.dumps(result, indent=2, default=json_default))
-    result["result_file"] = str(write_result_file(args, ds, studies, seeds, md, code_run, closed))
+    result["result_file"] = str(write_result_file(args, ds, studies, seeds, md, code_run, closed, None if plan else runs))
     print(md)
     print(f"\nwrote {out}/tables.md, results.json, rewards and figures ({time.perf_counter() - t_start:.0f} s)")
     return result
@@ -293,10 +293,46 @@ def add_result_file_options(p) -> None:
                    help="folder of that result file, NAME.json (default: the --out folder's parent)")
 
 
-def headline_table(studies) -> dict:
+def headline_table(studies, runs: dict | None = None) -> dict:
     """Ours against the paper (Tables I, II; IV for the unseen roundabouts): each method's MED, wins and
     log-likelihood on the seen roundabout's test split, on the paper's protocol (or the first one run). Every
-    method of the paper's tables has its rows; ours are "not run" for a method the run left out."""
+    method of the paper's tables has its rows; ours are "not run" for a method the run left out. With several
+    seeds (``runs``: seed -> studies), two more columns: the seen test MED and log-likelihood as mean ± std over
+    the seeds (:func:`over_seeds`)."""
+    table = _headline_of_first_seed(studies)
+    if runs is None or len(runs) < 2:
+        return table
+    spread = over_seeds(runs)
+    table["columns"] += [f"MED ours, seeds {', '.join(map(str, runs))}", "log-lik. ours, over the seeds"]
+    for row in table["rows"]:
+        row += spread.get((row[1], row[0]), ["not run", "not run"])
+    table["note"] += (f"; the last two columns: each seed's mean over its test split, then mean ± std over seeds "
+                      f"{', '.join(map(str, runs))} (seed 0 is the paper's split, every other seed its own split, "
+                      "samples and fits)")
+    return table
+
+
+def over_seeds(runs: dict) -> dict:
+    """(kind, method) -> [MED, log-likelihood] on the seen test split of the headline's protocol, each seed's
+    mean (the log-likelihood: sum) over its test split, as mean ± std over the seeds."""
+    import numpy as np
+    seeds = list(runs)
+    first = runs[seeds[0]]
+    chosen = "station" if any(s.protocol == "station" for s in first) else first[0].protocol
+    out = {}
+    for i, s in enumerate(first):
+        if s.protocol != chosen:
+            continue
+        for m in s.seen:
+            sums = [runs[seed][i].seen[m].summary() for seed in seeds if m in runs[seed][i].seen]
+            med = np.array([x["med"]["mean"] for x in sums], float)
+            ll = np.array([np.nan if x.get("log_likelihood") is None else x["log_likelihood"] for x in sums], float)
+            out[(s.kind, m)] = [f"{med.mean():.3g} ± {med.std():.2g}",
+                                "-" if np.isnan(ll).any() else f"{ll.mean():.1f} ± {ll.std():.1f}"]
+    return out
+
+
+def _headline_of_first_seed(studies) -> dict:
     from irl.evaluation import paper
     protocols = [s.protocol for s in studies]
     chosen = "station" if "station" in protocols else protocols[0]
@@ -354,13 +390,14 @@ def markdown_tables(md: str) -> dict:
     return out
 
 
-def write_result_file(args, ds, studies, seeds, md: str, code_run, closed: dict | None = None) -> Path:
+def write_result_file(args, ds, studies, seeds, md: str, code_run, closed: dict | None = None,
+                      runs: dict | None = None) -> Path:
     """``<--json-dir>/<--result-name>.json``: the headline table and every table of tables.md."""
     from irl.results import write_result
     out = Path(args.out)
     scenarios = sorted({s.scenario for s in studies} | {u for s in studies for u in s.unseen})
     return write_result(args.result_name or out.resolve().name,
-                        {"headline": headline_table(studies), **markdown_tables(md), **(closed or {})},
+                        {"headline": headline_table(studies, runs), **markdown_tables(md), **(closed or {})},
                         run=code_run, seeds=seeds,
                         data={"root": Path(ds.root).name, "scenarios": scenarios},
                         out_dir=args.json_dir or out.resolve().parent)
