@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING, Callable, NamedTuple, Sequence
 
 import numpy as np
 
-from roundabout_env.kinematics import DT, along_across, savgol_operators
+from roundabout_env.kinematics import DT, along_across, apply_operator, savgol_operators
 
 if TYPE_CHECKING:
     import torch
@@ -180,6 +180,12 @@ def _ops_for(x, n: int, lo: int = 0):
     return _operators(n, lo, "torch" if _is_tensor(x) else "numpy")
 
 
+def _apply(op: Array, x: Array) -> Array:
+    """``op @ x``: torch's product (the same bits at any thread count), numpy's in a fixed order
+    (:func:`~roundabout_env.kinematics.apply_operator`; BLAS's depends on the thread count)."""
+    return op @ x if _is_tensor(x) else apply_operator(op, x)
+
+
 def _as_batch(xy: Array, backend: str = "torch") -> tuple[Array, bool]:
     """(K, N, 2) float64 array (torch tensor for ``backend="torch"``) and whether the input was one (N, 2)
     series."""
@@ -205,11 +211,11 @@ def _kinematics(xy: Array, config: FeatureConfig, lo: int = 0) -> BatchKinematic
     m = n - lo
     ops = _ops_for(xy, n, lo)
     if k == 1:   # the env's step: one small product, no reshapes
-        both = ops @ xy[0]
+        both = _apply(ops, xy[0])
         vel, acc = both[None, :m], both[None, m:]
     else:        # one (2m, n) @ (n, 2K) product is ~4x faster than K batched (n, n) @ (n, 2) ones
         flat = xy.transpose(0, 1).reshape(n, 2 * k) if xp is not np else xy.transpose(1, 0, 2).reshape(n, 2 * k)
-        both = (ops @ flat).reshape(2, m, k, 2)
+        both = _apply(ops, flat).reshape(2, m, k, 2)
         both = both.transpose(1, 2) if xp is not np else both.transpose(0, 2, 1, 3)
         vel, acc = both[0], both[1]
     # component-wise, not .sum(-1): vel is a strided view of the product, over which a reduction is slow
@@ -263,7 +269,7 @@ def _other_kinematics(ctx: FeatureContext, kin: BatchKinematics, cfg: FeatureCon
     if len(ctx.other_xy) != n:
         raise ValueError(f"FeatureContext.other_xy has {len(ctx.other_xy)} frames but the trajectories have N = {n}")
     p = _torch().as_tensor(ctx.other_xy, dtype=_torch().float64) if _is_tensor(kin.xy) else ctx.other_xy
-    v = _ops_for(kin.xy, n, lo)[: n - lo] @ p
+    v = _apply(_ops_for(kin.xy, n, lo)[: n - lo], p)
     return p[lo:], v, _smooth_length(v, cfg.speed_eps)
 
 

@@ -30,6 +30,14 @@ def along_across(vel, acc, norm):
     return (vel[..., 0] * acc[..., 0] + vel[..., 1] * acc[..., 1]) / norm, (vel[..., 0] * acc[..., 1] - vel[..., 1] * acc[..., 0]) / norm
 
 
+def apply_operator(op: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``op @ x`` for numpy arrays (op (R, n), x (n, ...) -> (R, ...)), each output summed over op's columns in
+    one fixed order (numpy's einsum, which calls no BLAS). OpenBLAS splits a product whose inner axis is this
+    short (a horizon of n < ~50 frames) differently at another thread count, and ``@`` then gives other last
+    bits: the features, and through them the tables, moved with the thread count."""
+    return np.einsum("ij,j...->i...", op, x)
+
+
 @lru_cache(maxsize=512)
 def savgol_operators(n: int, window: int = SG_WINDOW, order: int = SG_ORDER,
                      dt: float = DT) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
