@@ -4,6 +4,8 @@ On interactive demonstrations (the hard kind: standstill, where CIOC's exact Hes
 synthetic roundabout's always, the real FT ID training pairs where ../shared/interaction is present."""
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import numpy as np
 import pytest
 import torch
@@ -15,6 +17,7 @@ from irl.learning.sample_features import RedistributionConfig, sample_features
 from irl.learning.trainer import TrainingData, make_trainer
 from irl.sampler import SamplerConfig, sample_split
 from roundabout_env.dataset import InteractionDataset
+from roundabout_env.features import FeatureContext, feature_array
 
 METHODS = {
     "SMIRL": None,
@@ -32,7 +35,7 @@ def _split(root, scenario: str, n_train: int, n_test: int):
     sets = sample_split(train + test, SamplerConfig(), seed=0, progress=False)
     rc = RedistributionConfig(n_samples=50)
     data = TrainingData.of(train, sets, redistribution=rc, road_maps={scenario: ds.load_map(scenario)})
-    return data, test, sample_features(test, sets, data.names, rc)
+    return data, test, sample_features(test, sets, data.names, rc), sets
 
 
 @pytest.fixture(scope="module", params=["synthetic", "FT"])
@@ -43,20 +46,26 @@ def split(request):
     return _split(request.getfixturevalue("real_root"), "DR_USA_Roundabout_FT", 6, 3)
 
 
-def _fit(method: str, data: TrainingData, threads: int):
+@contextmanager
+def _threads(threads: int):
     previous = torch.get_num_threads()
     torch.set_num_threads(threads)
     try:
         with threadpool_limits(threads):
-            return make_trainer(method, METHODS[method]).fit(data)[0]
+            yield
     finally:
         torch.set_num_threads(previous)
+
+
+def _fit(method: str, data: TrainingData, threads: int):
+    with _threads(threads):
+        return make_trainer(method, METHODS[method]).fit(data)[0]
 
 
 @pytest.mark.parametrize("method", list(METHODS))
 def test_one_and_two_threads_give_the_same_fit(split, method, monkeypatch):
     monkeypatch.setenv("SMIRL_NO_THREAD_PINNING", "1")
-    data, test, test_features = split
+    data, test, test_features, _ = split
     one, two = _fit(method, data, 1), _fit(method, data, 2)
     if method == "GCL":   # a network: its parameters
         for (name, a), b in zip(one.net.state_dict().items(), two.net.state_dict().values()):
@@ -67,6 +76,21 @@ def test_one_and_two_threads_give_the_same_fit(split, method, monkeypatch):
     # the tables' digits: MED to 3 decimals, the summed log-likelihood to 2
     assert f"{a.med.mean():.3f}" == f"{b.med.mean():.3f}"
     assert f"{a.log_likelihood.sum():.2f}" == f"{b.log_likelihood.sum():.2f}"
+
+
+def test_the_test_sets_features_are_the_same_bits(split, monkeypatch):
+    """The evaluation's inputs (every table's MED, log-likelihood and temperature reads them) computed afresh at
+    one and at two threads: the same bits. The Savitzky-Golay products of a short horizon through BLAS gave
+    a_lon, j_lon and a_lat other last bits at two threads, which moved the long sums of the tables' last digits."""
+    monkeypatch.setenv("SMIRL_NO_THREAD_PINNING", "1")
+    data, test, _, sets = split
+
+    def features(threads: int) -> list[np.ndarray]:
+        with _threads(threads):
+            return [feature_array(sets[d.key].positions(), FeatureContext.of(d), data.names) for d in test]
+
+    for d, one, two in zip(test, features(1), features(2)):
+        np.testing.assert_array_equal(one, two, err_msg=d.key)
 
 
 def test_the_switch_turns_every_pin_off(monkeypatch):
