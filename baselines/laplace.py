@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import LinAlgError, cho_solve_banded, cholesky_banded
-from scipy.linalg.lapack import dpotrf, dpotri, dpotrs
+from scipy.linalg.lapack import dpotrs
 
 
 @dataclass(frozen=True, eq=False)
@@ -244,16 +244,22 @@ class DenseBatch:
 
 def _cholesky_inverse(mats: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Lower Cholesky factors and inverses of (M, D, D) symmetric matrices, and (M,) whether each is positive
-    definite (LAPACK potrf, the PD test, then potri: a third of the work of a general inverse)."""
+    definite (a leading pivot <= 0 or NaN: LAPACK potrf's test). Batched over M in numpy with every sum in one
+    fixed order (einsum, no BLAS): OpenBLAS's potri gave other last bits at two threads for any size, its potrf
+    beyond ~150 variables (MKL's in torch alike), and CIOC's ill-conditioned fit turned them into other tables."""
     m, d = mats.shape[:2]
-    chol, inv, ok = np.zeros_like(mats), np.zeros_like(mats), np.zeros(m, dtype=bool)
-    for i in range(m):
-        c, info = dpotrf(mats[i], lower=1, clean=1)
-        if info != 0:
-            continue
-        v, info = dpotri(c, lower=1)
-        if info != 0:
-            continue
-        chol[i], ok[i] = c, True
-        inv[i] = np.tril(v) + np.tril(v, -1).T
+    chol, ok = np.zeros_like(mats), np.ones(m, dtype=bool)
+    for j in range(d):   # Cholesky-Banachiewicz by columns: L[j:, j] from the columns before it
+        row = chol[:, j, :j]
+        pivot = mats[:, j, j] - np.einsum("mk,mk->m", row, row)
+        ok &= pivot > 0
+        root = np.sqrt(np.where(ok, pivot, 1.0))
+        chol[:, j, j] = root
+        chol[:, j + 1:, j] = (mats[:, j + 1:, j] - np.einsum("mik,mk->mi", chol[:, j + 1:, :j], row)) / root[:, None]
+    low = np.zeros_like(mats)   # L^-1 (lower), row by row: L X = I
+    for i in range(d):
+        low[:, i, i] = 1.0 / chol[:, i, i]
+        low[:, i, :i] = -np.einsum("mk,mkj->mj", chol[:, i, :i], low[:, :i, :i]) * low[:, i, i, None]
+    inv = np.einsum("mki,mkj->mij", low, low)   # A^-1 = X^T X
+    chol[~ok], inv[~ok] = 0.0, 0.0
     return chol, inv, ok

@@ -93,6 +93,27 @@ def test_the_test_sets_features_are_the_same_bits(split, monkeypatch):
         np.testing.assert_array_equal(one, two, err_msg=d.key)
 
 
+def test_cioc_dense_likelihood_is_the_same_bits():
+    """CIOC's dense Laplace likelihood (the ID kind's: fut_int_dist's Hessian is not banded) and its gradient at
+    one and two threads: the same bits. LAPACK's potri gave the inverse other last bits at two threads, which
+    moved CIOC's FT ID weights by 2e-5 and its tables' log-likelihood and own-prediction MED."""
+    from baselines.laplace import DenseBatch
+    rng = np.random.default_rng(0)
+    m, f, d = 12, 3, 56   # the median ID horizon: 29 frames, 2 (29 - 2) free coordinates
+    roots = rng.normal(size=(m, f, d, d))
+    a = roots @ roots.transpose(0, 1, 3, 2) / d
+    batch = DenseBatch(rng.normal(size=(m, f, d)), a, np.broadcast_to(np.eye(d), (m, d, d)).copy(),
+                       np.zeros((m, d, d)), np.full(m, d), np.zeros(m))
+
+    def likelihood(threads: int):
+        with _threads(threads):
+            return batch.loglik(np.array([0.5, 1.0, 2.0]), 1e-3)
+
+    for one, two in zip(likelihood(1), likelihood(2)):
+        assert np.isfinite(one).all()
+        np.testing.assert_array_equal(one, two)
+
+
 def test_the_switch_turns_every_pin_off(monkeypatch):
     from irl.executor import NO_PINNING_VAR, one_thread, thread_pinning
     previous = torch.get_num_threads()
