@@ -47,7 +47,10 @@ class PlannerConfig:
     ``horizon``: frames planned (and tracked until the next decision); ``n_local``: the sampler's local
     samples per suggestion (a handful of candidates per decision, far fewer than a partition-function
     estimate); ``collision_margin``: metres added around the ego in the check against the prediction;
-    ``lane_tolerance``: metres kept inside the env's off-road margins (centre 0.5 m, corners 1.5 m); ``max_offset``: metres from the route's centreline a candidate may end at (or as far as the ego is)."""
+    ``lane_tolerance``: metres kept inside the env's off-road margins (centre 0.5 m, corners 1.5 m); ``max_offset``: metres from the route's centreline a candidate may stray (within the route's room);
+    ``corridor_slope``: metres per metre by which that corridor narrows ahead of a narrower part of the route
+    (an exit off a wide ring), so that the ego heads for it in time; ``reference_smoothing``: metres over which
+    the route's centreline is smoothed before planning along it (0: as the map joins it)."""
 
     decision_period: int = 5
     horizon: int = 30
@@ -55,6 +58,8 @@ class PlannerConfig:
     collision_margin: float = 0.3
     lane_tolerance: float = 0.25
     max_offset: float = 3.0
+    corridor_slope: float = 0.2
+    reference_smoothing: float = 4.0
     privileged_future: bool = False
 
     def __post_init__(self) -> None:
@@ -63,6 +68,8 @@ class PlannerConfig:
                 raise ValueError(f"PlannerConfig.{name} must be >= 1, got {getattr(self, name)}")
         if self.horizon < 5:
             raise ValueError(f"PlannerConfig.horizon must be >= 5 frames, got {self.horizon}")
+        if not self.corridor_slope > 0:
+            raise ValueError(f"PlannerConfig.corridor_slope must be > 0 m/m, got {self.corridor_slope}")
         if not self.collision_margin >= 0:
             raise ValueError(f"PlannerConfig.collision_margin must be >= 0, got {self.collision_margin}")
 
@@ -176,11 +183,11 @@ class SMIRLPlanner:
 
     def in_lanes(self, problem: PlanningProblem, xy: np.ndarray) -> np.ndarray:
         """(M,) candidates that keep inside the env's off-road rules by ``lane_tolerance`` (the centre and the
-        footprint's corners near enough the drivable area), and that never stray farther from the route's centreline than
-        ``max_offset`` or than the ego is now: replanning from wherever the ego is, a cost such as a_lat would otherwise pull it
-        outwards on the ring decision after decision, and swerving round a vehicle in the way (onto the wide
-        drivable area of a ring) would stand for braking. Without such candidates, those on the road; without
-        those the env brakes along the route."""
+        footprint's corners near enough the drivable area) and inside the route's corridor (:func:`corridor_excess`):
+        replanning from wherever the ego is, a cost such as a_lat pulls it outwards on a ring decision after
+        decision (a 3 s plan does not see the exit it is drifting past), and swerving round a vehicle in the way
+        would stand for braking. An ego already outside the corridor keeps those that come back towards it.
+        Without such candidates, those on the road that stray least; without those the env brakes."""
         c, net = self.config, self.env.network
         pts = xy[:, ::3]                                    # every 0.3 s
         step = np.diff(xy[:, ::3], axis=1)
@@ -193,12 +200,17 @@ class SMIRLPlanner:
         on = (net.on_road(corners, max(cfg.offroad_corner_margin - c.lane_tolerance, 0.0)).all(-1)
               & net.on_road(pts, max(cfg.offroad_margin - c.lane_tolerance, 0.0)))   # (M, T')
         road = on.all(1)
-        ref = problem.reference
-        d = np.abs(ref.project(pts.reshape(-1, 2))[1]).reshape(len(xy), -1)
-        d_now = abs(float(ref.project(problem.initial_state["xy"])[1]))
-        # within max_offset, or (having strayed) never farther out and back towards the centreline by the end
-        steady = road & (d.max(1) <= max(c.max_offset, d_now + 0.2)) & (d[:, -1] <= max(c.max_offset, d_now - 0.5))
-        return steady if steady.any() else road
+        ref, half = problem.reference, problem.width / 2
+        s, d = ref.project(pts.reshape(-1, 2))
+        out = corridor_excess(ref, s, d, half, c.max_offset, c.corridor_slope).reshape(len(xy), -1)
+        s0, d0 = ref.project(problem.initial_state["xy"])
+        out_now = float(corridor_excess(ref, s0, d0, half, c.max_offset, c.corridor_slope))
+        # inside (or, having strayed, never farther out and back towards it by the end)
+        steady = road & (out.max(1) <= out_now + 0.2) & (out[:, -1] <= max(out_now - 0.5, 0.0))
+        if steady.any() or not road.any():
+            return steady
+        worst = np.where(road, out.max(1), np.inf)
+        return road & (worst <= worst.min() + 0.1)
 
     def local_reference(self, demo, xy: np.ndarray, frame: int) -> ReferencePath:
         """The route from a little behind the ego's station to its end, the station followed from decision to
@@ -215,7 +227,7 @@ class SMIRLPlanner:
         sub = ReferencePath(ref.xy[lo:hi], ref.left_width[lo:hi], ref.right_width[lo:hi], ref.lanelet_ids)
         s_now = float(sub.project(xy)[0]) + float(ref.s[lo])
         self._station = (demo.key, max(s_now, s_prev - 1.0))
-        return sub
+        return smoothed(sub, self.config.reference_smoothing)
 
     @staticmethod
     def unavoidable(pred: Prediction, demo, state: dict, ref) -> np.ndarray:
@@ -268,6 +280,43 @@ class SMIRLPlanner:
         inter = other.interaction
         return FeatureContext(v_des=problem.v_des, other_xy=inter.other_xy, other_s=inter.other_s,
                               ego_s0=inter.ego_s0)
+
+
+def smoothed(ref: ReferencePath, sigma: float) -> ReferencePath:
+    """``ref`` with its centreline smoothed over ``sigma`` metres (Gaussian; straight extensions keep its ends)
+    and its room measured from the new centreline. A route joined from lanelet centrelines can kink where they
+    meet (a map's ring and arms drawn apart): planned along the kinks, the ego's station stalls and its
+    Frenet offset swings across them, and samples steered along them leave the lane."""
+    xy = ref.xy
+    if sigma <= 0 or len(xy) < 3:
+        return ref
+    step = max(float(ref.s[-1]) / (len(xy) - 1), 1e-6)
+    pad = int(np.ceil(3 * sigma / step)) + 1
+    t0, t1 = xy[1] - xy[0], xy[-1] - xy[-2]
+    t0, t1 = t0 / max(np.hypot(*t0), 1e-9), t1 / max(np.hypot(*t1), 1e-9)
+    k = step * np.arange(1, pad + 1)[:, None]
+    ext = np.vstack([xy[0] - t0 * k[::-1], xy, xy[-1] + t1 * k])
+    from scipy.ndimage import gaussian_filter1d
+    sm = gaussian_filter1d(ext, sigma / step, axis=0, mode="nearest")[pad:-pad]
+    s, d = ref.project(sm)
+    left, right = ref.width_at(s)
+    return ReferencePath(sm, np.maximum(left - d, 0.0), np.maximum(right + d, 0.0), ref.lanelet_ids)
+
+
+def corridor_excess(ref: ReferencePath, s, d, half_width: float, max_offset: float, slope: float) -> np.ndarray:
+    """Metres by which points at Frenet (``s``, ``d``) of ``ref`` lie outside the route's corridor (0 inside).
+
+    The corridor is the route's room on each side less the ego's half width, at most ``max_offset``, and it
+    narrows ahead of every narrowing by ``slope`` metres per metre: where the route leaves a wide ring for a
+    narrow exit, an ego far out on the ring must start back while it can still steer into the exit."""
+    bound = np.minimum(np.c_[ref.left_width, ref.right_width] - half_width, max_offset)      # (R, 2)
+    bound = np.maximum(bound, 0.0)
+    # funnel(s_i) = min over j >= i of bound_j + slope (s_j - s_i): a reversed running minimum
+    rev = np.minimum.accumulate((bound + slope * ref.s[:, None])[::-1], axis=0)[::-1]
+    funnel = rev - slope * ref.s[:, None]
+    s, d = np.asarray(s, float), np.asarray(d, float)
+    left, right = np.interp(s, ref.s, funnel[:, 0]), np.interp(s, ref.s, funnel[:, 1])
+    return np.maximum(np.maximum(d - left, -d - right), 0.0)
 
 
 @dataclass(frozen=True)
