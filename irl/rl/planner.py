@@ -50,16 +50,18 @@ class PlannerConfig:
     ``lane_tolerance``: metres kept inside the env's off-road margins (centre 0.5 m, corners 1.5 m); ``max_offset``: metres from the route's centreline a candidate may stray (within the route's room);
     ``corridor_slope``: metres per metre by which that corridor narrows ahead of a narrower part of the route
     (an exit off a wide ring), so that the ego heads for it in time; ``reference_smoothing``: metres over which
-    the route's centreline is smoothed before planning along it (0: as the map joins it)."""
+    the route's centreline is smoothed before planning along it (0: as the map joins it); ``cost_to_go``: add
+    the reward of the route left after a candidate (:meth:`SMIRLPlanner.cost_to_go`) to its score."""
 
     decision_period: int = 5
     horizon: int = 30
     n_local: int = 1
     collision_margin: float = 0.3
     lane_tolerance: float = 0.25
-    max_offset: float = 3.0
+    max_offset: float = 2.0
     corridor_slope: float = 0.2
-    reference_smoothing: float = 4.0
+    reference_smoothing: float = 8.0
+    cost_to_go: bool = True
     privileged_future: bool = False
 
     def __post_init__(self) -> None:
@@ -141,6 +143,8 @@ class SMIRLPlanner:
             return out
         self.stats.candidates += len(xy)
         scores = np.asarray(self.reward.score(xy, self.context(problem, other, xy)), float)
+        if self.config.cost_to_go:
+            scores = scores + self.cost_to_go(problem, xy)
         best = int(np.argmax(np.where(np.isfinite(scores), scores, -np.inf)))
         self.last["best"] = xy[best]
         out[0] = xy[best, 1:]
@@ -209,8 +213,8 @@ class SMIRLPlanner:
         steady = road & (out.max(1) <= out_now + 0.2) & (out[:, -1] <= max(out_now - 0.5, 0.0))
         if steady.any() or not road.any():
             return steady
-        worst = np.where(road, out.max(1), np.inf)
-        return road & (worst <= worst.min() + 0.1)
+        final = np.where(road, out[:, -1], np.inf)   # those that end nearest the corridor
+        return road & (final <= final.min() + 0.1)
 
     def local_reference(self, demo, xy: np.ndarray, frame: int) -> ReferencePath:
         """The route from a little behind the ego's station to its end, the station followed from decision to
@@ -227,7 +231,7 @@ class SMIRLPlanner:
         sub = ReferencePath(ref.xy[lo:hi], ref.left_width[lo:hi], ref.right_width[lo:hi], ref.lanelet_ids)
         s_now = float(sub.project(xy)[0]) + float(ref.s[lo])
         self._station = (demo.key, max(s_now, s_prev - 1.0))
-        return smoothed(sub, self.config.reference_smoothing)
+        return smoothed(sub, self.config.reference_smoothing, demo.width / 2 + 0.3)
 
     @staticmethod
     def unavoidable(pred: Prediction, demo, state: dict, ref) -> np.ndarray:
@@ -269,6 +273,24 @@ class SMIRLPlanner:
                             other_s=travelled[c] - travelled, ego_first=False)
         return OtherVehicle(inter, crossing=bool(len(meets)) and meets[0] > 0 and float(s[c]) > s_ego)
 
+    def cost_to_go(self, problem: PlanningProblem, xy: np.ndarray) -> np.ndarray:
+        """(M,) the reward of the route left after each candidate, up to a constant: the reward's best rate
+        per metre times the station the candidate reaches. A learned reward scores a horizon by its mean
+        features and has no term for getting anywhere, so a plan of a few seconds is best standing still or
+        crawling round a bend (a_lat falls with the speed squared); yet every metre not driven now is driven
+        later, at a cost. The rate is the best, over steady speeds along the route ahead (none faster than the
+        sampler's limit), of the reward of driving the horizon at that speed divided by the metres it covers."""
+        ref, st, n = problem.reference, problem.initial_state, problem.n
+        s0 = float(ref.project(st["xy"])[0])
+        v_max = self.sampler_config.speed.speed_limit_factor * problem.v_des
+        v = np.linspace(1.0, max(v_max, 1.5), 12)
+        steady, _ = ref.point(s0 + v[:, None] * (np.arange(n) * DT)[None])           # (V, N, 2)
+        rate = np.asarray(self.reward.score(steady, self.context(problem, None, steady)), float) / (v * (n - 1) * DT)
+        rate = rate[np.isfinite(rate)]
+        if len(rate) == 0 or rate.max() >= 0:   # a reward that pays for time on the road: nothing to go
+            return np.zeros(len(xy))
+        return -float(rate.max()) * (ref.project(xy[:, -1])[0] - s0)
+
     def context(self, problem: PlanningProblem, other: "OtherVehicle | None", xy: np.ndarray) -> FeatureContext:
         """The features' context: the speed limit and, for an ID reward, the predicted other vehicle (none:
         one :data:`FAR` away, whose interaction costs are zero)."""
@@ -282,11 +304,12 @@ class SMIRLPlanner:
                               ego_s0=inter.ego_s0)
 
 
-def smoothed(ref: ReferencePath, sigma: float) -> ReferencePath:
-    """``ref`` with its centreline smoothed over ``sigma`` metres (Gaussian; straight extensions keep its ends)
-    and its room measured from the new centreline. A route joined from lanelet centrelines can kink where they
-    meet (a map's ring and arms drawn apart): planned along the kinks, the ego's station stalls and its
-    Frenet offset swings across them, and samples steered along them leave the lane."""
+def smoothed(ref: ReferencePath, sigma: float, keep: float = 0.0) -> ReferencePath:
+    """``ref`` with its centreline smoothed over ``sigma`` metres (Gaussian; straight extensions keep its ends),
+    kept at least ``keep`` metres inside its room, and its room measured from the new centreline. A route joined
+    from lanelet centrelines can kink where they meet (a map's ring and arms drawn apart, curvature several
+    times any driver's): planned along the kinks, the ego crawls round them, its station stalls and its
+    Frenet offset swings across them."""
     xy = ref.xy
     if sigma <= 0 or len(xy) < 3:
         return ref
@@ -295,9 +318,15 @@ def smoothed(ref: ReferencePath, sigma: float) -> ReferencePath:
     t0, t1 = xy[1] - xy[0], xy[-1] - xy[-2]
     t0, t1 = t0 / max(np.hypot(*t0), 1e-9), t1 / max(np.hypot(*t1), 1e-9)
     k = step * np.arange(1, pad + 1)[:, None]
-    ext = np.vstack([xy[0] - t0 * k[::-1], xy, xy[-1] + t1 * k])
     from scipy.ndimage import gaussian_filter1d
-    sm = gaussian_filter1d(ext, sigma / step, axis=0, mode="nearest")[pad:-pad]
+    sm = gaussian_filter1d(np.vstack([xy[0] - t0 * k[::-1], xy, xy[-1] + t1 * k]), sigma / step, axis=0,
+                           mode="nearest")[pad:-pad]
+    # where smoothing cuts a bend beyond the room, back inside it (then smoothed lightly again)
+    s, d = ref.project(sm)
+    left, right = ref.width_at(s)
+    d = np.clip(d, -np.maximum(right - keep, 0.0), np.maximum(left - keep, 0.0))
+    sm = gaussian_filter1d(ref.frenet_point(s, d), 1.0 / step, axis=0, mode="nearest")
+    sm = sm[np.r_[True, np.hypot(*np.diff(sm, axis=0).T) > 1e-3]]
     s, d = ref.project(sm)
     left, right = ref.width_at(s)
     return ReferencePath(sm, np.maximum(left - d, 0.0), np.maximum(right + d, 0.0), ref.lanelet_ids)
