@@ -58,10 +58,12 @@ class PlannerConfig:
     n_local: int = 1
     collision_margin: float = 0.3
     lane_tolerance: float = 0.25
-    max_offset: float = 2.0
+    max_offset: float = 1.0
     corridor_slope: float = 0.2
     reference_smoothing: float = 8.0
     cost_to_go: bool = True
+    a_lat_styles: tuple[float, ...] = (1.8,)
+    approach_length: float = 8.0
     privileged_future: bool = False
 
     def __post_init__(self) -> None:
@@ -78,8 +80,8 @@ class PlannerConfig:
     @property
     def sampler(self) -> SamplerConfig:
         # one lateral style and no randomised paths: ~100 candidates per decision instead of ~1,500
-        return SamplerConfig().replace(goal="free", speed={"n_local": self.n_local, "a_lat_styles": (1.8,)},
-                                       paths={"n_random_paths": 0})
+        return SamplerConfig().replace(goal="free", speed={"n_local": self.n_local, "a_lat_styles": self.a_lat_styles},
+                                       paths={"n_random_paths": 0, "approach_length": self.approach_length})
 
     def env_config(self) -> dict:
         """The env's action settings this planner drives through: one proposal, tracked for ``horizon``."""
@@ -106,6 +108,7 @@ class SMIRLPlanner:
         self.stats = PlannerStats()
         self.last: dict = {}
         self._station: tuple[str, float] | None = None   # (episode key, the ego's station at the last decision)
+        self._route_end_ahead = False                      # the local reference ends where the route does
 
     @property
     def privileged(self) -> bool:
@@ -126,7 +129,7 @@ class SMIRLPlanner:
         problem = self.problem(request, pred)
         other = self.other_vehicle(problem)
         ss = None
-        if other is not None and other.crossing:   # the sampler offers yielding / passing profiles at its conflict
+        if other is not None:   # the sampler offers yielding / passing profiles at its conflict
             ss = sample(replace(problem, interaction=other.interaction), self.sampler_config, request.rng)
         if ss is None or len(ss.xy) == 0:
             ss = sample(problem, self.sampler_config, request.rng)
@@ -191,7 +194,8 @@ class SMIRLPlanner:
         replanning from wherever the ego is, a cost such as a_lat pulls it outwards on a ring decision after
         decision (a 3 s plan does not see the exit it is drifting past), and swerving round a vehicle in the way
         would stand for braking. An ego already outside the corridor keeps those that come back towards it.
-        Without such candidates, those on the road that stray least; without those the env brakes."""
+        Without such candidates, those on the road that end nearest the corridor; without those, those most on
+        the road."""
         c, net = self.config, self.env.network
         pts = xy[:, ::3]                                    # every 0.3 s
         step = np.diff(xy[:, ::3], axis=1)
@@ -203,18 +207,29 @@ class SMIRLPlanner:
         cfg = self.env.cfg
         on = (net.on_road(corners, max(cfg.offroad_corner_margin - c.lane_tolerance, 0.0)).all(-1)
               & net.on_road(pts, max(cfg.offroad_margin - c.lane_tolerance, 0.0)))   # (M, T')
-        road = on.all(1)
         ref, half = problem.reference, problem.width / 2
         s, d = ref.project(pts.reshape(-1, 2))
-        out = corridor_excess(ref, s, d, half, c.max_offset, c.corridor_slope).reshape(len(xy), -1)
+        s = s.reshape(len(xy), -1)
+        out = corridor_excess(ref, s, d.reshape(s.shape), half, c.max_offset, c.corridor_slope)
+        if self._route_end_ahead:   # the map ends with the route: the last car length of it is the goal, not a wall
+            past = s >= ref.s[-1] - problem.length
+            on, out = on | past, np.where(past, 0.0, out)
+        road = on.all(1)
         s0, d0 = ref.project(problem.initial_state["xy"])
         out_now = float(corridor_excess(ref, s0, d0, half, c.max_offset, c.corridor_slope))
         # inside (or, having strayed, never farther out and back towards it by the end)
         steady = road & (out.max(1) <= out_now + 0.2) & (out[:, -1] <= max(out_now - 0.5, 0.0))
-        if steady.any() or not road.any():
+        if steady.any():
             return steady
-        final = np.where(road, out[:, -1], np.inf)   # those that end nearest the corridor
-        return road & (final <= final.min() + 0.1)
+        if road.any():   # those that end nearest the corridor
+            final = np.where(road, out[:, -1], np.inf)
+            return road & (final <= final.min() + 0.1)
+        # an ego already off the road (a recording that starts beside the lanelets): those most on it; braking
+        # where it stands would hold it there for good. An ego on the road brakes (the env's fallback).
+        if len(xy) == 0 or net.on_road(xy[0, 0], cfg.offroad_margin - c.lane_tolerance):
+            return road
+        share = on.mean(1)
+        return share >= share.max() - 0.05
 
     def local_reference(self, demo, xy: np.ndarray, frame: int) -> ReferencePath:
         """The route from a little behind the ego's station to its end, the station followed from decision to
@@ -229,6 +244,7 @@ class SMIRLPlanner:
         hi = int(np.searchsorted(ref.s, s_prev + LOOK_AHEAD)) + 1
         lo = min(lo, max(len(ref.s) - 2, 0))
         sub = ReferencePath(ref.xy[lo:hi], ref.left_width[lo:hi], ref.right_width[lo:hi], ref.lanelet_ids)
+        self._route_end_ahead = hi >= len(ref.s)
         s_now = float(sub.project(xy)[0]) + float(ref.s[lo])
         self._station = (demo.key, max(s_now, s_prev - 1.0))
         return smoothed(sub, self.config.reference_smoothing, demo.width / 2 + 0.3)
@@ -250,8 +266,11 @@ class SMIRLPlanner:
         return over | behind
 
     def other_vehicle(self, problem: PlanningProblem) -> "OtherVehicle | None":
-        """The predicted row that comes closest to the ego driving on along its route at its speed (within
-        :data:`RELEVANT`), with the point where its path meets the route as the conflict point."""
+        """The predicted row whose path comes onto the ego's route ahead of it (an entry or ring conflict) and
+        comes closest to the ego driving on along its route at its speed (within :data:`RELEVANT`), with the
+        point where its path meets the route as the conflict point. Only such rows: an ID demonstration's other
+        vehicle is the one it shares a conflict point with, and a leader already on the route or a car passing
+        beside it is left to the collision check (scored as a conflict, a leader slows the ego to a crawl)."""
         ag, ref = problem.agents, problem.reference
         if len(ag) == 0:
             return None
@@ -260,18 +279,21 @@ class SMIRLPlanner:
         s_ego = float(ref.project(st["xy"])[0])
         ego_xy, _ = ref.point(s_ego + st["speed"] * t)
         gap = np.where(ag.valid, np.hypot(*(ag.xy - ego_xy[None]).transpose(2, 0, 1)), np.inf)   # (P, T)
-        r = int(np.argmin(gap.min(1)))
-        if not gap[r].min() <= RELEVANT:
+        s, d = (a.reshape(ag.xy.shape[:2]) for a in ref.project(ag.xy.reshape(-1, 2)))
+        on = (np.abs(d) <= ON_ROUTE) & ag.valid
+        first = np.argmax(on, 1)                                                         # (P,)
+        rows = np.arange(len(ag))
+        crossing = on.any(1) & (first > 0) & (s[rows, first] > s_ego)
+        near = np.where(crossing, gap.min(1), np.inf)
+        r = int(np.argmin(near))
+        if not near[r] <= RELEVANT:
             return None
-        xy = ag.xy[r]
-        s, d = ref.project(xy)
-        meets = np.flatnonzero(np.abs(d) <= ON_ROUTE)
-        c = int(meets[0]) if len(meets) else int(np.argmin(np.abs(d)))
+        xy, c = ag.xy[r], int(first[r])
         travelled = np.r_[0.0, np.cumsum(np.hypot(*np.diff(xy, axis=0).T))]
         inter = Interaction(other_id=int(ag.ids[r]), other_xy=xy, other_length=float(ag.length[r]),
-                            other_width=float(ag.width[r]), conflict_xy=xy[c], ego_s0=float(s[c]) - s_ego,
+                            other_width=float(ag.width[r]), conflict_xy=xy[c], ego_s0=float(s[r, c]) - s_ego,
                             other_s=travelled[c] - travelled, ego_first=False)
-        return OtherVehicle(inter, crossing=bool(len(meets)) and meets[0] > 0 and float(s[c]) > s_ego)
+        return OtherVehicle(inter)
 
     def cost_to_go(self, problem: PlanningProblem, xy: np.ndarray) -> np.ndarray:
         """(M,) the reward of the route left after each candidate, up to a constant: the reward's best rate
@@ -350,11 +372,10 @@ def corridor_excess(ref: ReferencePath, s, d, half_width: float, max_offset: flo
 
 @dataclass(frozen=True)
 class OtherVehicle:
-    """The predicted vehicle an ID reward's interaction features are computed against; ``crossing``: its path
-    comes onto the ego's route ahead of the ego (an entry or ring conflict, not a leader already on it)."""
+    """The predicted vehicle an ID reward's interaction features are computed against: its path comes onto the
+    ego's route ahead of the ego (an entry or ring conflict, not a leader already on it)."""
 
     interaction: Interaction
-    crossing: bool
 
 
 class LogReplay:
