@@ -218,7 +218,7 @@ class SMIRLPlanner:
         s0, d0 = ref.project(problem.initial_state["xy"])
         out_now = float(corridor_excess(ref, s0, d0, half, c.max_offset, c.corridor_slope))
         # inside (or, having strayed, never farther out and back towards it by the end)
-        steady = road & (out.max(1) <= out_now + 0.2) & (out[:, -1] <= max(out_now - 0.5, 0.0))
+        steady = road & (out.max(1) <= out_now + 0.2) & (out[:, -1] <= max(out_now - 0.05, 0.0))
         if steady.any():
             return steady
         if road.any():   # those that end nearest the corridor
