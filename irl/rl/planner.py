@@ -210,13 +210,14 @@ class SMIRLPlanner:
         ref, half = problem.reference, problem.width / 2
         s, d = ref.project(pts.reshape(-1, 2))
         s = s.reshape(len(xy), -1)
-        out = corridor_excess(ref, s, d.reshape(s.shape), half, c.max_offset, c.corridor_slope)
+        beyond = max(cfg.offroad_margin - c.lane_tolerance, 0.0)
+        out = corridor_excess(ref, s, d.reshape(s.shape), half, c.max_offset, c.corridor_slope, beyond)
         if self._route_end_ahead:   # the map ends with the route: the last car length of it is the goal, not a wall
             past = s >= ref.s[-1] - problem.length
             on, out = on | past, np.where(past, 0.0, out)
         road = on.all(1)
         s0, d0 = ref.project(problem.initial_state["xy"])
-        out_now = float(corridor_excess(ref, s0, d0, half, c.max_offset, c.corridor_slope))
+        out_now = float(corridor_excess(ref, s0, d0, half, c.max_offset, c.corridor_slope, beyond))
         # inside (or, having strayed, never farther out and back towards it by the end)
         steady = road & (out.max(1) <= out_now + 0.2) & (out[:, -1] <= max(out_now - 0.05, 0.0))
         if steady.any():
@@ -354,13 +355,15 @@ def smoothed(ref: ReferencePath, sigma: float, keep: float = 0.0) -> ReferencePa
     return ReferencePath(sm, np.maximum(left - d, 0.0), np.maximum(right + d, 0.0), ref.lanelet_ids)
 
 
-def corridor_excess(ref: ReferencePath, s, d, half_width: float, max_offset: float, slope: float) -> np.ndarray:
+def corridor_excess(ref: ReferencePath, s, d, half_width: float, max_offset: float, slope: float,
+                    beyond: float = 0.0) -> np.ndarray:
     """Metres by which points at Frenet (``s``, ``d``) of ``ref`` lie outside the route's corridor (0 inside).
 
-    The corridor is the route's room on each side less the ego's half width, at most ``max_offset``, and it
+    The corridor is the route's room on each side less the ego's half width, plus ``beyond`` (what the road
+    rules allow past the lanelets' bounds: drivers leave them on a map's narrow exits), at most ``max_offset``; it
     narrows ahead of every narrowing by ``slope`` metres per metre: where the route leaves a wide ring for a
     narrow exit, an ego far out on the ring must start back while it can still steer into the exit."""
-    bound = np.minimum(np.c_[ref.left_width, ref.right_width] - half_width, max_offset)      # (R, 2)
+    bound = np.minimum(np.c_[ref.left_width, ref.right_width] - half_width + beyond, max_offset)      # (R, 2)
     bound = np.maximum(bound, 0.0)
     # funnel(s_i) = min over j >= i of bound_j + slope (s_j - s_i): a reversed running minimum
     rev = np.minimum.accumulate((bound + slope * ref.s[:, None])[::-1], axis=0)[::-1]
