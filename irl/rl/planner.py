@@ -344,11 +344,13 @@ def smoothed(ref: ReferencePath, sigma: float, keep: float = 0.0) -> ReferencePa
     from scipy.ndimage import gaussian_filter1d
     sm = gaussian_filter1d(np.vstack([xy[0] - t0 * k[::-1], xy, xy[-1] + t1 * k]), sigma / step, axis=0,
                            mode="nearest")[pad:-pad]
-    # where smoothing cuts a bend beyond the room, back inside it (then smoothed lightly again)
-    s, d = ref.project(sm)
-    left, right = ref.width_at(s)
-    d = np.clip(d, -np.maximum(right - keep, 0.0), np.maximum(left - keep, 0.0))
-    sm = gaussian_filter1d(ref.frenet_point(s, d), 1.0 / step, axis=0, mode="nearest")
+    # where smoothing cuts a bend beyond the room, back inside it (smoothed lightly again, and kept inside)
+    for light in (True, False):
+        s, d = ref.project(sm)
+        left, right = ref.width_at(s)
+        sm = ref.frenet_point(s, np.clip(d, -np.maximum(right - keep, 0.0), np.maximum(left - keep, 0.0)))
+        if light:
+            sm = gaussian_filter1d(sm, 1.0 / step, axis=0, mode="nearest")
     sm = sm[np.r_[True, np.hypot(*np.diff(sm, axis=0).T) > 1e-3]]
     s, d = ref.project(sm)
     left, right = ref.width_at(s)
