@@ -2,12 +2,14 @@
 
 :class:`SMIRLPlanner` is a receding-horizon planner. Every decision (default 0.5 s) it predicts the other
 vehicles from their present states (:func:`roundabout_env.env.prediction.predict_from_present`), samples
-trajectories from the ego's live state with the SMIRL sampler along the ego's route (free end: it does not
-know where the human stopped), drops those its prediction says collide, scores the rest with a learned
-:class:`~irl.learning.trainer.Reward` through ``score`` and has the env track the best (the proposal action
-with one proposal). An ID reward's interaction features are computed against the predicted vehicle that
-comes closest to the ego's route. ``privileged_future=True`` plans against the env's request instead, which
-carries the logged future of replayed agents: a planner cannot know it; results using it are labelled so.
+trajectories from the ego's live state with the SMIRL sampler along the ego's route, smoothed (:func:`smoothed`;
+free end: it does not know where the human stopped), drops those its prediction says collide and those that
+leave the road or the route's corridor (:func:`corridor_excess`), scores the rest with a learned
+:class:`~irl.learning.trainer.Reward` through ``score`` plus the reward of the route left
+(:meth:`SMIRLPlanner.cost_to_go`) and has the env track the best (the proposal action with one proposal). An ID
+reward's interaction features are computed against the predicted vehicle crossing the ego's route ahead that
+comes closest to it. ``privileged_future=True`` plans against the env's request instead, which carries the
+logged future of replayed agents: a planner cannot know it; results using it are labelled so.
 
 :class:`IDMEgo` drives the route with IDM and the reactive agents' own leader search and gap acceptance
 (:class:`roundabout_env.env.traffic.Traffic`, called, not copied). :class:`LogReplay` follows the human.
