@@ -2,12 +2,14 @@
 
 :class:`SMIRLPlanner` is a receding-horizon planner. Every decision (default 0.5 s) it predicts the other
 vehicles from their present states (:func:`roundabout_env.env.prediction.predict_from_present`), samples
-trajectories from the ego's live state with the SMIRL sampler along the ego's route (free end: it does not
-know where the human stopped), drops those its prediction says collide, scores the rest with a learned
-:class:`~irl.learning.trainer.Reward` through ``score`` and has the env track the best (the proposal action
-with one proposal). An ID reward's interaction features are computed against the predicted vehicle that
-comes closest to the ego's route. ``privileged_future=True`` plans against the env's request instead, which
-carries the logged future of replayed agents: a planner cannot know it; results using it are labelled so.
+trajectories from the ego's live state with the SMIRL sampler along the ego's route, smoothed (:func:`smoothed`;
+free end: it does not know where the human stopped), drops those its prediction says collide and those that
+leave the road or the route's corridor (:func:`corridor_excess`), scores the rest with a learned
+:class:`~irl.learning.trainer.Reward` through ``score`` plus the reward of the route left
+(:meth:`SMIRLPlanner.cost_to_go`) and has the env track the best (the proposal action with one proposal). An ID
+reward's interaction features are computed against the predicted vehicle crossing the ego's route ahead that
+comes closest to it. ``privileged_future=True`` plans against the env's request instead, which carries the
+logged future of replayed agents: a planner cannot know it; results using it are labelled so.
 
 :class:`IDMEgo` drives the route with IDM and the reactive agents' own leader search and gap acceptance
 (:class:`roundabout_env.env.traffic.Traffic`, called, not copied). :class:`LogReplay` follows the human.
@@ -47,14 +49,23 @@ class PlannerConfig:
     ``horizon``: frames planned (and tracked until the next decision); ``n_local``: the sampler's local
     samples per suggestion (a handful of candidates per decision, far fewer than a partition-function
     estimate); ``collision_margin``: metres added around the ego in the check against the prediction;
-    ``lane_tolerance``: metres kept inside the env's off-road margins (``offroad_margin``, ``offroad_corner_margin``); ``max_offset``: metres from the route's centreline a candidate may end at (or as far as the ego is)."""
+    ``lane_tolerance``: metres kept inside the env's off-road margins (``offroad_margin``, ``offroad_corner_margin``); ``max_offset``: metres from the route's centreline a candidate may stray (within the route's room);
+    ``corridor_slope``: metres per metre by which that corridor narrows ahead of a narrower part of the route
+    (an exit off a wide ring), so that the ego heads for it in time; ``reference_smoothing``: metres over which
+    the route's centreline is smoothed before planning along it (0: as the map joins it); ``cost_to_go``: add
+    the reward of the route left after a candidate (:meth:`SMIRLPlanner.cost_to_go`) to its score."""
 
     decision_period: int = 5
     horizon: int = 30
     n_local: int = 1
     collision_margin: float = 0.3
     lane_tolerance: float = 0.25
-    max_offset: float = 3.0
+    max_offset: float = 1.0
+    corridor_slope: float = 0.2
+    reference_smoothing: float = 8.0
+    cost_to_go: bool = True
+    a_lat_styles: tuple[float, ...] = (1.8,)
+    approach_length: float = 8.0
     privileged_future: bool = False
 
     def __post_init__(self) -> None:
@@ -63,14 +74,16 @@ class PlannerConfig:
                 raise ValueError(f"PlannerConfig.{name} must be >= 1, got {getattr(self, name)}")
         if self.horizon < 5:
             raise ValueError(f"PlannerConfig.horizon must be >= 5 frames, got {self.horizon}")
+        if not self.corridor_slope > 0:
+            raise ValueError(f"PlannerConfig.corridor_slope must be > 0 m/m, got {self.corridor_slope}")
         if not self.collision_margin >= 0:
             raise ValueError(f"PlannerConfig.collision_margin must be >= 0, got {self.collision_margin}")
 
     @property
     def sampler(self) -> SamplerConfig:
         # one lateral style and no randomised paths: ~100 candidates per decision instead of ~1,500
-        return SamplerConfig().replace(goal="free", speed={"n_local": self.n_local, "a_lat_styles": (1.8,)},
-                                       paths={"n_random_paths": 0})
+        return SamplerConfig().replace(goal="free", speed={"n_local": self.n_local, "a_lat_styles": self.a_lat_styles},
+                                       paths={"n_random_paths": 0, "approach_length": self.approach_length})
 
     def env_config(self) -> dict:
         """The env's action settings this planner drives through: one proposal, tracked for ``horizon``."""
@@ -97,6 +110,7 @@ class SMIRLPlanner:
         self.stats = PlannerStats()
         self.last: dict = {}
         self._station: tuple[str, float] | None = None   # (episode key, the ego's station at the last decision)
+        self._route_end_ahead = False                      # the local reference ends where the route does
 
     @property
     def privileged(self) -> bool:
@@ -117,7 +131,7 @@ class SMIRLPlanner:
         problem = self.problem(request, pred)
         other = self.other_vehicle(problem)
         ss = None
-        if other is not None and other.crossing:   # the sampler offers yielding / passing profiles at its conflict
+        if other is not None:   # the sampler offers yielding / passing profiles at its conflict
             ss = sample(replace(problem, interaction=other.interaction), self.sampler_config, request.rng)
         if ss is None or len(ss.xy) == 0:
             ss = sample(problem, self.sampler_config, request.rng)
@@ -134,6 +148,8 @@ class SMIRLPlanner:
             return out
         self.stats.candidates += len(xy)
         scores = np.asarray(self.reward.score(xy, self.context(problem, other, xy)), float)
+        if self.config.cost_to_go:
+            scores = scores + self.cost_to_go(problem, xy)
         best = int(np.argmax(np.where(np.isfinite(scores), scores, -np.inf)))
         self.last["best"] = xy[best]
         out[0] = xy[best, 1:]
@@ -176,11 +192,12 @@ class SMIRLPlanner:
 
     def in_lanes(self, problem: PlanningProblem, xy: np.ndarray) -> np.ndarray:
         """(M,) candidates that keep inside the env's off-road rules by ``lane_tolerance`` (the centre and the
-        footprint's corners near enough the drivable area), and that never stray farther from the route's centreline than
-        ``max_offset`` or than the ego is now: replanning from wherever the ego is, a cost such as a_lat would otherwise pull it
-        outwards on the ring decision after decision, and swerving round a vehicle in the way (onto the wide
-        drivable area of a ring) would stand for braking. Without such candidates, those on the road; without
-        those the env brakes along the route."""
+        footprint's corners near enough the drivable area) and inside the route's corridor (:func:`corridor_excess`):
+        replanning from wherever the ego is, a cost such as a_lat pulls it outwards on a ring decision after
+        decision (a 3 s plan does not see the exit it is drifting past), and swerving round a vehicle in the way
+        would stand for braking. An ego already outside the corridor keeps those that come back towards it.
+        Without such candidates, those on the road that end nearest the corridor; without those, those most on
+        the road."""
         c, net = self.config, self.env.network
         pts = xy[:, ::3]                                    # every 0.3 s
         step = np.diff(xy[:, ::3], axis=1)
@@ -192,13 +209,30 @@ class SMIRLPlanner:
         cfg = self.env.cfg
         on = (net.on_road(corners, max(cfg.offroad_corner_margin - c.lane_tolerance, 0.0)).all(-1)
               & net.on_road(pts, max(cfg.offroad_margin - c.lane_tolerance, 0.0)))   # (M, T')
+        ref, half = problem.reference, problem.width / 2
+        s, d = ref.project(pts.reshape(-1, 2))
+        s = s.reshape(len(xy), -1)
+        beyond = max(cfg.offroad_margin - c.lane_tolerance, 0.0)
+        out = corridor_excess(ref, s, d.reshape(s.shape), half, c.max_offset, c.corridor_slope, beyond)
+        if self._route_end_ahead:   # the map ends with the route: the last car length of it is the goal, not a wall
+            past = s >= ref.s[-1] - problem.length
+            on, out = on | past, np.where(past, 0.0, out)
         road = on.all(1)
-        ref = problem.reference
-        d = np.abs(ref.project(pts.reshape(-1, 2))[1]).reshape(len(xy), -1)
-        d_now = abs(float(ref.project(problem.initial_state["xy"])[1]))
-        # within max_offset, or (having strayed) never farther out and back towards the centreline by the end
-        steady = road & (d.max(1) <= max(c.max_offset, d_now + 0.2)) & (d[:, -1] <= max(c.max_offset, d_now - 0.5))
-        return steady if steady.any() else road
+        s0, d0 = ref.project(problem.initial_state["xy"])
+        out_now = float(corridor_excess(ref, s0, d0, half, c.max_offset, c.corridor_slope, beyond))
+        # inside (or, having strayed, never farther out and back towards it by the end)
+        steady = road & (out.max(1) <= out_now + 0.2) & (out[:, -1] <= max(out_now - 0.05, 0.0))
+        if steady.any():
+            return steady
+        if road.any():   # those that end nearest the corridor
+            final = np.where(road, out[:, -1], np.inf)
+            return road & (final <= final.min() + 0.1)
+        # an ego already off the road (a recording that starts beside the lanelets): those most on it; braking
+        # where it stands would hold it there for good. An ego on the road brakes (the env's fallback).
+        if len(xy) == 0 or net.on_road(xy[0, 0], cfg.offroad_margin - c.lane_tolerance):
+            return road
+        share = on.mean(1)
+        return share >= share.max() - 0.05
 
     def local_reference(self, demo, xy: np.ndarray, frame: int) -> ReferencePath:
         """The route from a little behind the ego's station to its end, the station followed from decision to
@@ -213,9 +247,10 @@ class SMIRLPlanner:
         hi = int(np.searchsorted(ref.s, s_prev + LOOK_AHEAD)) + 1
         lo = min(lo, max(len(ref.s) - 2, 0))
         sub = ReferencePath(ref.xy[lo:hi], ref.left_width[lo:hi], ref.right_width[lo:hi], ref.lanelet_ids)
+        self._route_end_ahead = hi >= len(ref.s)
         s_now = float(sub.project(xy)[0]) + float(ref.s[lo])
         self._station = (demo.key, max(s_now, s_prev - 1.0))
-        return sub
+        return smoothed(sub, self.config.reference_smoothing, demo.width / 2 + 0.3)
 
     @staticmethod
     def unavoidable(pred: Prediction, demo, state: dict, ref) -> np.ndarray:
@@ -234,8 +269,11 @@ class SMIRLPlanner:
         return over | behind
 
     def other_vehicle(self, problem: PlanningProblem) -> "OtherVehicle | None":
-        """The predicted row that comes closest to the ego driving on along its route at its speed (within
-        :data:`RELEVANT`), with the point where its path meets the route as the conflict point."""
+        """The predicted row whose path comes onto the ego's route ahead of it (an entry or ring conflict) and
+        comes closest to the ego driving on along its route at its speed (within :data:`RELEVANT`), with the
+        point where its path meets the route as the conflict point. Only such rows: an ID demonstration's other
+        vehicle is the one it shares a conflict point with, and a leader already on the route or a car passing
+        beside it is left to the collision check (scored as a conflict, a leader slows the ego to a crawl)."""
         ag, ref = problem.agents, problem.reference
         if len(ag) == 0:
             return None
@@ -244,18 +282,39 @@ class SMIRLPlanner:
         s_ego = float(ref.project(st["xy"])[0])
         ego_xy, _ = ref.point(s_ego + st["speed"] * t)
         gap = np.where(ag.valid, np.hypot(*(ag.xy - ego_xy[None]).transpose(2, 0, 1)), np.inf)   # (P, T)
-        r = int(np.argmin(gap.min(1)))
-        if not gap[r].min() <= RELEVANT:
+        s, d = (a.reshape(ag.xy.shape[:2]) for a in ref.project(ag.xy.reshape(-1, 2)))
+        on = (np.abs(d) <= ON_ROUTE) & ag.valid
+        first = np.argmax(on, 1)                                                         # (P,)
+        rows = np.arange(len(ag))
+        crossing = on.any(1) & (first > 0) & (s[rows, first] > s_ego)
+        near = np.where(crossing, gap.min(1), np.inf)
+        r = int(np.argmin(near))
+        if not near[r] <= RELEVANT:
             return None
-        xy = ag.xy[r]
-        s, d = ref.project(xy)
-        meets = np.flatnonzero(np.abs(d) <= ON_ROUTE)
-        c = int(meets[0]) if len(meets) else int(np.argmin(np.abs(d)))
+        xy, c = ag.xy[r], int(first[r])
         travelled = np.r_[0.0, np.cumsum(np.hypot(*np.diff(xy, axis=0).T))]
         inter = Interaction(other_id=int(ag.ids[r]), other_xy=xy, other_length=float(ag.length[r]),
-                            other_width=float(ag.width[r]), conflict_xy=xy[c], ego_s0=float(s[c]) - s_ego,
+                            other_width=float(ag.width[r]), conflict_xy=xy[c], ego_s0=float(s[r, c]) - s_ego,
                             other_s=travelled[c] - travelled, ego_first=False)
-        return OtherVehicle(inter, crossing=bool(len(meets)) and meets[0] > 0 and float(s[c]) > s_ego)
+        return OtherVehicle(inter)
+
+    def cost_to_go(self, problem: PlanningProblem, xy: np.ndarray) -> np.ndarray:
+        """(M,) the reward of the route left after each candidate, up to a constant: the reward's best rate
+        per metre times the station the candidate reaches. A learned reward scores a horizon by its mean
+        features and has no term for getting anywhere, so a plan of a few seconds is best standing still or
+        crawling round a bend (a_lat falls with the speed squared); yet every metre not driven now is driven
+        later, at a cost. The rate is the best, over steady speeds along the route ahead (none faster than the
+        sampler's limit), of the reward of driving the horizon at that speed divided by the metres it covers."""
+        ref, st, n = problem.reference, problem.initial_state, problem.n
+        s0 = float(ref.project(st["xy"])[0])
+        v_max = self.sampler_config.speed.speed_limit_factor * problem.v_des
+        v = np.linspace(1.0, max(v_max, 1.5), 12)
+        steady, _ = ref.point(s0 + v[:, None] * (np.arange(n) * DT)[None])           # (V, N, 2)
+        rate = np.asarray(self.reward.score(steady, self.context(problem, None, steady)), float) / (v * (n - 1) * DT)
+        rate = rate[np.isfinite(rate)]
+        if len(rate) == 0 or rate.max() >= 0:   # a reward that pays for time on the road: nothing to go
+            return np.zeros(len(xy))
+        return -float(rate.max()) * (ref.project(xy[:, -1])[0] - s0)
 
     def context(self, problem: PlanningProblem, other: "OtherVehicle | None", xy: np.ndarray) -> FeatureContext:
         """The features' context: the speed limit and, for an ID reward, the predicted other vehicle (none:
@@ -270,13 +329,60 @@ class SMIRLPlanner:
                               ego_s0=inter.ego_s0)
 
 
+def smoothed(ref: ReferencePath, sigma: float, keep: float = 0.0) -> ReferencePath:
+    """``ref`` with its centreline smoothed over ``sigma`` metres (Gaussian; straight extensions keep its ends),
+    kept at least ``keep`` metres inside its room, and its room measured from the new centreline. A route joined
+    from lanelet centrelines can kink where they meet (a map's ring and arms drawn apart, curvature several
+    times any driver's): planned along the kinks, the ego crawls round them, its station stalls and its
+    Frenet offset swings across them."""
+    xy = ref.xy
+    if sigma <= 0 or len(xy) < 3:
+        return ref
+    step = max(float(ref.s[-1]) / (len(xy) - 1), 1e-6)
+    pad = int(np.ceil(3 * sigma / step)) + 1
+    t0, t1 = xy[1] - xy[0], xy[-1] - xy[-2]
+    t0, t1 = t0 / max(np.hypot(*t0), 1e-9), t1 / max(np.hypot(*t1), 1e-9)
+    k = step * np.arange(1, pad + 1)[:, None]
+    from scipy.ndimage import gaussian_filter1d
+    sm = gaussian_filter1d(np.vstack([xy[0] - t0 * k[::-1], xy, xy[-1] + t1 * k]), sigma / step, axis=0,
+                           mode="nearest")[pad:-pad]
+    # where smoothing cuts a bend beyond the room, back inside it (smoothed lightly again, and kept inside)
+    for light in (True, False):
+        s, d = ref.project(sm)
+        left, right = ref.width_at(s)
+        sm = ref.frenet_point(s, np.clip(d, -np.maximum(right - keep, 0.0), np.maximum(left - keep, 0.0)))
+        if light:
+            sm = gaussian_filter1d(sm, 1.0 / step, axis=0, mode="nearest")
+    sm = sm[np.r_[True, np.hypot(*np.diff(sm, axis=0).T) > 1e-3]]
+    s, d = ref.project(sm)
+    left, right = ref.width_at(s)
+    return ReferencePath(sm, np.maximum(left - d, 0.0), np.maximum(right + d, 0.0), ref.lanelet_ids)
+
+
+def corridor_excess(ref: ReferencePath, s, d, half_width: float, max_offset: float, slope: float,
+                    beyond: float = 0.0) -> np.ndarray:
+    """Metres by which points at Frenet (``s``, ``d``) of ``ref`` lie outside the route's corridor (0 inside).
+
+    The corridor is the route's room on each side less the ego's half width, plus ``beyond`` (what the road
+    rules allow past the lanelets' bounds: drivers leave them on a map's narrow exits), at most ``max_offset``; it
+    narrows ahead of every narrowing by ``slope`` metres per metre: where the route leaves a wide ring for a
+    narrow exit, an ego far out on the ring must start back while it can still steer into the exit."""
+    bound = np.minimum(np.c_[ref.left_width, ref.right_width] - half_width + beyond, max_offset)      # (R, 2)
+    bound = np.maximum(bound, 0.0)
+    # funnel(s_i) = min over j >= i of bound_j + slope (s_j - s_i): a reversed running minimum
+    rev = np.minimum.accumulate((bound + slope * ref.s[:, None])[::-1], axis=0)[::-1]
+    funnel = rev - slope * ref.s[:, None]
+    s, d = np.asarray(s, float), np.asarray(d, float)
+    left, right = np.interp(s, ref.s, funnel[:, 0]), np.interp(s, ref.s, funnel[:, 1])
+    return np.maximum(np.maximum(d - left, -d - right), 0.0)
+
+
 @dataclass(frozen=True)
 class OtherVehicle:
-    """The predicted vehicle an ID reward's interaction features are computed against; ``crossing``: its path
-    comes onto the ego's route ahead of the ego (an entry or ring conflict, not a leader already on it)."""
+    """The predicted vehicle an ID reward's interaction features are computed against: its path comes onto the
+    ego's route ahead of the ego (an entry or ring conflict, not a leader already on it)."""
 
     interaction: Interaction
-    crossing: bool
 
 
 class LogReplay:
