@@ -126,3 +126,11 @@ def test_an_ego_off_the_road_takes_the_candidates_most_on_it_and_one_on_it_brake
     # on the road with every candidate leaving it: none (the env brakes along the route)
     on = problem(ref, xy=(10.0, 0.0))
     assert not planner.in_lanes(on, np.stack([lane(0.0, 8.0), lane(0.0, 6.0)])).any()
+
+
+@pytest.mark.parametrize("field, value", [("max_offset", -0.5), ("reference_smoothing", -1.0),
+                                          ("lane_tolerance", -0.1), ("approach_length", 0.0),
+                                          ("a_lat_styles", ()), ("a_lat_styles", (1.8, -1.0))])
+def test_planner_config_refuses_a_negative_length_or_no_lateral_style(field, value):
+    with pytest.raises(ValueError, match=f"PlannerConfig.{field}"):
+        PlannerConfig(**{field: value})

@@ -92,6 +92,8 @@ def drive(args) -> dict:
     title = (f"Closed loop on {scenario} ({'windows' if args.windows else 'whole drives'} of the {kind} "
              f"{args.split} egos, {len(episodes)} episodes, agents {args.agents})")
     md = dr.markdown(tables["drive"], title)
+    tables["terminations"] = dr.terminations_table(rows)
+    md += "\n" + dr.markdown(tables["terminations"], "How the episodes ended")
     planner_names = [p.name for p in policies if p.kind == "planner"]
     if "planner:SMIRL" in planner_names:
         for other in planner_names:

@@ -22,6 +22,9 @@ from irl.rl.planner import PRIVILEGED_LABEL, IDMEgo, LogReplay, PlannerConfig, S
 
 POLICY_FORMS = ("log", "idm", "planner:METHOD", "ppo:PATH", "gcl-policy:PATH")
 TTC_CAP = 3.0   # s: an episode with no vehicle on a collision course within the TTC look-ahead counts as 3 s
+TERMINATIONS = ("goal", "horizon", "collision", "offroad")   # the env's termination reasons
+STANDSTILL_SPEED = 0.3   # m/s: below it the ego stands (queueing, yielding, or stuck)
+STUCK_S = 10.0           # s: a standstill this long is counted (the log row: how often the humans stood as long)
 
 # (column, metric key, kind): kind "pct" is a mean of booleans in %, "num" a mean
 COLUMNS = (("collision at fault %", "collision_at_fault", "pct"),
@@ -210,6 +213,7 @@ def run_task(task: Task) -> dict:
            **{key: _value(m, key) for _, key, _ in COLUMNS if key not in ("learned_return", "min_ttc")},
            "min_ttc": min(float(m["min_time_to_collision_s"]), TTC_CAP),
            "ego_contacts": m["ego_contacts"], "privileged": bool(getattr(policy, "privileged", False)),
+           "longest_standstill_s": longest_standstill(driven),
            "learned_return": learned_return(task.scoring, driven, demo.v_des)}
     if task.policy.kind == "planner":
         row["decisions"] = policy.stats.decisions - decisions0
@@ -217,6 +221,15 @@ def run_task(task: Task) -> dict:
     if task.gif:
         _write_gif(frames, task.gif)
     return row
+
+
+def longest_standstill(xy: np.ndarray, dt: float = 0.1) -> float:
+    """Seconds of the longest stretch the ego stood (below :data:`STANDSTILL_SPEED`) in a driven trajectory."""
+    if len(xy) < 2:
+        return 0.0
+    still = np.r_[False, np.hypot(*np.diff(xy, axis=0).T) / dt < STANDSTILL_SPEED, False]
+    edges = np.flatnonzero(np.diff(still.astype(int)))   # starts and ends of the standing stretches
+    return float((edges[1::2] - edges[::2]).max(initial=0) * dt)
 
 
 def _value(m: dict, key: str):
@@ -320,6 +333,24 @@ def table(summ: dict) -> dict:
                     "trajectory (higher is more human-like by it)"}
 
 
+def terminations_table(rows: list[dict]) -> dict:
+    """Why each policy's episodes ended (% of its episodes), and how many stood still for :data:`STUCK_S` or
+    longer at a stretch: where the goal column falls short, whether time ran out on a slow drive or a stuck
+    one, or whether a contact or the road ended it."""
+    out = []
+    for name in dict.fromkeys(r["policy"] for r in rows):
+        rs = [r for r in rows if r["policy"] == name]
+        share = [100.0 * sum(r["termination"] == t for r in rs) / len(rs) for t in TERMINATIONS]
+        stuck = [r.get("longest_standstill_s", 0.0) >= STUCK_S for r in rs]
+        timed_out_stuck = sum(s and r["termination"] == "horizon" for s, r in zip(stuck, rs))
+        out.append([name, str(len(rs)), *(f"{x:.1f}" for x in share), str(sum(stuck)), str(timed_out_stuck)])
+    return {"columns": ["policy", "episodes", "goal %", "time budget %", "collision %", "off-road %",
+                        f"stood ≥ {STUCK_S:.0f} s", f"time budget, stood ≥ {STUCK_S:.0f} s"],
+            "rows": out, "note": f"how the episodes ended (the env's termination); stood: the ego below "
+                                 f"{STANDSTILL_SPEED} m/s for {STUCK_S:.0f} s or more at a stretch (queued, yielding "
+                                 "or stuck); the last column: of the episodes that ran out of time, those"}
+
+
 def paired(rows: list[dict], a: str, b: str, keys=("ade", "ego_is_comfortable", "learned_return")) -> dict | None:
     """Policy ``a`` minus ``b`` on the episodes both drove: mean difference, 95 % bootstrap interval, Wilcoxon p."""
     from irl.evaluation.significance import bootstrap_interval, wilcoxon_p
@@ -357,7 +388,6 @@ def figure(rows: list[dict], road_map, path: Path, episodes: list[int]) -> Path:
     os.environ.setdefault("MPLBACKEND", "Agg")
     import matplotlib.pyplot as plt
     from roundabout_env.kinematics import kinematics
-    names = list(dict.fromkeys(r["policy"] for r in rows))
     fig, axes = plt.subplots(2, len(episodes), figsize=(4.2 * len(episodes), 8), squeeze=False)
     for j, e in enumerate(episodes):
         ep = [r for r in rows if r["index"] == e]
@@ -379,9 +409,13 @@ def figure(rows: list[dict], road_map, path: Path, episodes: list[int]) -> Path:
         ax.set_xlim(lo[0], hi[0]), ax.set_ylim(lo[1], hi[1]), ax.set_aspect("equal")
         ax.set_title(ep[0]["episode"], fontsize=9)
         axv.set_xlabel("t [s]"), axv.set_ylabel("speed [m/s]")
-    axes[0, 0].legend(fontsize=7, loc="best")
-    fig.suptitle(f"closed loop: {', '.join(names)} against the human (dashed)")
-    fig.tight_layout()
+    # one legend below the panels: with ten policies it neither fits a title nor leaves a panel's lines visible
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    ncol = min(len(labels), 4)
+    fig.legend(handles, labels, loc="lower center", ncol=ncol, fontsize=8, frameon=False)
+    fig.suptitle("closed loop: every policy against the human (dashed)")
+    rows_of_legend = -(-len(labels) // ncol)
+    fig.tight_layout(rect=(0, 0.03 * rows_of_legend + 0.01, 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)

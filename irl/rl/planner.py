@@ -76,8 +76,14 @@ class PlannerConfig:
             raise ValueError(f"PlannerConfig.horizon must be >= 5 frames, got {self.horizon}")
         if not self.corridor_slope > 0:
             raise ValueError(f"PlannerConfig.corridor_slope must be > 0 m/m, got {self.corridor_slope}")
-        if not self.collision_margin >= 0:
-            raise ValueError(f"PlannerConfig.collision_margin must be >= 0, got {self.collision_margin}")
+        for name in ("collision_margin", "lane_tolerance", "max_offset", "reference_smoothing"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"PlannerConfig.{name} must be >= 0 m, got {getattr(self, name)}")
+        if not self.approach_length > 0:
+            raise ValueError(f"PlannerConfig.approach_length must be > 0 m, got {self.approach_length}")
+        if not self.a_lat_styles or not all(a > 0 for a in self.a_lat_styles):
+            raise ValueError(f"PlannerConfig.a_lat_styles must be one or more lateral accelerations > 0 m/s^2, "
+                             f"got {self.a_lat_styles}")
 
     @property
     def sampler(self) -> SamplerConfig:
