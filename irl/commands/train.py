@@ -41,6 +41,8 @@ def train(args) -> dict:
     print(f"{args.kind} on {names[0]} ({len(demos)} {args.split} demonstrations): "
           f"{history.iterations} iterations, {history.wall_time * 1e3:.0f} ms fit, "
           f"{reward.metadata['sampling_seconds']:.1f} s sampling")
-    print("weights (a_lon = 1): " + ", ".join(f"{k} {v:.3g}" for k, v in w.items()))
+    # normalized_weights scales by a_lon, or by the largest weight where a_lon's is 0 (Table III's rule)
+    unit = "a_lon = 1" if w.get("a_lon") == 1.0 else "the largest = 1, a_lon being 0"
+    print(f"weights ({unit}): " + ", ".join(f"{k} {v:.3g}" for k, v in w.items()))
     print(f"wrote {args.output}")
     return {"reward": reward.to_dict(), "fit": history.to_dict(), "output": str(args.output)}
