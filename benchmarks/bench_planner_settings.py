@@ -15,12 +15,12 @@ from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import fields
 from pathlib import Path
 
 from irl.executor import ExecutorConfig, make_executor
 from irl.rl.drive import DriveConfig, PolicySpec, drive, episode_count, summary, terminations_table
 from irl.rl.planner import PlannerConfig
+from roundabout_env.configs import ConfigError, merge_config, parse_assignments
 
 # a second, faster lateral style; a wider corridor; a shorter approach to the route; a 5 s horizon
 DEFAULT_SETTINGS = "default;a_lat_styles=1.8,3.0;max_offset=2.0;approach_length=2.0;horizon=50"
@@ -29,32 +29,15 @@ CODE = ["benchmarks/bench_planner_settings.py", "irl/rl/drive.py", "irl/rl/plann
 
 
 def parse_setting(text: str) -> dict:
-    """``"field=value;..."`` of one setting (``default``: none changed) as PlannerConfig overrides."""
-    kinds = {f.name: f.type for f in fields(PlannerConfig)}
-    out: dict = {}
-    for item in filter(None, (t.strip() for t in text.split(" "))):
-        if item == "default":
-            continue
-        name, sep, value = item.partition("=")
-        if not sep or name not in kinds or not value:
-            raise SystemExit(f"--settings entry {item!r}: expected field=value with field one of {', '.join(kinds)}")
-        kind = str(kinds[name])
-        try:
-            if "tuple" in kind:
-                out[name] = tuple(float(v) for v in value.split(","))
-            elif "bool" in kind:
-                out[name] = value.lower() in ("1", "true", "yes")
-            elif "int" in kind:
-                out[name] = int(value)
-            else:
-                out[name] = float(value)
-        except ValueError:
-            raise SystemExit(f"--settings entry {item!r}: {value!r} is not a {kind}") from None
+    """``"field=value field=value"`` of one setting (``default``: none changed) as PlannerConfig overrides,
+    typed and validated as ``--set`` values are (``roundabout_env.configs``)."""
+    items = [t for t in text.split() if t != "default"]
     try:
-        PlannerConfig(**out)   # a bad value is refused here, naming the field
-    except ValueError as e:
-        raise SystemExit(f"--settings {text.strip()!r}: {e}") from None
-    return out
+        over = parse_assignments([f"planner.{t}" for t in items], {"planner": PlannerConfig()}).get("planner", {})
+        config = merge_config(PlannerConfig(), over, "planner")
+    except ConfigError as e:
+        raise SystemExit(f"--settings entry {text.strip()!r}: {e}") from None
+    return {name: getattr(config, name) for name in over}
 
 
 def main() -> None:
@@ -74,7 +57,7 @@ def main() -> None:
     from irl.results import start_run, write_result
     run = start_run(CODE)   # stamped with the code the drives run, whatever is edited meanwhile
     executor = make_executor(ExecutorConfig(workers=args.workers))
-    rows, ends = [], []
+    rows, driven_all = [], []
     n = None
     for name, over in settings.items():
         config = DriveConfig(data_root=args.data_root, scenario=args.scenario, kind=args.kind, split="train",
@@ -88,17 +71,16 @@ def main() -> None:
         cell = lambda key, d=1: f"{s[key]['mean']:.{d}f} ± {s[key]['se']:.{d}f}"
         rows.append([name, str(count), cell("reached_goal"), cell("offroad"), str(s["at_fault_collisions"]),
                      cell("ade", 2), cell("ego_is_comfortable")])
-        end = terminations_table(driven)["rows"][0]
-        ends.append([name, *end[1:]])
+        driven_all += [{**r, "policy": name} for r in driven]   # one terminations row per setting
         print(f"{name}: goal {rows[-1][2]} %, off-road {rows[-1][3]} %, at fault {rows[-1][4]}, ADE {rows[-1][5]} m "
               f"({time.perf_counter() - t0:.0f} s)", flush=True)
-    end_columns = terminations_table([{"policy": "", "termination": "goal"}])["columns"]
+    ends = terminations_table(driven_all)
     tables = {"settings": {"columns": ["setting", "episodes", "goal reached %", "off-road %", "at-fault collisions",
                                        "ADE m", "comfortable %"], "rows": rows,
                            "note": f"planner:SMIRL on the whole drives of {args.scenario}'s {args.kind} training "
                                    f"egos, reactive agents, seed 0, reward {Path(args.reward).name}; mean ± standard "
                                    "error over the drives; each row the default PlannerConfig with the named fields changed"},
-              "terminations": {"columns": ["setting", *end_columns[1:]], "rows": ends,
+              "terminations": {"columns": ["setting", *ends["columns"][1:]], "rows": ends["rows"],
                                "note": "how the drives of each setting ended (as smirl drive's terminations table)"}}
     for key, tab in tables.items():
         print("\n| " + " | ".join(tab["columns"]) + " |")
