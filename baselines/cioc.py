@@ -147,7 +147,8 @@ class CIOC:
         floor = cfg.reg_floor
         needed_initial = sum(factor(curvature(e, theta, floor)) is None for e in exps)
         curves: dict[str, list] = {"loglik": [], "theta_r": [], "theta": [], "mu": []}
-        if cfg.hessian == "gauss-newton" and needed_initial == 0:
+        levine = not (cfg.hessian == "gauss-newton" and needed_initial == 0)
+        if not levine:
             total = _Objective(exps, len(names), floor)
             # every -H is positive definite without Levine's regulariser: nothing to drive to zero, one
             # L-BFGS run over log theta to its tolerance (theta_r = 0 throughout)
@@ -177,9 +178,13 @@ class CIOC:
             "config": asdict(cfg)}
         reward = LinearReward(names, theta, scales, metadata=make_metadata("CIOC", theta_r=theta_r))
         converged = bool(theta_r <= cfg.reg_tol and res is not None and res.converged)
+        # the cap: every outer iteration of Levine's schedule used without a stall, or the one L-BFGS run's
+        # iteration limit; a failed line search or a stall is "not converged", not a cap
+        capped = (len(curves["theta_r"]) >= cfg.max_outer and not stalled) if levine else (
+            res.message == "iteration limit")
         history = FitHistory({k: np.asarray(v) for k, v in curves.items()}, iterations, time.perf_counter() - t0,
                              converged, res.message if res else "", evaluations, info,
-                             hit_cap=not converged and not stalled, n_dropped=len(unevaluated))
+                             hit_cap=not converged and capped, n_dropped=len(unevaluated))
         return reward, history
 
     def _augmented_lagrangian(self, exps: list[Expansion], keys: list[str], theta: np.ndarray, curves: dict,

@@ -200,3 +200,17 @@ def test_the_smoothed_accelerations_do_not_see_six_directions_of_each_axis(n):
     s2 = savgol_operators(n)[2][:, 2:]
     sv = np.linalg.svd(s2, compute_uv=False)
     assert (sv < 1e-10 * sv.max()).sum() == 6
+
+
+def test_only_the_iteration_limit_counts_as_hitting_the_cap(synthetic_training, monkeypatch):
+    # two L-BFGS iterations (1 x 2) cannot reach the tolerances: the fit stopped at its cap
+    _, capped = CIOC(CIOCConfig(max_outer=1, max_inner=2)).fit(synthetic_training)
+    assert capped.message == "iteration limit" and capped.hit_cap and not capped.converged
+    assert capped.status == "hit cap"
+    # a failed line search well inside the cap is "not converged": the fit stopped on its own, not at the cap
+    import baselines.cioc as cioc
+    from baselines.lbfgs import LBFGSResult
+    monkeypatch.setattr(cioc, "minimize_lbfgs", lambda fun, x0, **kw: LBFGSResult(
+        np.asarray(x0), fun(np.asarray(x0))[0], 3, 4, False, "line search failed"))
+    _, failed = CIOC(CIOCConfig()).fit(synthetic_training)
+    assert not failed.hit_cap and not failed.converged and failed.status == "not converged"
