@@ -7,6 +7,7 @@ from PIL import Image
 
 import irl
 from irl.cli import main
+from irl.learning.smirl import SMIRLConfig
 from irl.learning.trainer import FitHistory, TrainingData, register_method
 from irl.model.reward import LinearReward, load_reward
 from roundabout_env.synthetic import default_root
@@ -60,6 +61,10 @@ def test_a_toy_method_appears_in_every_table_and_figure(tmp_path):
     reward = load_reward(study["reward_files"]["Toy"])
     assert isinstance(reward, LinearReward) and reward.metadata["roads"]   # the road maps reached the method
     assert study["fits"]["Toy"]["curves"]["toy_loss"]
+    # every reward file records the hyperparameters it was fitted with (SMIRL's are a dataclass; Toy's are not)
+    smirl = load_reward(study["reward_files"]["SMIRL"]).metadata
+    assert smirl["hyperparameters"]["l1"] == SMIRLConfig().l1 and "bench_tuning" in smirl["tuned_by"]
+    assert "hyperparameters" not in reward.metadata
 
 
 def test_a_run_with_only_another_method_works_and_takes_its_overrides(tmp_path):

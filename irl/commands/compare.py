@@ -4,9 +4,10 @@ from __future__ import annotations
 import importlib
 import json
 import time
-from dataclasses import replace
+from dataclasses import asdict, is_dataclass, replace
 from functools import partial
 from pathlib import Path
+from typing import Mapping
 
 from irl.evaluation.whole_dataset import MIN_TRAINING_DEMONSTRATIONS
 from irl.model.reward import json_default
@@ -89,7 +90,7 @@ def _options(p) -> None:
 
 def compare(args) -> dict:
     from irl.evaluation.experiments import ExperimentConfig, run_side_by_side
-    from irl.learning.trainer import available_methods
+    from irl.learning.trainer import available_methods, for_protocol
     from irl.evaluation import figures, tables, whole_dataset
     from roundabout_env.scenario import load_scenario
     from roundabout_env.synthetic import SYNTHETIC_SCENARIO
@@ -165,6 +166,7 @@ def compare(args) -> dict:
     name = (lambda s: f"{s.kind}_{s.scenario}") if plan else (lambda s: s.kind)
     for s in studies:   # every reward saves itself (JSON; a network also its torch state beside it)
         for m, r in s.rewards.items():
+            r = with_hyperparameters(r, for_protocol(cfg.trainer(m), s.protocol))
             s.reward_files[m] = str(r.save(out / f"reward_{name(s)}_{s.protocol}_{m}.json"))
     # the figures are drawn in other processes while this one writes the tables
     jobs = []
@@ -282,6 +284,17 @@ def demo(args) -> dict:
 # the code the compare's figures depend on: this module and what it imports (irl.results.code_files), and the
 # baselines, which the method registry loads by name; a change there makes its tables stale (`smirl report --check`)
 COMPARE_CODE = ("irl/commands/compare.py", "baselines")
+# where the methods' default hyperparameters were chosen (the same cross-validation for every method)
+TUNING = "benchmarks/bench_tuning.py (results/tuning.json)"
+
+
+def with_hyperparameters(reward, trainer):
+    """The reward with the configuration its trainer fitted it with in its metadata, so that its file says how
+    it was made (a reward or trainer that is not a dataclass, e.g. a plugin's, is saved as it is)."""
+    config = getattr(trainer, "config", None)
+    if not (is_dataclass(reward) and is_dataclass(config) and isinstance(getattr(reward, "metadata", None), Mapping)):
+        return reward
+    return replace(reward, metadata={**reward.metadata, "hyperparameters": asdict(config), "tuned_by": TUNING})
 # what `--closed-loop` adds (imported by name in compare, so that only a closed-loop run depends on it)
 CLOSED_LOOP_CODE = ("irl/rl/drive.py",)
 
