@@ -128,7 +128,8 @@ def main() -> None:
                     reasons[why] = reasons.get(why, 0) + 1
                 print(f"   unevaluable demonstrations: {len(row['unevaluated'])} ({reasons})")
             if linear:
-                print("   weights (a_lon = 1):", {k: round(v, 4) for k, v in row["normalized_weights"].items()})
+                print("   weights (a_lon = 1, or the largest where a_lon's is 0):",
+                      {k: round(v, 4) for k, v in row["normalized_weights"].items()})
                 print("   theta (raw):", row["theta"])
             print("   info:", json.dumps(info, default=json_default)[:2000])
             if args.json_dir:   # after every fit: a long run stopped early keeps what it measured
@@ -156,7 +157,7 @@ def write_fits(args, results: dict) -> None:
         k.strip() for k in args.kinds.split(",") if k.strip())
     path = write_result(name, {"fits": {
         "columns": ["kind", "method", "training demonstrations", "dropped", "status", "iterations", "wall s",
-                    "CPU s", "criterion", "weights (a_lon = 1)"],
+                    "CPU s", "criterion", "weights (a_lon = 1; the largest = 1 where a_lon's is 0)"],
         "rows": rows, "note": f"one fit per method on the training split; times under load: {loads}"}},
         run=args.code_run,
         data="embedded synthetic roundabout" if args.synthetic else f"{args.root}: SR NID / FT ID training splits",
